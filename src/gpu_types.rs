@@ -1,0 +1,159 @@
+//! Rust twins of the structs in `shaders/types.wgsl` and `shaders/scene_bindings.wgsl`: same names without the `Gpu` prefix, same
+//! fields in the same order, explicit padding. Sizes are asserted here and compared against the
+//! WGSL by a test that parses the shader with naga.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Marks a ray that hit nothing; `NO_HIT` in WGSL.
+pub const NO_HIT: u32 = u32::MAX;
+
+/// See `BvhNode` in `types.wgsl`. 64 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuBvhNode {
+    pub left_min: [f32; 3],
+    pub left_index: u32,
+    pub left_max: [f32; 3],
+    pub left_count: u32,
+    pub right_min: [f32; 3],
+    pub right_index: u32,
+    pub right_max: [f32; 3],
+    pub right_count: u32,
+}
+
+/// See `Triangle` in `types.wgsl`. 48 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuTriangle {
+    pub a: [f32; 3],
+    pub index_a: u32,
+    pub b: [f32; 3],
+    pub index_b: u32,
+    pub c: [f32; 3],
+    pub index_c: u32,
+}
+
+/// See `Vertex` in `types.wgsl`. 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuVertex {
+    pub uv: [f32; 2],
+    pub normal: u32,
+    pub _pad: u32,
+}
+
+/// See `Instance` in `types.wgsl`. 112 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuInstance {
+    pub world_from_object: [[f32; 4]; 3],
+    pub object_from_world: [[f32; 4]; 3],
+    pub node_offset: u32,
+    pub triangle_offset: u32,
+    pub vertex_offset: u32,
+    pub material: u32,
+}
+
+/// See `Material` in `types.wgsl`. 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuMaterial {
+    pub base_color: [f32; 4],
+    pub emissive: [f32; 4],
+}
+
+/// See `View` in `types.wgsl`. 112 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuView {
+    pub world_from_clip: [[f32; 4]; 4],
+    pub origin: [u32; 2],
+    pub size: [u32; 2],
+    pub background: [f32; 3],
+    pub exposure: f32,
+    pub sample_base: u32,
+    pub sample_count: u32,
+    pub max_bounces: u32,
+    pub seed: u32,
+}
+
+/// See `AccumulatedPixel` in `types.wgsl`. 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuAccumulatedPixel {
+    pub sum: [f32; 4],
+    pub compensation: [f32; 4],
+}
+
+/// See `CastRay` in `types.wgsl`. 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCastRay {
+    pub origin: [f32; 3],
+    pub t_max: f32,
+    pub direction: [f32; 3],
+    pub _pad: u32,
+}
+
+/// See `CastHit` in `types.wgsl`. 24 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCastHit {
+    pub t: f32,
+    pub instance: u32,
+    pub triangle: u32,
+    pub _pad: u32,
+    pub barycentrics: [f32; 2],
+}
+
+const _: () = assert!(size_of::<GpuBvhNode>() == 64);
+const _: () = assert!(size_of::<GpuTriangle>() == 48);
+const _: () = assert!(size_of::<GpuVertex>() == 16);
+const _: () = assert!(size_of::<GpuInstance>() == 112);
+const _: () = assert!(size_of::<GpuMaterial>() == 32);
+const _: () = assert!(size_of::<GpuView>() == 112);
+const _: () = assert!(size_of::<GpuAccumulatedPixel>() == 32);
+const _: () = assert!(size_of::<GpuCastRay>() == 32);
+const _: () = assert!(size_of::<GpuCastHit>() == 24);
+
+/// Every shared struct's WGSL name and Rust size, for the layout test.
+pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
+    ("BvhNode", size_of::<GpuBvhNode>()),
+    ("Triangle", size_of::<GpuTriangle>()),
+    ("Vertex", size_of::<GpuVertex>()),
+    ("Instance", size_of::<GpuInstance>()),
+    ("Material", size_of::<GpuMaterial>()),
+    ("View", size_of::<GpuView>()),
+    ("AccumulatedPixel", size_of::<GpuAccumulatedPixel>()),
+    ("CastRay", size_of::<GpuCastRay>()),
+    ("CastHit", size_of::<GpuCastHit>()),
+];
+
+/// Layout entries for the structs above, whose sizes come from `size_of` (they are `Pod`
+/// mirrors, not `ShaderType`s).
+pub mod bindings {
+    use bevy::render::render_resource::{
+        BindGroupLayoutEntryBuilder,
+        binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized},
+    };
+    use std::num::NonZeroU64;
+
+    fn size<T>() -> Option<NonZeroU64> {
+        NonZeroU64::new(size_of::<T>() as u64)
+    }
+
+    /// `var<storage, read> array<T>`.
+    pub fn read_only_storage<T>() -> BindGroupLayoutEntryBuilder {
+        storage_buffer_read_only_sized(false, size::<T>())
+    }
+
+    /// `var<storage, read_write> array<T>`.
+    pub fn read_write_storage<T>() -> BindGroupLayoutEntryBuilder {
+        storage_buffer_sized(false, size::<T>())
+    }
+
+    /// `var<uniform> T`.
+    pub fn uniform<T>() -> BindGroupLayoutEntryBuilder {
+        uniform_buffer_sized(false, size::<T>())
+    }
+}

@@ -1,0 +1,190 @@
+//! A progressive, physically based path tracer for Bevy that runs as a wgpu compute shader over
+//! a software BVH, so it needs no ray-tracing hardware.
+//!
+//! Add [`PathTracerPlugin`] to the app and a [`PathTracer`] component to a 3D camera. Every
+//! visible `Mesh3d` with a `MeshMaterial3d<StandardMaterial>` is traced; the camera's clear
+//! colour is the radiance of everything the rays escape to. Samples accumulate until anything
+//! visible changes.
+//!
+//! ```no_run
+//! use bevy::prelude::*;
+//! use bevy_path_tracer::prelude::*;
+//!
+//! App::new()
+//!     .add_plugins((DefaultPlugins, PathTracerPlugin))
+//!     .add_systems(Startup, |mut commands: Commands| {
+//!         commands.spawn((Camera3d::default(), PathTracer::default()));
+//!     })
+//!     .run();
+//! ```
+
+pub mod gpu_types;
+pub mod offline;
+pub mod scene;
+mod settings;
+pub mod trace;
+
+pub use settings::{PathTracer, PathTracerStats};
+
+/// The types most apps need.
+pub mod prelude {
+    pub use crate::{PathTracer, PathTracerPlugin, PathTracerStats};
+}
+
+use bevy::asset::{embedded_asset, load_embedded_asset};
+use bevy::core_pipeline::{Core3d, Core3dSystems, tonemapping::tonemapping};
+use bevy::prelude::*;
+use bevy::render::{
+    ExtractSchedule, MainWorld, Render, RenderApp, RenderStartup, RenderSystems,
+    render_resource::DownlevelFlags, renderer::RenderAdapter, sync_world::MainEntity,
+    sync_world::RenderEntity, Extract,
+};
+use bevy::shader::load_shader_library;
+use scene::{
+    extract::{ExtractedScene, extract_scene},
+    gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
+};
+use trace::{
+    accumulate::{ViewAccumulation, prepare_accumulation},
+    pass::{init_path_trace_pipelines, path_trace},
+};
+
+/// Storage buffers the trace pass binds in one stage: six for the scene, one for accumulation.
+const REQUIRED_STORAGE_BUFFERS: u32 = 7;
+
+/// Adds path tracing for cameras that carry a [`PathTracer`] component.
+///
+/// Needs compute shaders and storage buffers only. Where the GPU lacks them, the plugin warns
+/// once and every camera keeps rendering raster.
+#[derive(Default)]
+pub struct PathTracerPlugin;
+
+/// Handles of the entry-point shaders, loaded once in the main world and used in the render
+/// world.
+#[derive(Resource, Clone)]
+pub struct PathTracerShaders {
+    pub path_trace: Handle<Shader>,
+    pub resolve: Handle<Shader>,
+    pub ray_cast: Handle<Shader>,
+}
+
+impl Plugin for PathTracerPlugin {
+    fn build(&self, app: &mut App) {
+        load_shader_library!(app, "shaders/types.wgsl");
+        load_shader_library!(app, "shaders/rng.wgsl");
+        load_shader_library!(app, "shaders/sampling.wgsl");
+        load_shader_library!(app, "shaders/bsdf.wgsl");
+        load_shader_library!(app, "shaders/scene_bindings.wgsl");
+        load_shader_library!(app, "shaders/bvh.wgsl");
+        load_shader_library!(app, "shaders/surface.wgsl");
+        embedded_asset!(app, "shaders/path_trace.wgsl");
+        embedded_asset!(app, "shaders/resolve.wgsl");
+        embedded_asset!(app, "shaders/ray_cast.wgsl");
+        let shaders = PathTracerShaders {
+            path_trace: load_embedded_asset!(app, "shaders/path_trace.wgsl"),
+            resolve: load_embedded_asset!(app, "shaders/resolve.wgsl"),
+            ray_cast: load_embedded_asset!(app, "shaders/ray_cast.wgsl"),
+        };
+        app.register_type::<PathTracer>()
+            .register_type::<PathTracerStats>()
+            .insert_resource(shaders.clone());
+        if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
+            render_app.insert_resource(shaders);
+        }
+    }
+
+    fn finish(&self, app: &mut App) {
+        let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
+            return;
+        };
+        if let Some(missing) = missing_gpu_support(render_app.world()) {
+            warn!("path tracer disabled, cameras keep rendering raster: the GPU {missing}");
+            return;
+        }
+        render_app
+            .init_resource::<ExtractedScene>()
+            .init_resource::<GpuScene>()
+            .init_resource::<SceneBindGroupLayout>()
+            .add_systems(RenderStartup, init_path_trace_pipelines)
+            .add_systems(
+                ExtractSchedule,
+                (extract_scene, extract_path_tracer_views, sync_main_world).chain(),
+            )
+            .add_systems(
+                Render,
+                (prepare_scene, prepare_accumulation)
+                    .chain()
+                    .in_set(RenderSystems::PrepareResources),
+            )
+            .add_systems(
+                Core3d,
+                path_trace.after(Core3dSystems::MainPass).before(tonemapping),
+            );
+    }
+}
+
+/// What the adapter lacks for path tracing, if anything.
+fn missing_gpu_support(world: &World) -> Option<String> {
+    let adapter = world.get_resource::<RenderAdapter>()?;
+    let limits = adapter.limits();
+    if !adapter.get_downlevel_capabilities().flags.contains(DownlevelFlags::COMPUTE_SHADERS) {
+        return Some("has no compute shaders".into());
+    }
+    if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
+        return Some(format!(
+            "allows {} storage buffers per shader stage; {REQUIRED_STORAGE_BUFFERS} are needed",
+            limits.max_storage_buffers_per_shader_stage
+        ));
+    }
+    None
+}
+
+/// Mirrors each camera's [`PathTracer`] into the render world while it is enabled and the camera
+/// active, and removes it (and the accumulation) otherwise, so the raster image returns at once.
+fn extract_path_tracer_views(
+    mut commands: Commands,
+    cameras: Extract<Query<(RenderEntity, &Camera, Option<&PathTracer>)>>,
+) {
+    for (entity, camera, tracer) in &cameras {
+        let Ok(mut render_entity) = commands.get_entity(entity) else {
+            continue;
+        };
+        match tracer {
+            Some(tracer) if tracer.enabled && camera.is_active => {
+                render_entity.insert(tracer.clone());
+            }
+            _ => {
+                render_entity.remove::<(PathTracer, ViewAccumulation)>();
+            }
+        }
+    }
+}
+
+/// The two writes the render world makes into the main world: consuming one-shot `reset` flags
+/// (so each is seen by exactly one extraction), and publishing [`PathTracerStats`] from the last
+/// rendered frame.
+fn sync_main_world(
+    mut main_world: ResMut<MainWorld>,
+    views: Query<(&MainEntity, &ViewAccumulation)>,
+    gpu_scene: Res<GpuScene>,
+    mut tracers: Local<Option<QueryState<(Entity, &'static mut PathTracer, &'static mut PathTracerStats)>>>,
+) {
+    let query = tracers.get_or_insert_with(|| main_world.query());
+    for (entity, mut tracer, mut stats) in query.iter_mut(&mut main_world) {
+        if tracer.reset {
+            tracer.bypass_change_detection().reset = false;
+        }
+        let new = views
+            .iter()
+            .find(|(main, _)| main.id() == entity)
+            .map(|(_, a)| PathTracerStats {
+                samples: a.samples,
+                resets: a.resets,
+                triangles: gpu_scene.triangle_count,
+                instances: gpu_scene.instances.len() as u32,
+                converged: a.converged,
+            })
+            .unwrap_or_default();
+        stats.set_if_neq(new);
+    }
+}

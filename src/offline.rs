@@ -1,0 +1,389 @@
+//! Headless rendering: a path-traced image of N samples per pixel as linear f32 radiance, with
+//! no window. Tests, the command-line renderer and benchmarks are built on this.
+//!
+//! The app runs without pipelined rendering, so after `App::update` the render world holds the
+//! frame just rendered and its buffers can be read back directly.
+
+use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, NO_HIT};
+use crate::scene::gpu::GpuScene;
+use crate::trace::accumulate::ViewAccumulation;
+use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
+use crate::{PathTracer, PathTracerPlugin, PathTracerStats};
+use bevy::app::PluginGroupBuilder;
+use bevy::prelude::*;
+use bevy::render::{
+    RenderApp,
+    pipelined_rendering::PipelinedRenderingPlugin,
+    render_asset::RenderAssets,
+    render_resource::{
+        BindGroupEntries, Buffer, CachedPipelineState, BufferDescriptor, BufferInitDescriptor, BufferUsages,
+        CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode, PipelineCache,
+        PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat, TextureUsages,
+    },
+    renderer::{RenderDevice, RenderQueue},
+    sync_world::MainEntity,
+    texture::GpuImage,
+};
+use bevy::shader::ShaderCacheError;
+use bevy::window::ExitCondition;
+use std::fmt;
+use std::time::{Duration, Instant};
+
+/// How long a render may go without a new sample before it is given up (pipelines compiling on
+/// a CPU driver take seconds, not minutes).
+const STALL_TIMEOUT: Duration = Duration::from_secs(300);
+
+/// Bevy's default plugins, set up to render without a window or an event loop, one frame per
+/// `App::update`.
+pub fn headless_plugins() -> PluginGroupBuilder {
+    let plugins = DefaultPlugins
+        .build()
+        .set(WindowPlugin {
+            primary_window: None,
+            exit_condition: ExitCondition::DontExit,
+            close_when_requested: false,
+            ..default()
+        })
+        .disable::<PipelinedRenderingPlugin>();
+    #[cfg(feature = "winit")]
+    let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
+    plugins
+}
+
+/// An app with [`headless_plugins`] and [`PathTracerPlugin`], ready for a scene and a camera
+/// that renders to an image (see [`image_target`]).
+pub fn headless_app() -> App {
+    let mut app = App::new();
+    app.add_plugins((headless_plugins(), PathTracerPlugin));
+    app.finish();
+    app.cleanup();
+    app
+}
+
+/// An 8-bit sRGB image a camera can render to, as `RenderTarget::Image(handle.into())`.
+pub fn image_target(app: &mut App, size: UVec2) -> Handle<Image> {
+    let mut image = Image::new_target_texture(size.x, size.y, TextureFormat::Rgba8UnormSrgb, None);
+    // Readable by `read_image_target`.
+    image.texture_descriptor.usage |= TextureUsages::COPY_SRC;
+    app.world_mut().resource_mut::<Assets<Image>>().add(image)
+}
+
+/// A converged (or partial) path-traced image, scene-referred: radiance in Bevy's units before
+/// exposure and tonemapping.
+#[derive(Clone, Debug)]
+pub struct RenderedImage {
+    pub size: UVec2,
+    /// Samples per pixel.
+    pub samples: u32,
+    /// Mean radiance per pixel, row-major from the top-left. Non-finite samples count as zero.
+    pub radiance: Vec<Vec3>,
+    /// Mean of squared luminance per pixel, for Monte Carlo error estimates.
+    pub luminance_second_moment: Vec<f32>,
+    /// Samples per pixel rejected as NaN or infinite.
+    pub rejected: Vec<u32>,
+}
+
+impl RenderedImage {
+    /// The unbiased sample variance of one pixel's luminance.
+    pub fn luminance_variance(&self, pixel: usize) -> f32 {
+        let n = self.samples as f32;
+        if n < 2.0 {
+            return 0.0;
+        }
+        let mean = luminance(self.radiance[pixel]);
+        ((self.luminance_second_moment[pixel] - mean * mean) * n / (n - 1.0)).max(0.0)
+    }
+}
+
+/// Rec. 709 luminance, as the shader computes it.
+pub fn luminance(c: Vec3) -> f32 {
+    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
+/// Why a headless render failed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum OfflineError {
+    /// The camera entity has no `Camera`.
+    NotACamera(Entity),
+    /// No new sample arrived for [`STALL_TIMEOUT`]: the path tracer is disabled on this GPU, the
+    /// scene never loaded, or the camera does not render.
+    Stalled { samples: u32, wanted: u32 },
+    /// The GPU refused the work.
+    Gpu(String),
+}
+
+impl fmt::Display for OfflineError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            OfflineError::NotACamera(e) => write!(f, "entity {e} is not a camera"),
+            OfflineError::Stalled { samples, wanted } => write!(
+                f,
+                "rendering stalled at {samples} of {wanted} samples (is the path tracer \
+                 supported on this GPU, and does the camera render?)"
+            ),
+            OfflineError::Gpu(e) => write!(f, "GPU error: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for OfflineError {}
+
+/// Renders `samples` samples per pixel through `camera` (restarting its accumulation) and
+/// returns the image. The camera gets a [`PathTracer`] if it has none; its other settings are
+/// kept, with `enabled` on and `max_samples` set to `samples`.
+pub fn render(app: &mut App, camera: Entity, samples: u32) -> Result<RenderedImage, OfflineError> {
+    let samples = samples.max(1);
+    {
+        let mut entity = app.world_mut().entity_mut(camera);
+        if !entity.contains::<Camera>() {
+            return Err(OfflineError::NotACamera(camera));
+        }
+        let mut tracer = entity.get::<PathTracer>().cloned().unwrap_or_default();
+        tracer.enabled = true;
+        tracer.max_samples = samples;
+        tracer.reset = true;
+        entity.insert(tracer);
+    }
+    run_until_samples(app, camera, samples)?;
+    read_accumulation(app, camera).ok_or(OfflineError::Stalled { samples: 0, wanted: samples })
+}
+
+/// Runs frames until `camera`'s image holds at least `samples` samples.
+pub fn run_until_samples(app: &mut App, camera: Entity, samples: u32) -> Result<(), OfflineError> {
+    let mut last = (0, Instant::now());
+    // A frame to consume `reset`, so stale statistics from before it are not mistaken for done.
+    app.update();
+    loop {
+        app.update();
+        pipeline_errors(app)?;
+        let stats = app.world().get::<PathTracerStats>(camera).cloned().unwrap_or_default();
+        if stats.samples >= samples && render_world_samples(app, camera) >= samples {
+            return Ok(());
+        }
+        if stats.samples != last.0 {
+            last = (stats.samples, Instant::now());
+        } else if last.1.elapsed() > STALL_TIMEOUT {
+            return Err(OfflineError::Stalled { samples: stats.samples, wanted: samples });
+        }
+    }
+}
+
+/// Fails fast when a path-tracer pipeline failed to compile, with the compiler's message.
+fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
+    let world = app.sub_app(RenderApp).world();
+    let (Some(pipelines), Some(cache)) =
+        (world.get_resource::<PathTracePipelines>(), world.get_resource::<PipelineCache>())
+    else {
+        return Ok(());
+    };
+    for id in [pipelines.trace, pipelines.cast] {
+        match cache.get_compute_pipeline_state(id) {
+            // Shaders still loading: the cache retries these.
+            CachedPipelineState::Err(
+                ShaderCacheError::ShaderNotLoaded(_) | ShaderCacheError::ShaderImportNotYetAvailable,
+            ) => {}
+            CachedPipelineState::Err(error) => {
+                return Err(OfflineError::Gpu(format!(
+                    "a path tracer shader failed to build: {error}"
+                )));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+fn render_world_samples(app: &mut App, camera: Entity) -> u32 {
+    let world = app.sub_app_mut(RenderApp).world_mut();
+    let mut views = world.query::<(&MainEntity, &ViewAccumulation)>();
+    views.iter(world).find(|(m, _)| m.id() == camera).map_or(0, |(_, a)| a.samples)
+}
+
+/// Copies a GPU buffer's first `size` bytes back to the CPU, blocking until done.
+fn read_buffer(world: &World, source: &Buffer, size: u64) -> Result<Vec<u8>, OfflineError> {
+    let device = world.resource::<RenderDevice>();
+    let queue = world.resource::<RenderQueue>();
+    let staging = device.create_buffer(&BufferDescriptor {
+        label: Some("path_tracer_readback"),
+        size,
+        usage: BufferUsages::MAP_READ | BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+    encoder.copy_buffer_to_buffer(source, 0, &staging, 0, size);
+    queue.submit([encoder.finish()]);
+    map_and_read(device, &staging)
+}
+
+fn map_and_read(device: &RenderDevice, staging: &Buffer) -> Result<Vec<u8>, OfflineError> {
+    let slice = staging.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    device
+        .poll(PollType::Wait { submission_index: None, timeout: None })
+        .map_err(|e| OfflineError::Gpu(e.to_string()))?;
+    rx.recv()
+        .map_err(|e| OfflineError::Gpu(e.to_string()))?
+        .map_err(|e| OfflineError::Gpu(e.to_string()))?;
+    let data = slice.get_mapped_range().to_vec();
+    staging.unmap();
+    Ok(data)
+}
+
+/// The image accumulated so far for `camera`, or `None` if it is not path tracing.
+pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage> {
+    let world = app.sub_app_mut(RenderApp).world_mut();
+    let mut views = world.query::<(&MainEntity, &ViewAccumulation)>();
+    let (_, acc) = views.iter(world).find(|(m, _)| m.id() == camera)?;
+    let (size, samples) = (acc.size, acc.samples);
+    let bytes = (size.x * size.y) as u64 * size_of::<GpuAccumulatedPixel>() as u64;
+    let data = read_buffer(world, &acc.buffer, bytes).ok()?;
+    let pixels: &[GpuAccumulatedPixel] = bytemuck::cast_slice(&data);
+    let n = samples.max(1) as f32;
+    Some(RenderedImage {
+        size,
+        samples,
+        radiance: pixels.iter().map(|p| Vec3::from_slice(&p.sum[..3]) / n).collect(),
+        luminance_second_moment: pixels.iter().map(|p| p.sum[3] / n).collect(),
+        rejected: pixels.iter().map(|p| p.compensation[3] as u32).collect(),
+    })
+}
+
+/// The displayed pixels of an 8-bit RGBA render-target image (what the camera last showed,
+/// after tonemapping), row-major, 4 bytes a pixel.
+pub fn read_image_target(app: &mut App, image: &Handle<Image>) -> Option<(UVec2, Vec<u8>)> {
+    let world = app.sub_app_mut(RenderApp).world_mut();
+    let gpu_image = world.resource::<RenderAssets<GpuImage>>().get(image.id())?;
+    let (w, h) = (gpu_image.texture.width(), gpu_image.texture.height());
+    let row = w * 4;
+    let padded = row.div_ceil(256) * 256;
+    let device = world.resource::<RenderDevice>();
+    let staging = device.create_buffer(&BufferDescriptor {
+        label: Some("path_tracer_image_readback"),
+        size: (padded * h) as u64,
+        usage: BufferUsages::MAP_READ | BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+    encoder.copy_texture_to_buffer(
+        gpu_image.texture.as_image_copy(),
+        TexelCopyBufferInfo {
+            buffer: &staging,
+            layout: TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(padded),
+                rows_per_image: Some(h),
+            },
+        },
+        Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+    );
+    world.resource::<RenderQueue>().submit([encoder.finish()]);
+    let data = map_and_read(world.resource::<RenderDevice>(), &staging).ok()?;
+    let pixels = data
+        .chunks_exact(padded as usize)
+        .flat_map(|r| r[..row as usize].iter().copied())
+        .collect();
+    Some((UVec2::new(w, h), pixels))
+}
+
+/// The closest hit of a cast ray.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RayHit {
+    pub entity: Entity,
+    /// The triangle's index in its mesh (as in the mesh's index list).
+    pub triangle: u32,
+    pub t: f32,
+    /// Barycentric weights of the triangle's second and third vertex.
+    pub barycentrics: Vec2,
+}
+
+/// Casts world-space rays `(origin, direction, t_max)` against the traced scene on the GPU,
+/// with the traversal the path tracer uses. Runs frames until the scene and pipeline are ready.
+pub fn cast_rays(
+    app: &mut App,
+    rays: &[(Vec3, Vec3, f32)],
+) -> Result<Vec<Option<RayHit>>, OfflineError> {
+    if rays.is_empty() {
+        return Ok(Vec::new());
+    }
+    let started = Instant::now();
+    loop {
+        app.update();
+        let world = app.sub_app(RenderApp).world();
+        let ready = world.get_resource::<PathTracePipelines>().is_some_and(|p| {
+            world.resource::<PipelineCache>().get_compute_pipeline(p.cast).is_some()
+        }) && world.resource::<GpuScene>().bind_group.is_some();
+        if ready {
+            break;
+        }
+        pipeline_errors(app)?;
+        if started.elapsed() > STALL_TIMEOUT {
+            return Err(OfflineError::Stalled { samples: 0, wanted: 0 });
+        }
+    }
+    let world = app.sub_app(RenderApp).world();
+    let (device, queue) = (world.resource::<RenderDevice>(), world.resource::<RenderQueue>());
+    let pipelines = world.resource::<PathTracePipelines>();
+    let cache = world.resource::<PipelineCache>();
+    let scene = world.resource::<GpuScene>();
+    let gpu_rays: Vec<GpuCastRay> = rays
+        .iter()
+        .map(|(o, d, t)| GpuCastRay {
+            origin: o.to_array(),
+            t_max: *t,
+            direction: d.to_array(),
+            _pad: 0,
+        })
+        .collect();
+    let ray_buffer = device.create_buffer_with_data(&BufferInitDescriptor {
+        label: Some("path_tracer_cast_rays"),
+        contents: bytemuck::cast_slice(&gpu_rays),
+        usage: BufferUsages::STORAGE,
+    });
+    let hit_bytes = (rays.len() * size_of::<GpuCastHit>()) as u64;
+    let hit_buffer = device.create_buffer(&BufferDescriptor {
+        label: Some("path_tracer_cast_hits"),
+        size: hit_bytes,
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let bind_group = device.create_bind_group(
+        "path_tracer_cast_bind_group",
+        &cache.get_bind_group_layout(&pipelines.cast_layout),
+        &BindGroupEntries::sequential((ray_buffer.as_entire_binding(), hit_buffer.as_entire_binding())),
+    );
+    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+    {
+        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+            label: Some("path_tracer_cast"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(cache.get_compute_pipeline(pipelines.cast).expect("checked above"));
+        pass.set_bind_group(0, scene.bind_group.as_ref().expect("checked above"), &[]);
+        pass.set_bind_group(1, &bind_group, &[]);
+        let groups = (rays.len() as u32).div_ceil(CAST_WORKGROUP);
+        // Dispatches are limited to 65535 groups a dimension: spread large batches over y.
+        let (x, y) = if groups <= 65535 { (groups, 1) } else { (65535, groups.div_ceil(65535)) };
+        pass.dispatch_workgroups(x, y, 1);
+    }
+    queue.submit([encoder.finish()]);
+    let data = read_buffer(world, &hit_buffer, hit_bytes)?;
+    let hits: &[GpuCastHit] = bytemuck::cast_slice(&data);
+    Ok(hits
+        .iter()
+        .map(|h| {
+            if h.instance == NO_HIT {
+                return None;
+            }
+            let (entity, blas) = scene.instances.get(h.instance as usize)?;
+            Some(RayHit {
+                entity: *entity,
+                triangle: *blas.source_triangles.get(h.triangle as usize)?,
+                t: h.t,
+                barycentrics: Vec2::from(h.barycentrics),
+            })
+        })
+        .collect())
+}

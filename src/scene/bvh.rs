@@ -1,0 +1,399 @@
+//! BLAS and TLAS construction with obvhs, flattened into the GPU's two-children-per-node layout.
+//!
+//! obvhs 0.4 uses glam 0.34 while Bevy 0.19 uses glam 0.32; positions cross that boundary as
+//! plain arrays here, so no other module sees obvhs's types.
+
+use super::mesh::{MeshGeometry, encode_octahedral};
+use crate::gpu_types::{GpuBvhNode, GpuTriangle, GpuVertex};
+use bevy::prelude::*;
+use obvhs::{
+    BvhBuildParams,
+    aabb::Aabb,
+    bvh2::{Bvh2, builder::build_bvh2, builder::build_bvh2_from_tris},
+    triangle::Triangle,
+};
+use obvhs_glam::Vec3A;
+use std::time::{Duration, Instant};
+
+/// Stack depths of the WGSL traversal loops (`bvh.wgsl`). Ordered traversal pushes at most one
+/// node per level, so a tree no deeper than this can never overflow the stack.
+pub const BLAS_STACK_SIZE: usize = 64;
+/// See [`BLAS_STACK_SIZE`].
+pub const TLAS_STACK_SIZE: usize = 32;
+
+/// Where empty children are parked: a point box beyond `RAY_T_FAR` (1e30) from any origin the
+/// tracer uses, so the slab test rejects it without a special case in the hot loop.
+const EMPTY_CHILD_POSITION: f32 = 1e35;
+
+/// One mesh's bottom-level acceleration structure and the attributes its hits read.
+#[derive(Clone, Debug, Default)]
+pub struct Blas {
+    pub nodes: Vec<GpuBvhNode>,
+    /// Triangles in leaf order, as the traversal visits them.
+    pub triangles: Vec<GpuTriangle>,
+    pub vertices: Vec<GpuVertex>,
+    /// For each leaf-order triangle, its index in the source mesh.
+    pub source_triangles: Vec<u32>,
+    pub bounds_min: Vec3,
+    pub bounds_max: Vec3,
+    pub depth: usize,
+    pub build_time: Duration,
+}
+
+/// Why a mesh's BVH cannot be used.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BvhError {
+    TooDeep { depth: usize, limit: usize },
+    TooLarge { triangles: usize },
+}
+
+impl std::fmt::Display for BvhError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BvhError::TooDeep { depth, limit } => {
+                write!(f, "its BVH is {depth} levels deep, deeper than the traversal's {limit}")
+            }
+            BvhError::TooLarge { triangles } => {
+                write!(f, "{triangles} triangles exceed the 2^31 a mesh may have")
+            }
+        }
+    }
+}
+
+fn vec3a(v: Vec3) -> Vec3A {
+    Vec3A::new(v.x, v.y, v.z)
+}
+
+/// Builds the BLAS of a converted mesh.
+pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Blas, BvhError> {
+    if geometry.triangles.len() >= (1 << 31) {
+        return Err(BvhError::TooLarge { triangles: geometry.triangles.len() });
+    }
+    let start = Instant::now();
+    let tris: Vec<Triangle> = geometry
+        .triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| vec3a(geometry.positions[i as usize]));
+            Triangle { v0: a, v1: b, v2: c }
+        })
+        .collect();
+    let bvh = build_bvh2_from_tris(&tris, params, &mut Duration::default());
+    let (nodes, depth) = flatten(&bvh);
+    if depth > BLAS_STACK_SIZE {
+        return Err(BvhError::TooDeep { depth, limit: BLAS_STACK_SIZE });
+    }
+    // Spatial splits may reference a triangle from several leaves; each reference gets a copy.
+    let source_triangles = bvh.primitive_indices.clone();
+    let triangles = source_triangles
+        .iter()
+        .map(|&s| {
+            let [i0, i1, i2] = geometry.triangles[s as usize];
+            let p = |i: u32| geometry.positions[i as usize].to_array();
+            GpuTriangle { a: p(i0), index_a: i0, b: p(i1), index_b: i1, c: p(i2), index_c: i2 }
+        })
+        .collect();
+    let vertices = geometry
+        .normals
+        .iter()
+        .zip(&geometry.uvs)
+        .map(|(n, uv)| GpuVertex { uv: uv.to_array(), normal: encode_octahedral(*n), _pad: 0 })
+        .collect();
+    let (bounds_min, bounds_max) = geometry.bounds();
+    Ok(Blas {
+        nodes,
+        triangles,
+        vertices,
+        source_triangles,
+        bounds_min,
+        bounds_max,
+        depth,
+        build_time: start.elapsed(),
+    })
+}
+
+/// The top-level structure over instance bounds.
+#[derive(Clone, Debug, Default)]
+pub struct Tlas {
+    pub nodes: Vec<GpuBvhNode>,
+    /// Leaf order: position `i` of the GPU instance array holds input instance `order[i]`.
+    pub order: Vec<u32>,
+    pub depth: usize,
+}
+
+/// Builds the TLAS over world-space instance bounds `(min, max)`. An empty list gives a tree that
+/// no ray enters.
+pub fn build_tlas(bounds: &[(Vec3, Vec3)]) -> Result<Tlas, BvhError> {
+    if bounds.is_empty() {
+        return Ok(Tlas { nodes: vec![empty_root()], order: Vec::new(), depth: 1 });
+    }
+    let aabbs: Vec<Aabb> =
+        bounds.iter().map(|(lo, hi)| Aabb::new(vec3a(*lo), vec3a(*hi))).collect();
+    let params = BvhBuildParams { max_prims_per_leaf: 1, ..BvhBuildParams::fast_build() };
+    let bvh = build_bvh2(&aabbs, params, &mut Duration::default());
+    let (nodes, depth) = flatten(&bvh);
+    if depth > TLAS_STACK_SIZE {
+        return Err(BvhError::TooDeep { depth, limit: TLAS_STACK_SIZE });
+    }
+    Ok(Tlas { nodes, order: bvh.primitive_indices.clone(), depth })
+}
+
+fn empty_child() -> ([f32; 3], [f32; 3], u32, u32) {
+    ([EMPTY_CHILD_POSITION; 3], [EMPTY_CHILD_POSITION; 3], 0, 1)
+}
+
+fn empty_root() -> GpuBvhNode {
+    let (lo, hi, index, count) = empty_child();
+    GpuBvhNode {
+        left_min: lo,
+        left_index: index,
+        left_max: hi,
+        left_count: count,
+        right_min: lo,
+        right_index: index,
+        right_max: hi,
+        right_count: count,
+    }
+}
+
+/// Re-lays an obvhs BVH2 out depth first with both children's boxes in the parent. Returns the
+/// nodes and the tree's depth in GPU nodes. A root that is itself a leaf becomes one node with
+/// the leaf on the left and an empty child on the right.
+fn flatten(bvh: &Bvh2) -> (Vec<GpuBvhNode>, usize) {
+    let Some(root) = bvh.nodes.first() else {
+        return (vec![empty_root()], 1);
+    };
+    let child = |index: u32| {
+        let n = &bvh.nodes[index as usize];
+        (n.aabb.min.to_array(), n.aabb.max.to_array(), n.first_index, n.prim_count)
+    };
+    if root.prim_count > 0 {
+        let (lo, hi, first, count) = child(0);
+        let mut node = empty_root();
+        node.left_min = lo;
+        node.left_max = hi;
+        node.left_index = first;
+        node.left_count = count;
+        return (vec![node], 1);
+    }
+    let mut out = vec![GpuBvhNode::default()];
+    // (obvhs node, GPU slot, depth)
+    let mut stack = vec![(0u32, 0usize, 1usize)];
+    let mut depth = 1;
+    while let Some((source, slot, level)) = stack.pop() {
+        depth = depth.max(level);
+        let first = bvh.nodes[source as usize].first_index;
+        let mut sides = [(0u32, 0u32, [0.0; 3], [0.0; 3]); 2];
+        for (side, child_index) in [first, first + 1].into_iter().enumerate() {
+            let (lo, hi, child_first, count) = child(child_index);
+            let index = if count > 0 {
+                child_first
+            } else {
+                out.push(GpuBvhNode::default());
+                let gpu = out.len() - 1;
+                stack.push((child_index, gpu, level + 1));
+                gpu as u32
+            };
+            sides[side] = (index, count, lo, hi);
+        }
+        out[slot] = GpuBvhNode {
+            left_min: sides[0].2,
+            left_index: sides[0].0,
+            left_max: sides[0].3,
+            left_count: sides[0].1,
+            right_min: sides[1].2,
+            right_index: sides[1].0,
+            right_max: sides[1].3,
+            right_count: sides[1].1,
+        };
+    }
+    (out, depth)
+}
+
+/// Ray/box slab test matching `intersect_aabb` in `bvh.wgsl`.
+fn ray_box(o: Vec3, inv_d: Vec3, t_max: f32, lo: [f32; 3], hi: [f32; 3]) -> bool {
+    let t0 = (Vec3::from(lo) - o) * inv_d;
+    let t1 = (Vec3::from(hi) - o) * inv_d;
+    let near = t0.min(t1).max_element().max(0.0);
+    // 1 + 2γ(3), as `SLAB_EXIT_SCALE` in the shader.
+    let far = t0.max(t1).min_element() * 1.0000004;
+    near <= far && near <= t_max
+}
+
+/// Visits every leaf a ray can enter, in the GPU layout: the CPU mirror of the WGSL traversal,
+/// used to test the flattened trees against brute force.
+pub fn for_each_leaf_hit(
+    nodes: &[GpuBvhNode],
+    o: Vec3,
+    d: Vec3,
+    t_max: f32,
+    mut leaf: impl FnMut(u32, u32),
+) {
+    let inv_d = d.map(|x| if x.abs() < 1e-30 { 1e30 } else { 1.0 / x });
+    let mut stack = vec![0u32];
+    while let Some(i) = stack.pop() {
+        let n = &nodes[i as usize];
+        for (lo, hi, index, count) in [
+            (n.left_min, n.left_max, n.left_index, n.left_count),
+            (n.right_min, n.right_max, n.right_index, n.right_count),
+        ] {
+            if ray_box(o, inv_d, t_max, lo, hi) {
+                if count > 0 {
+                    leaf(index, count);
+                } else {
+                    stack.push(index);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_geometry(n: usize, seed: u64) -> MeshGeometry {
+        let mut state = seed;
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 40) as f32) / (1u64 << 24) as f32
+        };
+        let mut g = MeshGeometry::default();
+        for t in 0..n {
+            let c = Vec3::new(next(), next(), next()) * 10.0;
+            for _ in 0..3 {
+                g.positions.push(c + Vec3::new(next(), next(), next()) - 0.5);
+                g.normals.push(Vec3::Z);
+                g.uvs.push(Vec2::ZERO);
+            }
+            let b = 3 * t as u32;
+            g.triangles.push([b, b + 1, b + 2]);
+        }
+        g
+    }
+
+    fn all_presets() -> [BvhBuildParams; 6] {
+        [
+            BvhBuildParams::fastest_build(),
+            BvhBuildParams::very_fast_build(),
+            BvhBuildParams::fast_build(),
+            BvhBuildParams::medium_build(),
+            BvhBuildParams::slow_build(),
+            BvhBuildParams::very_slow_build(),
+        ]
+    }
+
+    /// Every triangle is reachable exactly once through the flattened tree (or, with spatial
+    /// splits, at least once), and every leaf box contains its triangles.
+    #[test]
+    fn flattened_blas_covers_every_triangle_under_every_preset() {
+        for (p, params) in all_presets().into_iter().enumerate() {
+            for n in [1, 2, 3, 17, 1000] {
+                let g = random_geometry(n, 7 + n as u64);
+                let blas = build_blas(&g, params).unwrap();
+                let mut seen = vec![0u32; n];
+                let mut stack = vec![0u32];
+                while let Some(i) = stack.pop() {
+                    let node = blas.nodes[i as usize];
+                    for (lo, hi, index, count) in [
+                        (node.left_min, node.left_max, node.left_index, node.left_count),
+                        (node.right_min, node.right_max, node.right_index, node.right_count),
+                    ] {
+                        if lo[0] == EMPTY_CHILD_POSITION {
+                            continue;
+                        }
+                        if count == 0 {
+                            stack.push(index);
+                            continue;
+                        }
+                        for k in index..index + count {
+                            let t = blas.triangles[k as usize];
+                            for v in [t.a, t.b, t.c] {
+                                for a in 0..3 {
+                                    // Spatial splits clip boxes to the part of a triangle inside.
+                                    if !params.pre_split {
+                                        assert!(v[a] >= lo[a] && v[a] <= hi[a], "preset {p}");
+                                    }
+                                }
+                            }
+                            seen[blas.source_triangles[k as usize] as usize] += 1;
+                        }
+                    }
+                }
+                assert!(seen.iter().all(|&c| c >= 1), "preset {p}, n {n}: unreachable triangle");
+                if !params.pre_split {
+                    assert!(seen.iter().all(|&c| c == 1), "preset {p}, n {n}: duplicate");
+                }
+                assert!(blas.depth <= BLAS_STACK_SIZE);
+            }
+        }
+    }
+
+    /// Closest hits through the flattened BVH equal brute force over all triangles.
+    #[test]
+    fn flattened_blas_traversal_matches_brute_force() {
+        let g = random_geometry(2000, 3);
+        for params in all_presets() {
+            let blas = build_blas(&g, params).unwrap();
+            let mut state = 99u64;
+            let mut next = move || {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((state >> 40) as f32) / (1u64 << 24) as f32 * 2.0 - 1.0
+            };
+            for _ in 0..500 {
+                let o = Vec3::new(next(), next(), next()) * 8.0 + 5.0;
+                let d = Vec3::new(next(), next(), next()).normalize_or(Vec3::X);
+                let tri_t = |t: &[u32; 3]| {
+                    let [a, b, c] = t.map(|i| g.positions[i as usize]);
+                    moller_trumbore(o, d, a, b, c)
+                };
+                let brute = g.triangles.iter().filter_map(tri_t).fold(f32::INFINITY, f32::min);
+                let mut best = f32::INFINITY;
+                for_each_leaf_hit(&blas.nodes, o, d, f32::INFINITY, |first, count| {
+                    for k in first..first + count {
+                        let s = blas.source_triangles[k as usize] as usize;
+                        if let Some(t) = tri_t(&g.triangles[s]) {
+                            best = best.min(t);
+                        }
+                    }
+                });
+                assert_eq!(best, brute);
+            }
+        }
+    }
+
+    #[test]
+    fn tlas_orders_every_instance_once() {
+        assert_eq!(build_tlas(&[]).unwrap().order.len(), 0);
+        let bounds: Vec<_> = (0..100)
+            .map(|i| {
+                let c = Vec3::new(i as f32, (i * 7 % 13) as f32, 0.0);
+                (c - 0.5, c + 0.5)
+            })
+            .collect();
+        let tlas = build_tlas(&bounds).unwrap();
+        let mut order = tlas.order.clone();
+        order.sort();
+        assert_eq!(order, (0..100).collect::<Vec<_>>());
+        let one = build_tlas(&bounds[..1]).unwrap();
+        assert_eq!(one.nodes.len(), 1);
+        assert_eq!(one.nodes[0].left_count, 1);
+        assert_eq!(one.nodes[0].right_min, [EMPTY_CHILD_POSITION; 3]);
+    }
+
+    fn moller_trumbore(o: Vec3, d: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Option<f32> {
+        let e1 = b - a;
+        let e2 = c - a;
+        let p = d.cross(e2);
+        let det = e1.dot(p);
+        if det.abs() < 1e-12 {
+            return None;
+        }
+        let s = o - a;
+        let u = s.dot(p) / det;
+        let q = s.cross(e1);
+        let v = d.dot(q) / det;
+        let t = e2.dot(q) / det;
+        (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0).then_some(t)
+    }
+}

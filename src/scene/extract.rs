@@ -1,0 +1,217 @@
+//! Change-driven extraction: meshes are converted when they change, materials when they change,
+//! and the instance list is rebuilt only when an instance, its transform or its visibility
+//! changed. A frame where nothing changed costs one pass over the instances' change ticks.
+
+use super::material::{gpu_material, ignored_fields, material_images};
+use super::mesh::MeshGeometry;
+use crate::gpu_types::GpuMaterial;
+use bevy::asset::AssetEvent;
+use bevy::ecs::entity::EntityHashSet;
+use bevy::platform::collections::{HashMap, HashSet};
+use bevy::math::Affine3A;
+use bevy::prelude::*;
+use bevy::render::Extract;
+use std::sync::Arc;
+
+/// A mesh as the render world holds it.
+#[derive(Clone, Debug)]
+pub enum MeshState {
+    /// Converted, waiting for its BLAS.
+    Converted(Arc<MeshGeometry>),
+    /// BLAS built and ready to pack.
+    Ready(Arc<super::bvh::Blas>),
+    /// Cannot be traced; instances of it are skipped (the reason was logged once).
+    Failed,
+}
+
+/// One traced mesh instance, as extracted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExtractedInstance {
+    pub entity: Entity,
+    pub mesh: AssetId<Mesh>,
+    pub material: AssetId<StandardMaterial>,
+    pub world_from_object: Affine3A,
+}
+
+/// The scene as the render world knows it, and what changed since the GPU last saw it.
+#[derive(Resource, Default)]
+pub struct ExtractedScene {
+    pub meshes: HashMap<AssetId<Mesh>, MeshState>,
+    pub materials: HashMap<AssetId<StandardMaterial>, GpuMaterial>,
+    pub instances: Vec<ExtractedInstance>,
+    /// Images that the scene's materials reference.
+    pub images: HashSet<AssetId<Image>>,
+    /// Increments whenever anything that changes the traced image changes.
+    pub generation: u64,
+    /// Set when meshes were converted or dropped: the BLAS buffers must be repacked.
+    pub geometry_dirty: bool,
+    /// Set when the instance list or materials changed: TLAS and instance buffers must rebuild.
+    pub instances_dirty: bool,
+    entities_seen: usize,
+    warned: HashSet<(Entity, String)>,
+    warned_materials: HashSet<AssetId<StandardMaterial>>,
+}
+
+impl ExtractedScene {
+    fn warn_once(&mut self, entity: Entity, reason: String) {
+        if self.warned.insert((entity, reason.clone())) {
+            warn!("path tracer: skipping entity {entity}: {reason}");
+        }
+    }
+}
+
+type InstanceQuery<'w, 's> = Query<
+    'w,
+    's,
+    (
+        Entity,
+        Ref<'static, Mesh3d>,
+        Ref<'static, MeshMaterial3d<StandardMaterial>>,
+        Ref<'static, GlobalTransform>,
+        Ref<'static, InheritedVisibility>,
+    ),
+>;
+
+/// Copies what changed in the main world's meshes, materials and instances.
+pub fn extract_scene(
+    mut scene: ResMut<ExtractedScene>,
+    instances: Extract<InstanceQuery>,
+    meshes: Extract<Res<Assets<Mesh>>>,
+    materials: Extract<Res<Assets<StandardMaterial>>>,
+    mut mesh_events: Extract<MessageReader<AssetEvent<Mesh>>>,
+    mut material_events: Extract<MessageReader<AssetEvent<StandardMaterial>>>,
+    mut image_events: Extract<MessageReader<AssetEvent<Image>>>,
+) {
+    let scene = &mut *scene;
+    let mut stale_meshes = HashSet::new();
+    for event in mesh_events.read() {
+        match *event {
+            AssetEvent::Added { id } | AssetEvent::Modified { id } => {
+                stale_meshes.insert(id);
+            }
+            AssetEvent::Removed { id } | AssetEvent::Unused { id } => {
+                if scene.meshes.remove(&id).is_some() {
+                    scene.geometry_dirty = true;
+                }
+                stale_meshes.insert(id);
+            }
+            AssetEvent::LoadedWithDependencies { .. } => {}
+        }
+    }
+    let mut stale_materials = HashSet::new();
+    for event in material_events.read() {
+        match *event {
+            AssetEvent::Added { id }
+            | AssetEvent::Modified { id }
+            | AssetEvent::Removed { id }
+            | AssetEvent::Unused { id } => {
+                stale_materials.insert(id);
+            }
+            AssetEvent::LoadedWithDependencies { .. } => {}
+        }
+    }
+    for event in image_events.read() {
+        if let AssetEvent::Modified { id } | AssetEvent::Removed { id } = *event
+            && scene.images.contains(&id)
+        {
+            scene.generation += 1;
+        }
+    }
+
+    let entities = instances.iter().len();
+    let instances_changed = entities != scene.entities_seen
+        || instances.iter().any(|(_, mesh, material, transform, visibility)| {
+            mesh.is_changed()
+                || material.is_changed()
+                || transform.is_changed()
+                || visibility.is_changed()
+        });
+    if !instances_changed && stale_meshes.is_empty() && stale_materials.is_empty() {
+        return;
+    }
+    scene.entities_seen = entities;
+
+    let mut list = Vec::with_capacity(entities);
+    let mut used_meshes = HashSet::new();
+    let mut used_materials = HashSet::new();
+    let mut visible = EntityHashSet::default();
+    for (entity, mesh, material, transform, visibility) in &instances {
+        if !visibility.get() {
+            continue;
+        }
+        let (mesh_id, material_id) = (mesh.id(), material.id());
+        let world_from_object = transform.affine();
+        if !world_from_object.is_finite() || world_from_object.matrix3.determinant() == 0.0 {
+            scene.warn_once(entity, "its GlobalTransform is singular or not finite".into());
+            continue;
+        }
+
+        if stale_meshes.contains(&mesh_id) || !scene.meshes.contains_key(&mesh_id) {
+            match meshes.get(mesh_id) {
+                // Still loading: the Added event brings it in later.
+                None => continue,
+                Some(mesh) => match MeshGeometry::from_mesh(mesh) {
+                    Ok(geometry) => {
+                        scene.meshes.insert(mesh_id, MeshState::Converted(Arc::new(geometry)));
+                    }
+                    Err(error) => {
+                        scene.warn_once(entity, format!("its mesh {mesh_id} cannot be traced: {error}"));
+                        scene.meshes.insert(mesh_id, MeshState::Failed);
+                    }
+                },
+            }
+            stale_meshes.remove(&mesh_id);
+            scene.geometry_dirty = true;
+        }
+        if matches!(scene.meshes.get(&mesh_id), Some(MeshState::Failed)) {
+            scene.warn_once(entity, format!("its mesh {mesh_id} cannot be traced"));
+            used_meshes.insert(mesh_id);
+            continue;
+        }
+
+        if stale_materials.contains(&material_id) || !scene.materials.contains_key(&material_id) {
+            let Some(material) = materials.get(material_id) else {
+                continue;
+            };
+            let ignored = ignored_fields(material);
+            if !ignored.is_empty() && scene.warned_materials.insert(material_id) {
+                warn!(
+                    "path tracer: material {material_id} (on entity {entity}) uses fields the \
+                     path tracer ignores: {}",
+                    ignored.join(", ")
+                );
+            }
+            scene.images.extend(material_images(material));
+            let gpu = gpu_material(material);
+            if scene.materials.insert(material_id, gpu) != Some(gpu) {
+                scene.instances_dirty = true;
+            }
+            stale_materials.remove(&material_id);
+        }
+
+        used_meshes.insert(mesh_id);
+        used_materials.insert(material_id);
+        visible.insert(entity);
+        list.push(ExtractedInstance {
+            entity,
+            mesh: mesh_id,
+            material: material_id,
+            world_from_object,
+        });
+    }
+
+    // Meshes and materials no instance uses any more are dropped; they come back on demand.
+    let before = scene.meshes.len();
+    scene.meshes.retain(|id, _| used_meshes.contains(id));
+    scene.geometry_dirty |= scene.meshes.len() != before;
+    scene.materials.retain(|id, _| used_materials.contains(id));
+    scene.warned.retain(|(entity, _)| !visible.contains(entity));
+
+    if list != scene.instances {
+        scene.instances = list;
+        scene.instances_dirty = true;
+    }
+    if scene.instances_dirty || scene.geometry_dirty {
+        scene.generation += 1;
+    }
+}

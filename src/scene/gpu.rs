@@ -1,0 +1,265 @@
+//! Packs the extracted scene into GPU buffers and the scene bind group (group 0 of every pass
+//! that traces rays). Buffers are rebuilt only when what they hold changed.
+
+use super::bvh::{Blas, build_blas, build_tlas};
+use super::extract::{ExtractedScene, MeshState};
+use crate::gpu_types::bindings::read_only_storage;
+use crate::gpu_types::{GpuBvhNode, GpuInstance, GpuMaterial, GpuTriangle, GpuVertex};
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use bevy::render::{
+    render_resource::{
+        BindGroup, BindGroupEntries, BindGroupLayoutDescriptor, BindGroupLayoutEntries, Buffer,
+        BufferInitDescriptor, BufferUsages, PipelineCache, ShaderStages,
+    },
+    renderer::RenderDevice,
+};
+use bytemuck::Pod;
+use obvhs::BvhBuildParams;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The layout of the scene bind group, shared by every pipeline that traces rays.
+#[derive(Resource, Clone)]
+pub struct SceneBindGroupLayout(pub BindGroupLayoutDescriptor);
+
+impl SceneBindGroupLayout {
+    pub fn new() -> Self {
+        Self(BindGroupLayoutDescriptor::new(
+            "path_tracer_scene_bind_group_layout",
+            &BindGroupLayoutEntries::sequential(
+                ShaderStages::COMPUTE,
+                (
+                    read_only_storage::<GpuBvhNode>(),
+                    read_only_storage::<GpuBvhNode>(),
+                    read_only_storage::<GpuTriangle>(),
+                    read_only_storage::<GpuVertex>(),
+                    read_only_storage::<GpuInstance>(),
+                    read_only_storage::<GpuMaterial>(),
+                ),
+            ),
+        ))
+    }
+}
+
+impl Default for SceneBindGroupLayout {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Where one mesh's data starts in the packed BLAS buffers.
+#[derive(Clone, Copy, Debug, Default)]
+struct MeshOffsets {
+    node: u32,
+    triangle: u32,
+    vertex: u32,
+}
+
+/// The scene on the GPU, plus what the CPU needs to interpret hits.
+#[derive(Resource, Default)]
+pub struct GpuScene {
+    pub bind_group: Option<BindGroup>,
+    /// The scene generation the buffers hold (see `ExtractedScene::generation`).
+    pub generation: u64,
+    /// For each GPU instance (TLAS leaf order): its entity and its mesh's BLAS.
+    pub instances: Vec<(Entity, Arc<Blas>)>,
+    /// Triangles over all instances.
+    pub triangle_count: u64,
+    /// Time spent building BLASes in the last rebuild.
+    pub blas_build_time: Duration,
+    blas_nodes: Option<Buffer>,
+    triangles: Option<Buffer>,
+    vertices: Option<Buffer>,
+    tlas_nodes: Option<Buffer>,
+    instance_buffer: Option<Buffer>,
+    materials: Option<Buffer>,
+    offsets: HashMap<AssetId<Mesh>, MeshOffsets>,
+}
+
+/// Storage buffers may not be empty: an empty list uploads one zeroed element, which no valid
+/// index reaches.
+fn storage_buffer<T: Pod + Default>(device: &RenderDevice, label: &str, data: &[T]) -> Buffer {
+    let fallback = [T::default()];
+    let data = if data.is_empty() { &fallback[..] } else { data };
+    device.create_buffer_with_data(&BufferInitDescriptor {
+        label: Some(label),
+        contents: bytemuck::cast_slice(data),
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+    })
+}
+
+fn rows(m: Mat4) -> [[f32; 4]; 3] {
+    let t = m.transpose();
+    [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
+}
+
+/// Builds pending BLASes, then repacks whatever changed and recreates the bind group.
+pub fn prepare_scene(
+    mut scene: ResMut<ExtractedScene>,
+    mut gpu: ResMut<GpuScene>,
+    device: Res<RenderDevice>,
+    layout: Res<SceneBindGroupLayout>,
+    pipeline_cache: Res<PipelineCache>,
+) {
+    let scene = &mut *scene;
+    let mut build_time = Duration::ZERO;
+    let pending: Vec<_> = scene
+        .meshes
+        .iter()
+        .filter_map(|(id, state)| match state {
+            MeshState::Converted(g) => Some((*id, g.clone())),
+            _ => None,
+        })
+        .collect();
+    for (id, geometry) in pending {
+        let state = match build_blas(&geometry, BvhBuildParams::medium_build()) {
+            Ok(blas) => {
+                build_time += blas.build_time;
+                MeshState::Ready(Arc::new(blas))
+            }
+            Err(error) => {
+                warn!("path tracer: skipping mesh {id}: {error}");
+                MeshState::Failed
+            }
+        };
+        scene.meshes.insert(id, state);
+    }
+
+    let mut rebuilt = false;
+    if scene.geometry_dirty || gpu.blas_nodes.is_none() {
+        let mut nodes = Vec::new();
+        let mut triangles = Vec::new();
+        let mut vertices = Vec::new();
+        gpu.offsets.clear();
+        for (id, state) in &scene.meshes {
+            if let MeshState::Ready(blas) = state {
+                gpu.offsets.insert(
+                    *id,
+                    MeshOffsets {
+                        node: nodes.len() as u32,
+                        triangle: triangles.len() as u32,
+                        vertex: vertices.len() as u32,
+                    },
+                );
+                nodes.extend_from_slice(&blas.nodes);
+                triangles.extend_from_slice(&blas.triangles);
+                vertices.extend_from_slice(&blas.vertices);
+            }
+        }
+        gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
+        gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
+        gpu.vertices = Some(storage_buffer(&device, "path_tracer_vertices", &vertices));
+        gpu.blas_build_time = build_time;
+        scene.geometry_dirty = false;
+        scene.instances_dirty = true;
+        rebuilt = true;
+    }
+
+    if scene.instances_dirty || gpu.instance_buffer.is_none() {
+        let mut material_slots: HashMap<AssetId<StandardMaterial>, u32> = HashMap::default();
+        let mut materials = Vec::new();
+        let mut placed = Vec::new();
+        let mut bounds = Vec::new();
+        for instance in &scene.instances {
+            let (Some(MeshState::Ready(blas)), Some(offsets), Some(material)) = (
+                scene.meshes.get(&instance.mesh),
+                gpu.offsets.get(&instance.mesh),
+                scene.materials.get(&instance.material),
+            ) else {
+                continue;
+            };
+            let slot = *material_slots.entry(instance.material).or_insert_with(|| {
+                materials.push(*material);
+                materials.len() as u32 - 1
+            });
+            let world_from_object = Mat4::from(instance.world_from_object);
+            let (lo, hi) = transformed_bounds(world_from_object, blas.bounds_min, blas.bounds_max);
+            bounds.push((lo, hi));
+            placed.push((
+                instance.entity,
+                blas.clone(),
+                GpuInstance {
+                    world_from_object: rows(world_from_object),
+                    object_from_world: rows(world_from_object.inverse()),
+                    node_offset: offsets.node,
+                    triangle_offset: offsets.triangle,
+                    vertex_offset: offsets.vertex,
+                    material: slot,
+                },
+            ));
+        }
+        let tlas = match build_tlas(&bounds) {
+            Ok(tlas) => tlas,
+            Err(error) => {
+                warn!("path tracer: the scene's instance tree cannot be traced: {error}");
+                build_tlas(&[]).expect("an empty TLAS always builds")
+            }
+        };
+        let ordered: Vec<GpuInstance> = tlas.order.iter().map(|&i| placed[i as usize].2).collect();
+        gpu.instances =
+            tlas.order.iter().map(|&i| (placed[i as usize].0, placed[i as usize].1.clone())).collect();
+        gpu.triangle_count = gpu.instances.iter().map(|(_, b)| b.triangles.len() as u64).sum();
+        gpu.tlas_nodes = Some(storage_buffer(&device, "path_tracer_tlas_nodes", &tlas.nodes));
+        gpu.instance_buffer = Some(storage_buffer(&device, "path_tracer_instances", &ordered));
+        gpu.materials = Some(storage_buffer(&device, "path_tracer_materials", &materials));
+        scene.instances_dirty = false;
+        rebuilt = true;
+    }
+
+    if rebuilt || gpu.bind_group.is_none() {
+        let buffers = (
+            gpu.tlas_nodes.as_ref().unwrap().as_entire_binding(),
+            gpu.blas_nodes.as_ref().unwrap().as_entire_binding(),
+            gpu.triangles.as_ref().unwrap().as_entire_binding(),
+            gpu.vertices.as_ref().unwrap().as_entire_binding(),
+            gpu.instance_buffer.as_ref().unwrap().as_entire_binding(),
+            gpu.materials.as_ref().unwrap().as_entire_binding(),
+        );
+        gpu.bind_group = Some(device.create_bind_group(
+            "path_tracer_scene_bind_group",
+            &pipeline_cache.get_bind_group_layout(&layout.0),
+            &BindGroupEntries::sequential(buffers),
+        ));
+    }
+    gpu.generation = scene.generation;
+}
+
+/// World bounds of an object-space box under an affine transform (Arvo's method).
+fn transformed_bounds(m: Mat4, lo: Vec3, hi: Vec3) -> (Vec3, Vec3) {
+    let translation = m.w_axis.truncate();
+    let mut out_lo = translation;
+    let mut out_hi = translation;
+    for (axis, column) in [m.x_axis, m.y_axis, m.z_axis].into_iter().enumerate() {
+        let a = column.truncate() * lo[axis];
+        let b = column.truncate() * hi[axis];
+        out_lo += a.min(b);
+        out_hi += a.max(b);
+    }
+    (out_lo, out_hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transformed_bounds_contain_every_corner() {
+        let m = Mat4::from_scale_rotation_translation(
+            Vec3::new(2.0, 0.5, 3.0),
+            Quat::from_euler(EulerRot::XYZ, 0.3, -1.1, 2.0),
+            Vec3::new(5.0, -2.0, 1.0),
+        );
+        let (lo, hi) = (Vec3::new(-1.0, 0.0, -2.0), Vec3::new(1.0, 3.0, 0.5));
+        let (wlo, whi) = transformed_bounds(m, lo, hi);
+        for i in 0..8 {
+            let c = Vec3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            );
+            let p = m.transform_point3(c);
+            assert!(p.cmpge(wlo - 1e-5).all() && p.cmple(whi + 1e-5).all());
+        }
+    }
+}

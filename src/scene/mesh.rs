@@ -1,0 +1,312 @@
+//! Bevy `Mesh` → the triangle soup the tracer needs, accepting any attribute layout that has
+//! positions, and refusing everything else with a reason a user can act on.
+
+use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues, VertexFormat};
+use bevy::prelude::*;
+use std::fmt;
+
+/// A mesh ready for BVH building: positions, unit normals and UVs per vertex, and triangles as
+/// vertex-index triples.
+#[derive(Clone, Debug, Default)]
+pub struct MeshGeometry {
+    pub positions: Vec<Vec3>,
+    pub normals: Vec<Vec3>,
+    pub uvs: Vec<Vec2>,
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// Why a mesh cannot be traced.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MeshError {
+    /// Only triangle lists are traced.
+    Topology(PrimitiveTopology),
+    /// `Mesh::ATTRIBUTE_POSITION` is missing.
+    NoPositions,
+    /// An attribute exists but not in a format the tracer reads.
+    AttributeFormat { attribute: &'static str, format: String },
+    /// An attribute has a different number of values than there are positions.
+    AttributeLength { attribute: &'static str, len: usize, vertices: usize },
+    /// The number of indices (or of vertices, when there are none) is not a multiple of 3.
+    IndexCount(usize),
+    /// An index points past the last vertex.
+    IndexOutOfRange { index: u32, vertices: usize },
+    /// A position is NaN or infinite.
+    NonFinitePosition { vertex: usize },
+    /// The mesh has no triangles.
+    Empty,
+    /// The mesh's data lives only in the render world (`RenderAssetUsages::RENDER_WORLD`).
+    NotInMainWorld,
+}
+
+impl fmt::Display for MeshError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            MeshError::Topology(t) => write!(f, "topology {t:?} is not TriangleList"),
+            MeshError::NoPositions => write!(f, "it has no POSITION attribute"),
+            MeshError::AttributeFormat { attribute, format } => {
+                write!(f, "attribute {attribute} has format {format}, which is not supported")
+            }
+            MeshError::AttributeLength { attribute, len, vertices } => write!(
+                f,
+                "attribute {attribute} has {len} values for {vertices} vertices"
+            ),
+            MeshError::IndexCount(n) => write!(f, "{n} indices is not a multiple of 3"),
+            MeshError::IndexOutOfRange { index, vertices } => {
+                write!(f, "index {index} is out of range for {vertices} vertices")
+            }
+            MeshError::NonFinitePosition { vertex } => {
+                write!(f, "vertex {vertex} has a NaN or infinite position")
+            }
+            MeshError::Empty => write!(f, "it has no triangles"),
+            MeshError::NotInMainWorld => write!(
+                f,
+                "its vertex data was moved to the GPU (RenderAssetUsages without MAIN_WORLD)"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for MeshError {}
+
+impl MeshGeometry {
+    /// Converts a Bevy mesh. Missing normals are computed (area-weighted, from the indexed
+    /// triangles); missing UVs are zero.
+    pub fn from_mesh(mesh: &Mesh) -> Result<Self, MeshError> {
+        if mesh.primitive_topology() != PrimitiveTopology::TriangleList {
+            return Err(MeshError::Topology(mesh.primitive_topology()));
+        }
+        let positions = match mesh.try_attribute_option(Mesh::ATTRIBUTE_POSITION) {
+            Err(_) => return Err(MeshError::NotInMainWorld),
+            Ok(None) => return Err(MeshError::NoPositions),
+            Ok(Some(VertexAttributeValues::Float32x3(p))) => {
+                p.iter().map(|&v| Vec3::from(v)).collect::<Vec<_>>()
+            }
+            Ok(Some(other)) => {
+                return Err(MeshError::AttributeFormat {
+                    attribute: "POSITION",
+                    format: format!("{:?}", VertexFormat::from(other)),
+                });
+            }
+        };
+        let vertices = positions.len();
+        if let Some(vertex) = positions.iter().position(|p| !p.is_finite()) {
+            return Err(MeshError::NonFinitePosition { vertex });
+        }
+
+        let triangles = match mesh.try_indices_option().map_err(|_| MeshError::NotInMainWorld)? {
+            Some(indices) => {
+                let flat: Vec<u32> = match indices {
+                    Indices::U16(i) => i.iter().map(|&x| x as u32).collect(),
+                    Indices::U32(i) => i.clone(),
+                };
+                if flat.len() % 3 != 0 {
+                    return Err(MeshError::IndexCount(flat.len()));
+                }
+                if let Some(&index) = flat.iter().find(|&&i| i as usize >= vertices) {
+                    return Err(MeshError::IndexOutOfRange { index, vertices });
+                }
+                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>()
+            }
+            None => {
+                if vertices % 3 != 0 {
+                    return Err(MeshError::IndexCount(vertices));
+                }
+                (0..vertices as u32 / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect()
+            }
+        };
+        if triangles.is_empty() {
+            return Err(MeshError::Empty);
+        }
+
+        let normals = match mesh.try_attribute_option(Mesh::ATTRIBUTE_NORMAL) {
+            Ok(Some(VertexAttributeValues::Float32x3(n))) => {
+                if n.len() != vertices {
+                    return Err(MeshError::AttributeLength { attribute: "NORMAL", len: n.len(), vertices });
+                }
+                n.iter().map(|&v| Vec3::from(v)).collect()
+            }
+            Ok(Some(other)) => {
+                return Err(MeshError::AttributeFormat {
+                    attribute: "NORMAL",
+                    format: format!("{:?}", VertexFormat::from(other)),
+                });
+            }
+            _ => compute_vertex_normals(&positions, &triangles),
+        };
+        let uvs = match mesh.try_attribute_option(Mesh::ATTRIBUTE_UV_0) {
+            Ok(Some(VertexAttributeValues::Float32x2(uv))) => {
+                if uv.len() != vertices {
+                    return Err(MeshError::AttributeLength { attribute: "UV_0", len: uv.len(), vertices });
+                }
+                uv.iter().map(|&v| Vec2::from(v)).collect()
+            }
+            Ok(Some(other)) => {
+                return Err(MeshError::AttributeFormat {
+                    attribute: "UV_0",
+                    format: format!("{:?}", VertexFormat::from(other)),
+                });
+            }
+            _ => vec![Vec2::ZERO; vertices],
+        };
+        Ok(Self { positions, normals, uvs, triangles })
+    }
+
+    /// Axis-aligned bounds of the positions that triangles use.
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        self.triangles.iter().flatten().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), &i| {
+                let p = self.positions[i as usize];
+                (lo.min(p), hi.max(p))
+            },
+        )
+    }
+}
+
+/// Area-weighted vertex normals: the sum of unnormalised face normals (whose length is twice the
+/// area). Vertices no triangle uses, or whose faces cancel, get +z so decoding stays finite; the
+/// shader falls back to the geometric normal wherever the interpolated normal vanishes.
+fn compute_vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
+    let mut normals = vec![Vec3::ZERO; positions.len()];
+    for t in triangles {
+        let [a, b, c] = t.map(|i| positions[i as usize]);
+        let n = (b - a).cross(c - a);
+        for &i in t {
+            normals[i as usize] += n;
+        }
+    }
+    normals.into_iter().map(|n| n.try_normalize().unwrap_or(Vec3::Z)).collect()
+}
+
+/// Octahedral encoding of a unit vector into two snorm16 values (Cigolle et al., JCGT 2014);
+/// decoded by `decode_octahedral` in `surface.wgsl`. Non-unit or non-finite input maps to +z.
+pub fn encode_octahedral(n: Vec3) -> u32 {
+    let n = if n.is_finite() { n.try_normalize().unwrap_or(Vec3::Z) } else { Vec3::Z };
+    let l1 = n.x.abs() + n.y.abs() + n.z.abs();
+    let mut e = Vec2::new(n.x, n.y) / l1;
+    if n.z < 0.0 {
+        let sign = Vec2::new(
+            if e.x >= 0.0 { 1.0 } else { -1.0 },
+            if e.y >= 0.0 { 1.0 } else { -1.0 },
+        );
+        e = (Vec2::ONE - Vec2::new(e.y.abs(), e.x.abs())) * sign;
+    }
+    let q = |x: f32| ((x.clamp(-1.0, 1.0) * 32767.0).round() as i16) as u16 as u32;
+    q(e.x) | (q(e.y) << 16)
+}
+
+/// The exact inverse of [`encode_octahedral`] on the CPU, for tests and CPU references.
+pub fn decode_octahedral(packed: u32) -> Vec3 {
+    let d = |x: u32| ((x as u16 as i16) as f32 / 32767.0).max(-1.0);
+    let e = Vec2::new(d(packed & 0xffff), d(packed >> 16));
+    let mut n = Vec3::new(e.x, e.y, 1.0 - e.x.abs() - e.y.abs());
+    if n.z < 0.0 {
+        let sign = Vec2::new(
+            if n.x >= 0.0 { 1.0 } else { -1.0 },
+            if n.y >= 0.0 { 1.0 } else { -1.0 },
+        );
+        let xy = (Vec2::ONE - Vec2::new(n.y.abs(), n.x.abs())) * sign;
+        n = Vec3::new(xy.x, xy.y, n.z);
+    }
+    n.normalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bevy::asset::RenderAssetUsages;
+
+    fn mesh_with(positions: Vec<[f32; 3]>, indices: Option<Indices>) -> Mesh {
+        let mut m = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default());
+        m.insert_attribute(Mesh::ATTRIBUTE_POSITION, positions);
+        if let Some(i) = indices {
+            m.insert_indices(i);
+        }
+        m
+    }
+
+    #[test]
+    fn octahedral_round_trip_is_accurate_everywhere() {
+        let mut worst = 0.0f32;
+        for i in 0..2000 {
+            // A Fibonacci sphere covers both hemispheres and the octahedron's folds.
+            let z = 1.0 - 2.0 * (i as f32 + 0.5) / 2000.0;
+            let r = (1.0 - z * z).sqrt();
+            let phi = i as f32 * 2.399963;
+            let n = Vec3::new(r * phi.cos(), r * phi.sin(), z);
+            worst = worst.max((decode_octahedral(encode_octahedral(n)) - n).length());
+        }
+        for n in [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z] {
+            worst = worst.max((decode_octahedral(encode_octahedral(n)) - n).length());
+        }
+        assert!(worst < 1e-4, "worst octahedral error {worst}");
+        assert_eq!(decode_octahedral(encode_octahedral(Vec3::NAN)), Vec3::Z);
+    }
+
+    #[test]
+    fn accepts_u16_u32_and_unindexed_triangles() {
+        let p = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        for indices in [Some(Indices::U16(vec![0, 1, 2])), Some(Indices::U32(vec![0, 1, 2])), None] {
+            let g = MeshGeometry::from_mesh(&mesh_with(p.clone(), indices)).unwrap();
+            assert_eq!(g.triangles, vec![[0, 1, 2]]);
+            // Computed normal of a counter-clockwise triangle in the xy plane is +z.
+            assert!(g.normals.iter().all(|n| (*n - Vec3::Z).length() < 1e-6));
+            assert_eq!(g.uvs, vec![Vec2::ZERO; 3]);
+        }
+    }
+
+    #[test]
+    fn rejects_bad_meshes_with_reasons() {
+        let p = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let lines = Mesh::new(PrimitiveTopology::LineList, RenderAssetUsages::default())
+            .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, p.clone());
+        assert_eq!(
+            MeshGeometry::from_mesh(&lines).unwrap_err(),
+            MeshError::Topology(PrimitiveTopology::LineList)
+        );
+        let no_pos = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default());
+        assert_eq!(MeshGeometry::from_mesh(&no_pos).unwrap_err(), MeshError::NoPositions);
+        assert_eq!(
+            MeshGeometry::from_mesh(&mesh_with(p.clone(), Some(Indices::U32(vec![0, 1, 3]))))
+                .unwrap_err(),
+            MeshError::IndexOutOfRange { index: 3, vertices: 3 }
+        );
+        assert_eq!(
+            MeshGeometry::from_mesh(&mesh_with(p.clone(), Some(Indices::U32(vec![0, 1]))))
+                .unwrap_err(),
+            MeshError::IndexCount(2)
+        );
+        assert_eq!(
+            MeshGeometry::from_mesh(&mesh_with(p[..2].to_vec(), None)).unwrap_err(),
+            MeshError::IndexCount(2)
+        );
+        assert_eq!(
+            MeshGeometry::from_mesh(&mesh_with(vec![], None)).unwrap_err(),
+            MeshError::Empty
+        );
+        let mut nan = p.clone();
+        nan[1][2] = f32::NAN;
+        assert_eq!(
+            MeshGeometry::from_mesh(&mesh_with(nan, None)).unwrap_err(),
+            MeshError::NonFinitePosition { vertex: 1 }
+        );
+        let short_normals = mesh_with(p, None)
+            .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, vec![[0.0f32, 0.0, 1.0]]);
+        assert!(matches!(
+            MeshGeometry::from_mesh(&short_normals).unwrap_err(),
+            MeshError::AttributeLength { attribute: "NORMAL", len: 1, vertices: 3 }
+        ));
+        // Every error explains itself.
+        assert!(MeshError::Empty.to_string().contains("no triangles"));
+    }
+
+    #[test]
+    fn bevy_primitives_convert_with_their_own_normals() {
+        let g = MeshGeometry::from_mesh(&Sphere::new(1.0).mesh().ico(3).unwrap()).unwrap();
+        // hexasphere subdivides each icosahedron edge into n + 1 segments.
+        assert_eq!(g.triangles.len(), 20 * 4 * 4);
+        for (p, n) in g.positions.iter().zip(&g.normals) {
+            assert!((p.normalize() - *n).length() < 1e-3);
+        }
+    }
+}

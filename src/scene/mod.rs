@@ -1,0 +1,8 @@
+//! Everything that turns the main world's meshes, materials and instances into the scene bind
+//! group that the tracing passes consume.
+
+pub mod bvh;
+pub mod extract;
+pub mod gpu;
+pub mod material;
+pub mod mesh;

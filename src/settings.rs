@@ -1,0 +1,62 @@
+//! The user-facing camera components: what to trace, and what has been traced so far.
+
+use bevy::camera::Hdr;
+use bevy::prelude::*;
+
+/// Path traces the view of the 3D camera it sits on, instead of showing the raster image.
+///
+/// Samples accumulate frame after frame into a per-view buffer whose running mean replaces the
+/// raster image before Bevy's tonemapping, so exposure and tonemapping apply as usual and
+/// changing them costs no restart. Accumulation restarts whenever the converged image would
+/// change: the camera's transform, projection or viewport, any traced entity, mesh, material or
+/// texture, the clear colour, `max_bounces`, or `reset`.
+#[derive(Component, Reflect, Clone, Debug, PartialEq)]
+#[reflect(Component, Default, Clone)]
+#[require(Hdr, PathTracerStats)]
+pub struct PathTracer {
+    /// Path trace this view (`true`) or show Bevy's raster image (`false`). Turning it off
+    /// drops the accumulated image; turning it on again starts from zero samples.
+    pub enabled: bool,
+    /// The number of surface interactions a path may scatter at after the camera ray's first
+    /// hit. 0 shows emission seen directly; each further bounce adds one more indirect step.
+    /// Changing it restarts accumulation.
+    pub max_bounces: u32,
+    /// Samples per pixel traced each frame. Higher values converge in fewer frames but make each
+    /// frame slower. It does not change the converged image, so changing it keeps the samples.
+    pub samples_per_frame: u32,
+    /// Stop tracing once every pixel has this many samples (then the finished image is shown at
+    /// no GPU cost beyond a copy). 0 means never stop.
+    pub max_samples: u32,
+    /// Set to `true` to discard the accumulated samples once; the plugin sets it back to `false`.
+    pub reset: bool,
+}
+
+impl Default for PathTracer {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            max_bounces: 8,
+            samples_per_frame: 1,
+            max_samples: 4096,
+            reset: false,
+        }
+    }
+}
+
+/// What the path tracer has done for this camera, updated every frame from the render world.
+///
+/// Added automatically with [`PathTracer`]. All zeros while the camera renders raster.
+#[derive(Component, Reflect, Clone, Debug, Default, PartialEq)]
+#[reflect(Component, Default, Clone)]
+pub struct PathTracerStats {
+    /// Samples per pixel accumulated in the image now shown.
+    pub samples: u32,
+    /// How many times accumulation has restarted since the camera started path tracing.
+    pub resets: u32,
+    /// Triangles in the traced scene, counting each instance.
+    pub triangles: u64,
+    /// Mesh instances in the traced scene.
+    pub instances: u32,
+    /// `true` once `samples` has reached [`PathTracer::max_samples`].
+    pub converged: bool,
+}

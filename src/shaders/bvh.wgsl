@@ -1,0 +1,240 @@
+#define_import_path bevy_path_tracer::bvh
+
+#import bevy_path_tracer::types::NO_HIT
+#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, tlas_nodes, blas_nodes, triangles, instances}
+
+/// Rays end here at the latest. Empty BVH children are parked beyond it (see `scene::bvh`).
+const RAY_T_FAR: f32 = 1e30;
+const INF: f32 = 3.402823466e38;
+// Deep enough for any tree obvhs builds over 2^32 primitives with ordered traversal, which
+// pushes at most one node per level.
+const BLAS_STACK_SIZE: u32 = 64u;
+const TLAS_STACK_SIZE: u32 = 32u;
+
+struct RayHit {
+    t: f32,
+    instance: u32,
+    /// Leaf-order triangle index within the instance's mesh.
+    triangle: u32,
+    /// Barycentric weights of vertices b and c.
+    barycentrics: vec2<f32>,
+}
+
+/// 1/d with zero components replaced by a tiny value, so slab tests never compute 0 · ∞.
+fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
+    let tiny = vec3(1e-30);
+    return 1.0 / select(d, tiny, abs(d) < tiny);
+}
+
+/// Rounding in the slab test can make a ray that grazes a box's face, edge or corner (a vertex
+/// of the mesh, since boxes are tight) miss it. Scaling the exit distance by 1 + 2γ(3) keeps
+/// the test conservative (Ize, "Robust BVH Ray Traversal", JCGT 2013).
+const SLAB_EXIT_SCALE: f32 = 1.0000004;
+
+/// Entry distance of the ray into the box, or INF when it misses within [0, t_max].
+fn intersect_aabb(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32, bmin: vec3<f32>, bmax: vec3<f32>) -> f32 {
+    let t0 = (bmin - o) * inv_d;
+    let t1 = (bmax - o) * inv_d;
+    let near = min(t0, t1);
+    let far = max(t0, t1);
+    let t_enter = max(max(near.x, near.y), max(near.z, 0.0));
+    let t_exit = min(min(far.x, far.y), far.z) * SLAB_EXIT_SCALE;
+    if t_enter > t_max {
+        return INF;
+    }
+    return select(INF, t_enter, t_enter <= t_exit);
+}
+
+/// A ray prepared for the watertight test of Woop, Benthin & Wald, "Watertight Ray/Triangle
+/// Intersection", JCGT 2013: the axis of largest |d| becomes z and a shear maps d onto +z, so that
+/// neighbouring triangles evaluate their shared edge with the same arithmetic and no ray slips
+/// between them.
+struct WatertightRay {
+    origin: vec3<f32>,
+    kx: u32,
+    ky: u32,
+    kz: u32,
+    shear: vec3<f32>,
+}
+
+fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
+    let a = abs(d);
+    var kz = 2u;
+    if a.x > a.y && a.x > a.z {
+        kz = 0u;
+    } else if a.y > a.z {
+        kz = 1u;
+    }
+    var kx = (kz + 1u) % 3u;
+    var ky = (kx + 1u) % 3u;
+    // Keep the winding of the sheared triangle independent of the sign of d[kz].
+    if d[kz] < 0.0 {
+        let tmp = kx;
+        kx = ky;
+        ky = tmp;
+    }
+    var r: WatertightRay;
+    r.origin = o;
+    r.kx = kx;
+    r.ky = ky;
+    r.kz = kz;
+    r.shear = vec3(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]);
+    return r;
+}
+
+/// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both windings count as hits.
+fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
+    let a = pa - r.origin;
+    let b = pb - r.origin;
+    let c = pc - r.origin;
+    let ax = a[r.kx] - r.shear.x * a[r.kz];
+    let ay = a[r.ky] - r.shear.y * a[r.kz];
+    let bx = b[r.kx] - r.shear.x * b[r.kz];
+    let by = b[r.ky] - r.shear.y * b[r.kz];
+    let cx = c[r.kx] - r.shear.x * c[r.kz];
+    let cy = c[r.ky] - r.shear.y * c[r.kz];
+    let u = cx * by - cy * bx;
+    let v = ax * cy - ay * cx;
+    let w = bx * ay - by * ax;
+    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    let det = u + v + w;
+    if det == 0.0 {
+        return vec3(INF, 0.0, 0.0);
+    }
+    let az = r.shear.z * a[r.kz];
+    let bz = r.shear.z * b[r.kz];
+    let cz = r.shear.z * c[r.kz];
+    let t_scaled = u * az + v * bz + w * cz;
+    // Compare t against (0, t_max) before dividing, with det's sign folded in.
+    let s = select(1.0, -1.0, det < 0.0);
+    if t_scaled * s <= 0.0 || t_scaled * s >= t_max * abs(det) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    let inv_det = 1.0 / det;
+    return vec3(t_scaled * inv_det, v * inv_det, w * inv_det);
+}
+
+fn transform_point(m: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
+    let h = vec4(p, 1.0);
+    return vec3(dot(m[0], h), dot(m[1], h), dot(m[2], h));
+}
+
+fn transform_vector(m: array<vec4<f32>, 3>, v: vec3<f32>) -> vec3<f32> {
+    return vec3(dot(m[0].xyz, v), dot(m[1].xyz, v), dot(m[2].xyz, v));
+}
+
+/// Normals transform by the inverse transpose: with `m` = object_from_world, that is mᵀ.
+fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec3<f32> {
+    return object_from_world[0].xyz * n.x + object_from_world[1].xyz * n.y + object_from_world[2].xyz * n.z;
+}
+
+/// Closest hit within one instance's BLAS. The ray is in object space with an unnormalised
+/// direction, so t is the same parameter as in world space and `hit.t` carries across instances.
+fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, hit: ptr<function, RayHit>) {
+    let inv_d = safe_inverse(d);
+    let wray = watertight_ray(o, d);
+    var stack: array<u32, BLAS_STACK_SIZE>;
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let n = blas_nodes[inst.node_offset + node];
+        let tl = intersect_aabb(o, inv_d, (*hit).t, n.left_min, n.left_max);
+        let tr = intersect_aabb(o, inv_d, (*hit).t, n.right_min, n.right_max);
+        var enter_left = tl < INF;
+        var enter_right = tr < INF;
+        if enter_left && n.left_count > 0u {
+            intersect_leaf(inst, instance_index, wray, n.left_index, n.left_count, hit);
+            enter_left = false;
+        }
+        if enter_right && n.right_count > 0u {
+            intersect_leaf(inst, instance_index, wray, n.right_index, n.right_count, hit);
+            enter_right = false;
+        }
+        if enter_left && enter_right {
+            // Visit the nearer child first; the other waits on the stack.
+            let left_first = tl <= tr;
+            stack[sp] = select(n.left_index, n.right_index, left_first);
+            sp = min(sp + 1u, BLAS_STACK_SIZE - 1u);
+            node = select(n.right_index, n.left_index, left_first);
+        } else if enter_left {
+            node = n.left_index;
+        } else if enter_right {
+            node = n.right_index;
+        } else {
+            if sp == 0u {
+                break;
+            }
+            sp -= 1u;
+            node = stack[sp];
+        }
+    }
+}
+
+fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, first: u32, count: u32, hit: ptr<function, RayHit>) {
+    for (var i = 0u; i < count; i += 1u) {
+        let local = first + i;
+        let tri = triangles[inst.triangle_offset + local];
+        let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
+        if h.x < (*hit).t {
+            (*hit).t = h.x;
+            (*hit).instance = instance_index;
+            (*hit).triangle = local;
+            (*hit).barycentrics = h.yz;
+        }
+    }
+}
+
+fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, hit: ptr<function, RayHit>) {
+    for (var i = 0u; i < count; i += 1u) {
+        let index = first + i;
+        let inst = instances[index];
+        let lo = transform_point(inst.object_from_world, o);
+        let ld = transform_vector(inst.object_from_world, d);
+        traverse_blas(inst, index, lo, ld, hit);
+    }
+}
+
+/// The closest hit along o + t·d for t in (0, t_max), over the two-level BVH.
+fn trace_closest(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
+    var hit: RayHit;
+    hit.t = t_max;
+    hit.instance = NO_HIT;
+    let inv_d = safe_inverse(d);
+    var stack: array<u32, TLAS_STACK_SIZE>;
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let n = tlas_nodes[node];
+        let tl = intersect_aabb(o, inv_d, hit.t, n.left_min, n.left_max);
+        let tr = intersect_aabb(o, inv_d, hit.t, n.right_min, n.right_max);
+        var enter_left = tl < INF;
+        var enter_right = tr < INF;
+        if enter_left && n.left_count > 0u {
+            intersect_instances(o, d, n.left_index, n.left_count, &hit);
+            enter_left = false;
+        }
+        if enter_right && n.right_count > 0u {
+            intersect_instances(o, d, n.right_index, n.right_count, &hit);
+            enter_right = false;
+        }
+        if enter_left && enter_right {
+            let left_first = tl <= tr;
+            stack[sp] = select(n.left_index, n.right_index, left_first);
+            sp = min(sp + 1u, TLAS_STACK_SIZE - 1u);
+            node = select(n.right_index, n.left_index, left_first);
+        } else if enter_left {
+            node = n.left_index;
+        } else if enter_right {
+            node = n.right_index;
+        } else {
+            if sp == 0u {
+                break;
+            }
+            sp -= 1u;
+            node = stack[sp];
+        }
+    }
+    return hit;
+}

@@ -1,0 +1,62 @@
+#define_import_path bevy_path_tracer::scene_bindings
+
+// The scene's structs live beside the bindings that hold them, so that every module importing a
+// binding also sees its type.
+
+/// A BVH2 node that stores the bounds of both children, so that one fetch decides which
+/// children a ray enters. A child with `count == 0` is an inner node at `index`; otherwise it is
+/// a leaf of `count` primitives starting at `index`. 64 bytes.
+struct BvhNode {
+    left_min: vec3<f32>,
+    left_index: u32,
+    left_max: vec3<f32>,
+    left_count: u32,
+    right_min: vec3<f32>,
+    right_index: u32,
+    right_max: vec3<f32>,
+    right_count: u32,
+}
+
+/// A triangle in BVH leaf order: object-space positions and the mesh-local indices of its
+/// vertices (for normals and UVs). 48 bytes.
+struct Triangle {
+    a: vec3<f32>,
+    index_a: u32,
+    b: vec3<f32>,
+    index_b: u32,
+    c: vec3<f32>,
+    index_c: u32,
+}
+
+/// Per-vertex shading attributes. `normal` is an octahedral unit vector in two snorm16 halves.
+/// 16 bytes.
+struct Vertex {
+    uv: vec2<f32>,
+    normal: u32,
+    _pad: u32,
+}
+
+/// A placed mesh. Transforms are affine 3×4, stored as rows. The offsets locate the mesh's BLAS
+/// nodes, triangles and vertices in the shared buffers. 112 bytes.
+struct Instance {
+    world_from_object: array<vec4<f32>, 3>,
+    object_from_world: array<vec4<f32>, 3>,
+    node_offset: u32,
+    triangle_offset: u32,
+    vertex_offset: u32,
+    material: u32,
+}
+
+/// The parts of a `StandardMaterial` the tracer uses, linear RGB. 32 bytes.
+struct Material {
+    base_color: vec4<f32>,
+    emissive: vec4<f32>,
+}
+
+// Bind group 0 of every pass that traces rays: the whole scene, produced by `scene::gpu`.
+@group(0) @binding(0) var<storage, read> tlas_nodes: array<BvhNode>;
+@group(0) @binding(1) var<storage, read> blas_nodes: array<BvhNode>;
+@group(0) @binding(2) var<storage, read> triangles: array<Triangle>;
+@group(0) @binding(3) var<storage, read> vertices: array<Vertex>;
+@group(0) @binding(4) var<storage, read> instances: array<Instance>;
+@group(0) @binding(5) var<storage, read> materials: array<Material>;

@@ -1,0 +1,48 @@
+#define_import_path bevy_path_tracer::types
+
+// Every struct here and in `scene_bindings.wgsl` has a twin in Rust (`Gpu` + the same name) with
+// the same fields in the same order; `tests/layout.rs` parses both files with naga and compares
+// the sizes.
+
+/// Per-view constants for one frame. `world_from_clip` is the inverse of the raster projection
+/// and view, so that camera rays match raster pixel for pixel. 112 bytes.
+struct View {
+    world_from_clip: mat4x4<f32>,
+    origin: vec2<u32>,
+    size: vec2<u32>,
+    background: vec3<f32>,
+    exposure: f32,
+    sample_base: u32,
+    sample_count: u32,
+    max_bounces: u32,
+    seed: u32,
+}
+
+/// One accumulated pixel: a compensated (Kahan) sum of radiance in `sum.rgb`, the plain sum of
+/// squared luminance in `sum.a` (for error estimates), the running compensation in
+/// `compensation.rgb`, and the number of rejected non-finite samples in `compensation.a`.
+/// 32 bytes.
+struct AccumulatedPixel {
+    sum: vec4<f32>,
+    compensation: vec4<f32>,
+}
+
+/// A ray for the batch ray-cast entry point. 32 bytes.
+struct CastRay {
+    origin: vec3<f32>,
+    t_max: f32,
+    direction: vec3<f32>,
+    _pad: u32,
+}
+
+/// The closest hit of a `CastRay`: `instance == NO_HIT` for a miss. `triangle` is the leaf-order
+/// index within the instance's mesh; `barycentrics` are the weights of vertices b and c. 24 bytes.
+struct CastHit {
+    t: f32,
+    instance: u32,
+    triangle: u32,
+    _pad: u32,
+    barycentrics: vec2<f32>,
+}
+
+const NO_HIT: u32 = 0xffffffffu;

@@ -1,0 +1,4 @@
+//! The passes that consume the scene: per-view accumulation and the `Core3d` path-trace system.
+
+pub mod accumulate;
+pub mod pass;

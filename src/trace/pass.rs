@@ -1,0 +1,195 @@
+//! Pipelines and the `Core3d` system that traces a view and writes it over the raster image.
+
+use super::accumulate::ViewAccumulation;
+use crate::PathTracerShaders;
+use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
+use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuView};
+use crate::scene::gpu::{GpuScene, SceneBindGroupLayout};
+use bevy::core_pipeline::FullscreenShader;
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use bevy::render::{
+    camera::ExtractedCamera,
+    render_resource::{
+        BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
+        CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
+        ComputePipelineDescriptor, FragmentState, LoadOp, Operations, PipelineCache,
+        RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor,
+        ShaderStages, StoreOp, TextureFormat,
+    },
+    renderer::{RenderContext, ViewQuery},
+    view::ViewTarget,
+};
+
+/// Threads per workgroup side of the trace dispatch (`@workgroup_size(8, 8)`).
+const TRACE_WORKGROUP: u32 = 8;
+/// Threads per workgroup of the ray-cast dispatch (`@workgroup_size(64)`).
+pub const CAST_WORKGROUP: u32 = 64;
+
+/// Every pipeline the path tracer owns, queued once at render startup (the resolve pipeline once
+/// per view-target format).
+#[derive(Resource)]
+pub struct PathTracePipelines {
+    pub scene_layout: BindGroupLayoutDescriptor,
+    pub trace_layout: BindGroupLayoutDescriptor,
+    pub resolve_layout: BindGroupLayoutDescriptor,
+    pub cast_layout: BindGroupLayoutDescriptor,
+    pub trace: CachedComputePipelineId,
+    pub cast: CachedComputePipelineId,
+    resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
+    resolve_shader: Handle<Shader>,
+    fullscreen: FullscreenShader,
+}
+
+impl PathTracePipelines {
+    /// Queues the resolve pipeline for `format` unless it already is.
+    pub fn queue_resolve(&mut self, cache: &PipelineCache, format: TextureFormat) {
+        if self.resolve.contains_key(&format) {
+            return;
+        }
+        let id = cache.queue_render_pipeline(RenderPipelineDescriptor {
+            label: Some("path_tracer_resolve_pipeline".into()),
+            layout: vec![self.resolve_layout.clone()],
+            vertex: self.fullscreen.to_vertex_state(),
+            fragment: Some(FragmentState {
+                shader: self.resolve_shader.clone(),
+                shader_defs: vec![],
+                entry_point: Some("resolve".into()),
+                targets: vec![Some(ColorTargetState {
+                    format,
+                    blend: None,
+                    write_mask: ColorWrites::ALL,
+                })],
+            }),
+            ..default()
+        });
+        self.resolve.insert(format, id);
+    }
+
+    /// The compiled resolve pipeline for `format`, once ready.
+    pub fn resolve_pipeline<'a>(
+        &self,
+        cache: &'a PipelineCache,
+        format: TextureFormat,
+    ) -> Option<&'a RenderPipeline> {
+        cache.get_render_pipeline(*self.resolve.get(&format)?)
+    }
+}
+
+/// Queues the path tracer's pipelines.
+pub fn init_path_trace_pipelines(
+    mut commands: Commands,
+    pipeline_cache: Res<PipelineCache>,
+    scene_layout: Res<SceneBindGroupLayout>,
+    shaders: Res<PathTracerShaders>,
+    fullscreen: Res<FullscreenShader>,
+) {
+    let trace_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_trace_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (uniform::<GpuView>(), read_write_storage::<GpuAccumulatedPixel>()),
+        ),
+    );
+    let resolve_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_resolve_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::FRAGMENT,
+            (
+                uniform::<GpuView>(),
+                read_only_storage::<GpuAccumulatedPixel>(),
+            ),
+        ),
+    );
+    let cast_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_cast_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (read_only_storage::<GpuCastRay>(), read_write_storage::<GpuCastHit>()),
+        ),
+    );
+    let trace = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+        label: Some("path_tracer_trace_pipeline".into()),
+        layout: vec![scene_layout.0.clone(), trace_layout.clone()],
+        shader: shaders.path_trace.clone(),
+        entry_point: Some("path_trace".into()),
+        ..default()
+    });
+    let cast = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+        label: Some("path_tracer_cast_pipeline".into()),
+        layout: vec![scene_layout.0.clone(), cast_layout.clone()],
+        shader: shaders.ray_cast.clone(),
+        entry_point: Some("cast_rays".into()),
+        ..default()
+    });
+    commands.insert_resource(PathTracePipelines {
+        scene_layout: scene_layout.0.clone(),
+        trace_layout,
+        resolve_layout,
+        cast_layout,
+        trace,
+        cast,
+        resolve: HashMap::default(),
+        resolve_shader: shaders.resolve.clone(),
+        fullscreen: fullscreen.clone(),
+    });
+}
+
+/// The path-trace pass: adds this frame's samples, then writes the running mean (times
+/// exposure) over the view's raster colour, before tonemapping. Until the first samples exist
+/// the raster image stays, so a view never flashes black while shaders compile.
+pub fn path_trace(
+    view: ViewQuery<(&ViewAccumulation, &ViewTarget, &ExtractedCamera)>,
+    pipelines: Res<PathTracePipelines>,
+    pipeline_cache: Res<PipelineCache>,
+    scene: Res<GpuScene>,
+    mut ctx: RenderContext,
+) {
+    let (accumulation, target, camera) = view.into_inner();
+    if accumulation.samples == 0 {
+        return;
+    }
+    let (Some(scene_bind_group), Some(trace), Some(resolve)) = (
+        &scene.bind_group,
+        pipeline_cache.get_compute_pipeline(pipelines.trace),
+        pipelines.resolve_pipeline(&pipeline_cache, accumulation.target_format),
+    ) else {
+        return;
+    };
+    let encoder = ctx.command_encoder();
+    if accumulation.dispatch_samples > 0 {
+        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+            label: Some("path_tracer_trace"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(trace);
+        pass.set_bind_group(0, scene_bind_group, &[]);
+        pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
+        pass.dispatch_workgroups(
+            accumulation.size.x.div_ceil(TRACE_WORKGROUP),
+            accumulation.size.y.div_ceil(TRACE_WORKGROUP),
+            1,
+        );
+    }
+    let attachment = target.get_unsampled_color_attachment();
+    let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
+        label: Some("path_tracer_resolve"),
+        color_attachments: &[Some(RenderPassColorAttachment {
+            view: attachment.view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: Operations { load: LoadOp::Load, store: StoreOp::Store },
+        })],
+        depth_stencil_attachment: None,
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    });
+    if let Some(viewport) = &camera.viewport {
+        let (p, s) = (viewport.physical_position, viewport.physical_size);
+        pass.set_viewport(p.x as f32, p.y as f32, s.x as f32, s.y as f32, 0.0, 1.0);
+    }
+    pass.set_pipeline(resolve);
+    pass.set_bind_group(0, &accumulation.resolve_bind_group, &[]);
+    pass.draw(0..3, 0..1);
+}

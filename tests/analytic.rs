@@ -1,0 +1,107 @@
+//! Images whose pixel values are known in closed form.
+
+use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use bevy::prelude::*;
+use bevy_path_tracer::offline::{luminance, render};
+use bevy_path_tracer::prelude::*;
+
+/// A camera inside a closed box whose walls all have albedo ρ and emit Le sees, after B
+/// bounces, Le·(1 − ρ^(B+1))/(1 − ρ) in every pixel: each path vertex adds Le times the
+/// throughput ρ^k so far, and no path escapes.
+///
+/// Lambert sampling with cosine weighting makes every path's weight exactly ρ^k, so the
+/// per-sample variance is (nearly) zero and the bound is set by f32 rounding; the 4σ term is
+/// computed from the samples all the same, so any real noise would show.
+#[test]
+fn closed_emissive_box_matches_the_geometric_series() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let rho = Vec3::new(0.3, 0.6, 0.9);
+    let le = Vec3::new(0.5, 1.0, 2.0);
+    let size = UVec2::new(24, 16);
+    let mut t = test_app(size, Vec3::new(0.2, -0.1, 0.3), Vec3::new(1.0, 0.4, -1.0), PathTracer::default());
+    spawn_mesh(
+        &mut t.app,
+        Cuboid::new(2.0, 2.0, 2.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(rho.x, rho.y, rho.z),
+            emissive: LinearRgba::rgb(le.x, le.y, le.z),
+            ..default()
+        },
+        Transform::default(),
+    );
+    for bounces in [0u32, 1, 4, 12] {
+        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().max_bounces = bounces;
+        let samples = 16;
+        let image = render(&mut t.app, t.camera, samples).unwrap();
+        assert_eq!(image.size, size);
+        assert_eq!(image.samples, samples);
+        assert_finite(image.radiance.iter().copied(), "box");
+        assert!(image.rejected.iter().all(|&r| r == 0));
+
+        let k = (bounces + 1) as f32;
+        let expected = le * (Vec3::ONE - rho.powf(k)) / (Vec3::ONE - rho);
+        let n = image.radiance.len() as f32;
+        let mean = image.radiance.iter().sum::<Vec3>() / n;
+        // Standard error of the image mean of luminance, from the per-pixel sample variances.
+        let variance_sum: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+        let sigma = (variance_sum / samples as f32).sqrt() / n;
+        for c in 0..3 {
+            let tolerance = 4.0 * sigma + 2e-5 * expected[c];
+            assert!(
+                (mean[c] - expected[c]).abs() <= tolerance,
+                "B = {bounces}, channel {c}: mean {} expected {} (tolerance {tolerance})",
+                mean[c],
+                expected[c]
+            );
+        }
+        // Every pixel, not only the mean.
+        for (p, l) in image.radiance.iter().enumerate() {
+            assert!(
+                (luminance(*l) - luminance(expected)).abs() < 1e-4 * luminance(expected),
+                "B = {bounces}, pixel {p}: {l}"
+            );
+        }
+    }
+}
+
+/// A camera looking at nothing sees the clear colour as uniform radiance; a Lambert plane of
+/// albedo ρ under that uniform sky, with one bounce, reflects ρ times it (the upper hemisphere
+/// is all sky), plus what it sees of itself, which is nothing for a plane.
+#[test]
+fn lambert_plane_under_uniform_sky_reflects_albedo() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let sky = Vec3::new(0.25, 0.5, 1.0);
+    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, PathTracer::default());
+    t.app.insert_resource(ClearColor(Color::linear_rgb(sky.x, sky.y, sky.z)));
+    // Looking straight down needs an up vector other than +y.
+    t.app.world_mut().get_mut::<Transform>(t.camera).unwrap().rotation =
+        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(50.0)).mesh().build(),
+        StandardMaterial { base_color: Color::linear_rgb(0.5, 0.5, 0.5), ..default() },
+        Transform::default(),
+    );
+    let samples = 64;
+    let image = render(&mut t.app, t.camera, samples).unwrap();
+    let expected = 0.5 * sky;
+    let n = image.radiance.len() as f32;
+    let mean = image.radiance.iter().sum::<Vec3>() / n;
+    // Each sample is ρ·sky exactly (the bounce always escapes to the sky), so again the error
+    // is rounding plus whatever noise the samples show.
+    let variance_sum: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+    let sigma = (variance_sum / samples as f32).sqrt() / n;
+    for c in 0..3 {
+        assert!(
+            (mean[c] - expected[c]).abs() <= 4.0 * sigma + 1e-5,
+            "channel {c}: {} vs {}",
+            mean[c],
+            expected[c]
+        );
+    }
+
+    // Bounce 0 shows only emission: a black plane.
+    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().max_bounces = 0;
+    let image = render(&mut t.app, t.camera, 4).unwrap();
+    assert!(image.radiance.iter().all(|l| *l == Vec3::ZERO));
+}

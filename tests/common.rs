@@ -1,0 +1,85 @@
+//! Shared scaffolding: a headless app with a camera that renders to an image.
+
+use bevy::camera::RenderTarget;
+use bevy::core_pipeline::tonemapping::Tonemapping;
+use bevy::prelude::*;
+use bevy_path_tracer::offline::{headless_app, image_target};
+use bevy_path_tracer::prelude::*;
+use std::sync::Mutex;
+
+/// GPU tests share one device and two cores; running them one at a time keeps each fast and
+/// their timings meaningful.
+pub static GPU: Mutex<()> = Mutex::new(());
+
+pub struct TestApp {
+    pub app: App,
+    pub camera: Entity,
+    pub target: Handle<Image>,
+}
+
+/// A headless app whose camera sits at `eye` looking at `target`, renders `size` pixels to an
+/// image with no tonemapping and no MSAA, and path traces with `tracer`.
+pub fn test_app(size: UVec2, eye: Vec3, look_at: Vec3, tracer: PathTracer) -> TestApp {
+    let mut app = headless_app();
+    let target = image_target(&mut app, size);
+    let camera = app
+        .world_mut()
+        .spawn((
+            Camera3d::default(),
+            RenderTarget::Image(target.clone().into()),
+            Transform::from_translation(eye).looking_at(look_at, Vec3::Y),
+            Tonemapping::None,
+            Msaa::Off,
+            tracer,
+        ))
+        .id();
+    TestApp { app, camera, target }
+}
+
+/// Spawns a mesh with a fresh material.
+pub fn spawn_mesh(
+    app: &mut App,
+    mesh: Mesh,
+    material: StandardMaterial,
+    transform: Transform,
+) -> (Entity, Handle<StandardMaterial>) {
+    let mesh = app.world_mut().resource_mut::<Assets<Mesh>>().add(mesh);
+    let material = app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(material);
+    let entity = app
+        .world_mut()
+        .spawn((Mesh3d(mesh), MeshMaterial3d(material.clone()), transform))
+        .id();
+    (entity, material)
+}
+
+/// A small deterministic generator for test inputs (SplitMix64).
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E3779B97F4A7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    pub fn unit_vector(&mut self) -> Vec3 {
+        let z = 2.0 * self.f32() - 1.0;
+        let phi = std::f32::consts::TAU * self.f32();
+        let r = (1.0 - z * z).max(0.0).sqrt();
+        Vec3::new(r * phi.cos(), r * phi.sin(), z)
+    }
+}
+
+/// Asserts that every value is finite.
+pub fn assert_finite(values: impl IntoIterator<Item = Vec3>, what: &str) {
+    for (i, v) in values.into_iter().enumerate() {
+        assert!(v.is_finite(), "{what}: pixel {i} is {v}");
+    }
+}

@@ -1,0 +1,10 @@
+//! One integration-test binary (so Bevy links once). Every GPU test runs the real WGSL through
+//! the real Bevy renderer on whatever Vulkan adapter exists: Mesa lavapipe in CI.
+
+mod analytic;
+mod common;
+mod layout;
+mod reset;
+mod shaders;
+mod traversal;
+

@@ -1,0 +1,177 @@
+//! Accumulation restarts on every change that alters the image, and only then; toggling the
+//! component returns the raster image exactly.
+
+use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use bevy::prelude::*;
+use bevy::render::render_resource::Extent3d;
+use bevy_path_tracer::offline::{read_accumulation, read_image_target};
+use bevy_path_tracer::prelude::*;
+
+fn stats(app: &App, camera: Entity) -> PathTracerStats {
+    app.world().get::<PathTracerStats>(camera).cloned().unwrap()
+}
+
+/// Runs frames until `camera` has path traced at least `samples` samples, and returns the stats.
+fn run_to(app: &mut App, camera: Entity, samples: u32) -> PathTracerStats {
+    for _ in 0..2000 {
+        app.update();
+        let s = stats(app, camera);
+        if s.samples >= samples {
+            return s;
+        }
+    }
+    panic!("never reached {samples} samples: {:?}", stats(app, camera));
+}
+
+/// Applies a change, then checks that the count restarted (resets went up by one and the
+/// samples fell back) and that the image differs from `before`.
+fn assert_restarts(
+    t: &mut crate::common::TestApp,
+    what: &str,
+    change: impl FnOnce(&mut App),
+) -> Vec<Vec3> {
+    let before_stats = run_to(&mut t.app, t.camera, 4);
+    let before = read_accumulation(&mut t.app, t.camera).unwrap().radiance;
+    change(&mut t.app);
+    // Stats are published at the next extraction, and asset changes reach the camera a frame
+    // after they are made, so the restart shows within three frames.
+    let mut after = stats(&t.app, t.camera);
+    for _ in 0..3 {
+        t.app.update();
+        after = stats(&t.app, t.camera);
+        if after.resets != before_stats.resets {
+            break;
+        }
+    }
+    assert_eq!(after.resets, before_stats.resets + 1, "{what}: {before_stats:?} → {after:?}");
+    assert!(after.samples < before_stats.samples, "{what}: {before_stats:?} → {after:?}");
+    let image = read_accumulation(&mut t.app, t.camera).unwrap();
+    assert_finite(image.radiance.iter().copied(), what);
+    if image.radiance.len() == before.len() {
+        assert_ne!(image.radiance, before, "{what}: the image did not change");
+    }
+    image.radiance
+}
+
+#[test]
+fn changes_restart_accumulation_and_toggle_restores_raster() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let tracer = PathTracer { max_bounces: 2, samples_per_frame: 1, max_samples: 0, ..default() };
+    let mut t = test_app(UVec2::new(32, 24), Vec3::new(0.0, 1.5, 5.0), Vec3::ZERO, tracer);
+    t.app.insert_resource(ClearColor(Color::linear_rgb(0.3, 0.3, 0.3)));
+    t.app.world_mut().spawn((
+        DirectionalLight::default(),
+        Transform::default().looking_to(Vec3::new(-1.0, -1.0, -1.0), Vec3::Y),
+    ));
+    let (cube, material) = spawn_mesh(
+        &mut t.app,
+        Cuboid::new(1.0, 1.0, 1.0).mesh().build(),
+        StandardMaterial { base_color: Color::linear_rgb(0.8, 0.2, 0.2), ..default() },
+        Transform::from_xyz(0.0, 0.5, 0.0),
+    );
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(4.0)).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(0.7, 0.7, 0.7),
+            emissive: LinearRgba::rgb(0.1, 0.1, 0.1),
+            ..default()
+        },
+        Transform::default(),
+    );
+
+    // Steady state: samples grow, no spurious restarts.
+    let s = run_to(&mut t.app, t.camera, 6);
+    for _ in 0..5 {
+        t.app.update();
+    }
+    let later = stats(&t.app, t.camera);
+    assert_eq!(later.resets, s.resets, "a static scene restarted");
+    assert_eq!(later.samples, s.samples + 5);
+    assert_eq!(later.instances, 2);
+    assert_eq!(later.triangles, 12 + 2);
+
+    assert_restarts(&mut t, "material colour", |app| {
+        let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+        materials.get_mut(&material).unwrap().base_color = Color::linear_rgb(0.2, 0.8, 0.2);
+    });
+    assert_restarts(&mut t, "camera transform", |app| {
+        let camera = t_camera(app);
+        app.world_mut().get_mut::<Transform>(camera).unwrap().translation.x += 0.5;
+    });
+    assert_restarts(&mut t, "camera projection", |app| {
+        let camera = t_camera(app);
+        if let Projection::Perspective(p) = &mut *app.world_mut().get_mut::<Projection>(camera).unwrap() {
+            p.fov *= 0.8;
+        }
+    });
+    assert_restarts(&mut t, "entity moved", |app| {
+        app.world_mut().get_mut::<Transform>(cube).unwrap().translation.y += 0.3;
+    });
+    assert_restarts(&mut t, "entity hidden", |app| {
+        app.world_mut().entity_mut(cube).insert(Visibility::Hidden);
+    });
+    assert_restarts(&mut t, "entity shown", |app| {
+        app.world_mut().entity_mut(cube).insert(Visibility::Visible);
+    });
+    assert_restarts(&mut t, "entity removed", |app| {
+        app.world_mut().entity_mut(cube).remove::<Mesh3d>();
+    });
+    assert_restarts(&mut t, "clear colour", |app| {
+        app.insert_resource(ClearColor(Color::linear_rgb(0.6, 0.1, 0.1)));
+    });
+    assert_restarts(&mut t, "max bounces", |app| {
+        let camera = t_camera(app);
+        app.world_mut().get_mut::<PathTracer>(camera).unwrap().max_bounces = 1;
+    });
+    // The manual reset does not change the image; it only restarts it, then clears itself.
+    let before = run_to(&mut t.app, t.camera, 4);
+    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().reset = true;
+    t.app.update();
+    t.app.update();
+    let after = stats(&t.app, t.camera);
+    assert_eq!(after.resets, before.resets + 1);
+    assert!(!t.app.world().get::<PathTracer>(t.camera).unwrap().reset, "reset did not clear");
+
+    let target = t.target.clone();
+    let resized = assert_restarts(&mut t, "viewport resize", |app| {
+        let mut images = app.world_mut().resource_mut::<Assets<Image>>();
+        images.get_mut(&target).unwrap().resize(Extent3d { width: 20, height: 10, depth_or_array_layers: 1 });
+    });
+    assert_eq!(resized.len(), 20 * 10);
+
+    // max_samples stops tracing but keeps showing the image.
+    let camera = t.camera;
+    t.app.world_mut().get_mut::<PathTracer>(camera).unwrap().max_samples = 12;
+    let done = run_to(&mut t.app, camera, 12);
+    for _ in 0..4 {
+        t.app.update();
+    }
+    let held = stats(&t.app, camera);
+    assert_eq!(held.samples, 12);
+    assert!(held.converged);
+    assert_eq!(held.resets, done.resets);
+
+    // Toggle: raster, path traced, raster again. The raster frames must be identical.
+    let path_traced = read_image_target(&mut t.app, &target).unwrap();
+    t.app.world_mut().get_mut::<PathTracer>(camera).unwrap().enabled = false;
+    t.app.update();
+    t.app.update();
+    let raster = read_image_target(&mut t.app, &target).unwrap();
+    assert_eq!(stats(&t.app, camera), PathTracerStats::default());
+    assert!(read_accumulation(&mut t.app, camera).is_none());
+    assert_ne!(raster.1, path_traced.1, "disabling did not bring raster back");
+    t.app.world_mut().get_mut::<PathTracer>(camera).unwrap().enabled = true;
+    run_to(&mut t.app, camera, 3);
+    let traced_again = read_image_target(&mut t.app, &target).unwrap();
+    assert_ne!(traced_again.1, raster.1);
+    t.app.world_mut().entity_mut(camera).remove::<PathTracer>();
+    t.app.update();
+    t.app.update();
+    let raster_again = read_image_target(&mut t.app, &target).unwrap();
+    assert_eq!(raster_again, raster, "removing the component did not restore the raster image");
+}
+
+fn t_camera(app: &mut App) -> Entity {
+    app.world_mut().query_filtered::<Entity, With<Camera3d>>().single(app.world()).unwrap()
+}

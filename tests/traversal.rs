@@ -1,0 +1,212 @@
+//! GPU traversal against CPU brute force in f64, on a 20k-triangle closed mesh and on a
+//! two-level scene of rotated, scaled instances, including rays through shared edges and
+//! vertices, which a watertight test must never let through.
+
+use crate::common::{GPU, Rng, spawn_mesh, test_app};
+use bevy::math::DVec3;
+use bevy::prelude::*;
+use bevy_path_tracer::offline::{RayHit, cast_rays};
+use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scene::mesh::MeshGeometry;
+
+/// A placed mesh in world space, for the CPU reference.
+struct WorldMesh {
+    entity: Entity,
+    triangles: Vec<[DVec3; 3]>,
+}
+
+fn world_mesh(entity: Entity, mesh: &Mesh, transform: &Transform) -> WorldMesh {
+    let g = MeshGeometry::from_mesh(mesh).unwrap();
+    let m = transform.to_matrix().as_dmat4();
+    let triangles = g
+        .triangles
+        .iter()
+        .map(|t| t.map(|i| m.transform_point3(g.positions[i as usize].as_dvec3())))
+        .collect();
+    WorldMesh { entity, triangles }
+}
+
+/// Möller–Trumbore in f64 with inclusive edges: the reference closest t.
+fn intersect(o: DVec3, d: DVec3, [a, b, c]: [DVec3; 3]) -> Option<f64> {
+    let e1 = b - a;
+    let e2 = c - a;
+    let p = d.cross(e2);
+    let det = e1.dot(p);
+    if det.abs() < 1e-300 {
+        return None;
+    }
+    let s = o - a;
+    let u = s.dot(p) / det;
+    let q = s.cross(e1);
+    let v = d.dot(q) / det;
+    let t = e2.dot(q) / det;
+    (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0).then_some(t)
+}
+
+/// All hits of a ray within a relative `window` of the closest one: more than one means the ray
+/// passes through a shared edge or vertex, and any of them is a correct answer.
+fn reference(scene: &[WorldMesh], o: Vec3, d: Vec3, window: f64) -> Vec<(Entity, u32, f64)> {
+    let (o, d) = (o.as_dvec3(), d.as_dvec3());
+    let mut hits = Vec::new();
+    for m in scene {
+        for (i, t) in m.triangles.iter().enumerate() {
+            if let Some(t) = intersect(o, d, *t) {
+                hits.push((m.entity, i as u32, t));
+            }
+        }
+    }
+    let Some(best) = hits.iter().map(|h| h.2).reduce(f64::min) else {
+        return hits;
+    };
+    hits.retain(|h| h.2 <= best * (1.0 + window));
+    hits
+}
+
+fn check(scene: &[WorldMesh], rays: &[(Vec3, Vec3, f32)], gpu: &[Option<RayHit>], must_hit: bool) {
+    assert_eq!(rays.len(), gpu.len());
+    let mut failures = Vec::new();
+    for (k, (ray, hit)) in rays.iter().zip(gpu).enumerate() {
+        let candidates = reference(scene, ray.0, ray.1, 1e-5);
+        match (hit, candidates.first()) {
+            (None, None) => assert!(!must_hit),
+            (Some(h), Some(&(_, _, best))) => {
+                let t_ok = ((h.t as f64 - best) / best).abs() < 1e-4;
+                let id_ok = candidates.iter().any(|c| c.0 == h.entity && c.1 == h.triangle);
+                if !t_ok || !id_ok {
+                    failures.push(format!("ray {k}: gpu {h:?}, reference {candidates:?}"));
+                }
+            }
+            (h, r) => failures.push(format!("ray {k}: gpu {h:?}, reference {r:?}")),
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} of {} rays disagree, first: {:?}",
+        failures.len(),
+        rays.len(),
+        &failures[..failures.len().min(5)]
+    );
+}
+
+#[test]
+fn closed_mesh_matches_brute_force_and_never_leaks() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(UVec2::splat(8), Vec3::Z * 5.0, Vec3::ZERO, PathTracer::default());
+    let mesh = Sphere::new(1.0).mesh().ico(16).unwrap();
+    let transform = Transform::from_xyz(0.3, -0.2, 0.1);
+    let (entity, _) = spawn_mesh(&mut t.app, mesh.clone(), StandardMaterial::default(), transform);
+    let scene = [world_mesh(entity, &mesh, &transform)];
+    assert!(scene[0].triangles.len() >= 5000);
+    let centre = transform.translation;
+
+    let mut rng = Rng(1);
+    let mut rays = Vec::new();
+    // From inside, every direction must hit.
+    for _ in 0..4000 {
+        let o = centre + rng.unit_vector() * 0.5 * rng.f32();
+        rays.push((o, rng.unit_vector(), 1e30));
+    }
+    let hits = cast_rays(&mut t.app, &rays).unwrap();
+    check(&scene, &rays, &hits, true);
+
+    // Through every vertex and every edge midpoint from the centre: the shared edges and
+    // vertices where a non-watertight test leaks. Any triangle that touches the aimed-at vertex
+    // or edge is a correct answer, at the distance of the aimed-at point.
+    let g = MeshGeometry::from_mesh(&mesh).unwrap();
+    let mut aimed = Vec::new();
+    for tri in &g.triangles {
+        for k in 0..3 {
+            let (a, b) = (tri[k], tri[(k + 1) % 3]);
+            let (pa, pb) = (g.positions[a as usize], g.positions[b as usize]);
+            aimed.push((pa, vec![a]));
+            aimed.push((0.5 * (pa + pb), vec![a, b]));
+        }
+    }
+    let edge_rays: Vec<_> = aimed.iter().map(|(p, _)| (centre, p.normalize(), 1e30)).collect();
+    let hits = cast_rays(&mut t.app, &edge_rays).unwrap();
+    for (k, ((p, touching), hit)) in aimed.iter().zip(&hits).enumerate() {
+        let h = hit.unwrap_or_else(|| panic!("edge ray {k} towards {p} leaked through the mesh"));
+        let tri = g.triangles[h.triangle as usize];
+        assert!(
+            touching.iter().all(|v| tri.contains(v)),
+            "edge ray {k} hit triangle {tri:?}, which does not touch {touching:?}"
+        );
+        assert!((h.t - p.length()).abs() < 1e-4 * p.length(), "edge ray {k}: t {} vs {}", h.t, p.length());
+    }
+
+    // From outside: a mix of hits and misses, and a t_max that cuts some hits off.
+    let mut outside = Vec::new();
+    for _ in 0..3000 {
+        let o = centre + rng.unit_vector() * 3.0;
+        let aim = centre + rng.unit_vector() * 1.3;
+        outside.push((o, (aim - o).normalize(), 1e30));
+    }
+    let hits = cast_rays(&mut t.app, &outside).unwrap();
+    check(&scene, &outside, &hits, false);
+    let misses = hits.iter().filter(|h| h.is_none()).count();
+    assert!(misses > 100 && misses < 2900, "{misses} misses: the test needs both");
+    let cut: Vec<_> = outside.iter().map(|&(o, d, _)| (o, d, 1.5)).collect();
+    let cut_hits = cast_rays(&mut t.app, &cut).unwrap();
+    for (h, full) in cut_hits.iter().zip(&hits) {
+        match (h, full) {
+            (Some(h), Some(f)) => assert_eq!(h.t, f.t),
+            (None, Some(f)) => assert!(f.t >= 1.5),
+            (Some(h), None) => panic!("t_max created a hit {h:?}"),
+            (None, None) => {}
+        }
+    }
+}
+
+#[test]
+fn two_level_scene_matches_brute_force() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(UVec2::splat(8), Vec3::Z * 20.0, Vec3::ZERO, PathTracer::default());
+    let torus = Torus::new(0.4, 1.0).mesh().minor_resolution(12).major_resolution(24).build();
+    let sphere = Sphere::new(1.0).mesh().ico(3).unwrap();
+    let torus_handle = t.app.world_mut().resource_mut::<Assets<Mesh>>().add(torus.clone());
+    let material = t.app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial::default());
+    let mut rng = Rng(2);
+    let mut scene = Vec::new();
+    // Instances of one mesh share its BLAS; rotations and non-uniform scales exercise the
+    // object-space transforms and the normal matrix.
+    for i in 0..12 {
+        let transform = Transform {
+            translation: Vec3::new(
+                (i % 4) as f32 * 3.0 - 4.5,
+                (i / 4) as f32 * 3.0 - 3.0,
+                rng.f32() * 2.0 - 1.0,
+            ),
+            rotation: Quat::from_axis_angle(rng.unit_vector(), rng.f32() * 6.0),
+            scale: Vec3::new(0.5 + rng.f32(), 0.5 + rng.f32(), 0.5 + rng.f32()),
+        };
+        let entity = t
+            .app
+            .world_mut()
+            .spawn((Mesh3d(torus_handle.clone()), MeshMaterial3d(material.clone()), transform))
+            .id();
+        scene.push(world_mesh(entity, &torus, &transform));
+    }
+    for i in 0..3 {
+        let transform = Transform::from_xyz(i as f32 * 4.0 - 4.0, 0.0, -3.0)
+            .with_scale(Vec3::new(1.0, 2.0, 0.5));
+        let (entity, _) = spawn_mesh(&mut t.app, sphere.clone(), StandardMaterial::default(), transform);
+        scene.push(world_mesh(entity, &sphere, &transform));
+    }
+    let mut rays = Vec::new();
+    for _ in 0..4000 {
+        let o = Vec3::new(rng.f32() * 16.0 - 8.0, rng.f32() * 12.0 - 6.0, 8.0);
+        let aim = Vec3::new(rng.f32() * 12.0 - 6.0, rng.f32() * 9.0 - 4.5, rng.f32() * 4.0 - 4.0);
+        rays.push((o, (aim - o).normalize(), 1e30));
+    }
+    // Incoherent rays from inside the scene.
+    for _ in 0..1000 {
+        let o = Vec3::new(rng.f32() * 12.0 - 6.0, rng.f32() * 9.0 - 4.5, rng.f32() * 4.0 - 2.0);
+        rays.push((o, rng.unit_vector(), 1e30));
+    }
+    let hits = cast_rays(&mut t.app, &rays).unwrap();
+    check(&scene, &rays, &hits, false);
+    let hit_count = hits.iter().filter(|h| h.is_some()).count();
+    assert!(hit_count > 1500, "only {hit_count} hits: the scene is not exercised");
+    let stats_entities: std::collections::HashSet<_> = hits.iter().flatten().map(|h| h.entity).collect();
+    assert!(stats_entities.len() >= 10, "rays reached only {} instances", stats_entities.len());
+}
