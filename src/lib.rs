@@ -21,6 +21,7 @@
 pub mod gpu_types;
 pub mod offline;
 pub mod scene;
+pub mod scenes;
 mod settings;
 pub mod trace;
 
@@ -41,7 +42,7 @@ use bevy::render::{
 };
 use bevy::shader::load_shader_library;
 use scene::{
-    extract::{ExtractedScene, extract_scene},
+    extract::{ExtractedScene, extract_scene, warn_untraced_lights},
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
 };
 use trace::{
@@ -108,7 +109,7 @@ impl Plugin for PathTracerPlugin {
             .add_systems(RenderStartup, init_path_trace_pipelines)
             .add_systems(
                 ExtractSchedule,
-                (extract_scene, extract_path_tracer_views, sync_main_world).chain(),
+                (extract_scene, warn_untraced_lights, extract_path_tracer_views, sync_main_world).chain(),
             )
             .add_systems(
                 Render,

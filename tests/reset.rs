@@ -175,3 +175,48 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
 fn t_camera(app: &mut App) -> Entity {
     app.world_mut().query_filtered::<Entity, With<Camera3d>>().single(app.world()).unwrap()
 }
+
+/// Meshes the tracer cannot use are skipped (each with a warning) while the rest renders, and a
+/// mesh repaired in place is picked up.
+#[test]
+fn bad_meshes_are_skipped_and_repairs_picked_up() {
+    use bevy::asset::RenderAssetUsages;
+    use bevy::mesh::{Indices, PrimitiveTopology};
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, PathTracer::default());
+    let lines = Mesh::new(PrimitiveTopology::LineList, RenderAssetUsages::default())
+        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, vec![[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0]]);
+    spawn_mesh(&mut t.app, lines, StandardMaterial::default(), Transform::default());
+    let broken = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default())
+        .with_inserted_attribute(
+            Mesh::ATTRIBUTE_POSITION,
+            vec![[-1.0f32, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]],
+        )
+        .with_inserted_indices(Indices::U32(vec![0, 1, 7]));
+    let (broken_entity, _) = spawn_mesh(&mut t.app, broken, StandardMaterial::default(), Transform::default());
+    spawn_mesh(
+        &mut t.app,
+        Sphere::new(0.5).mesh().ico(2).unwrap(),
+        StandardMaterial { emissive: LinearRgba::rgb(1.0, 1.0, 1.0), ..default() },
+        Transform::default(),
+    );
+    let s = run_to(&mut t.app, t.camera, 2);
+    assert_eq!(s.instances, 1, "only the sphere is traceable");
+    let image = read_accumulation(&mut t.app, t.camera).unwrap();
+    assert_finite(image.radiance.iter().copied(), "bad meshes");
+    assert!(image.radiance.iter().any(|l| l.x > 0.5), "the sphere is missing");
+
+    // Repair the broken mesh's indices: it joins the scene and the image restarts.
+    let handle = t.app.world().get::<Mesh3d>(broken_entity).unwrap().0.clone();
+    t.app.world_mut().resource_mut::<Assets<Mesh>>().get_mut(&handle).unwrap().insert_indices(Indices::U32(vec![0, 1, 2]));
+    let mut repaired = stats(&t.app, t.camera);
+    for _ in 0..5 {
+        t.app.update();
+        repaired = stats(&t.app, t.camera);
+        if repaired.instances == 2 {
+            break;
+        }
+    }
+    assert_eq!(repaired.instances, 2);
+    assert_eq!(repaired.resets, s.resets + 1);
+}

@@ -20,8 +20,8 @@ pub enum MeshState {
     Converted(Arc<MeshGeometry>),
     /// BLAS built and ready to pack.
     Ready(Arc<super::bvh::Blas>),
-    /// Cannot be traced; instances of it are skipped (the reason was logged once).
-    Failed,
+    /// Cannot be traced, for this reason; instances of it are skipped with a warning.
+    Failed(String),
 }
 
 /// One traced mesh instance, as extracted.
@@ -83,31 +83,31 @@ pub fn extract_scene(
     mut image_events: Extract<MessageReader<AssetEvent<Image>>>,
 ) {
     let scene = &mut *scene;
-    let mut stale_meshes = HashSet::new();
+    // Asset events invalidate cached conversions; the instance pass below converts again
+    // whatever is still referenced.
+    let mut assets_changed = false;
     for event in mesh_events.read() {
-        match *event {
-            AssetEvent::Added { id } | AssetEvent::Modified { id } => {
-                stale_meshes.insert(id);
+        if let AssetEvent::Added { id }
+        | AssetEvent::Modified { id }
+        | AssetEvent::Removed { id }
+        | AssetEvent::Unused { id } = *event
+        {
+            assets_changed = true;
+            if scene.meshes.remove(&id).is_some() {
+                scene.geometry_dirty = true;
             }
-            AssetEvent::Removed { id } | AssetEvent::Unused { id } => {
-                if scene.meshes.remove(&id).is_some() {
-                    scene.geometry_dirty = true;
-                }
-                stale_meshes.insert(id);
-            }
-            AssetEvent::LoadedWithDependencies { .. } => {}
         }
     }
-    let mut stale_materials = HashSet::new();
     for event in material_events.read() {
-        match *event {
-            AssetEvent::Added { id }
-            | AssetEvent::Modified { id }
-            | AssetEvent::Removed { id }
-            | AssetEvent::Unused { id } => {
-                stale_materials.insert(id);
+        if let AssetEvent::Added { id }
+        | AssetEvent::Modified { id }
+        | AssetEvent::Removed { id }
+        | AssetEvent::Unused { id } = *event
+        {
+            assets_changed = true;
+            if scene.materials.remove(&id).is_some() {
+                scene.instances_dirty = true;
             }
-            AssetEvent::LoadedWithDependencies { .. } => {}
         }
     }
     for event in image_events.read() {
@@ -126,13 +126,12 @@ pub fn extract_scene(
                 || transform.is_changed()
                 || visibility.is_changed()
         });
-    if !instances_changed && stale_meshes.is_empty() && stale_materials.is_empty() {
+    if !instances_changed && !assets_changed {
         return;
     }
     scene.entities_seen = entities;
 
     let mut list = Vec::with_capacity(entities);
-    let mut used_meshes = HashSet::new();
     let mut used_materials = HashSet::new();
     let mut visible = EntityHashSet::default();
     for (entity, mesh, material, transform, visibility) in &instances {
@@ -146,30 +145,27 @@ pub fn extract_scene(
             continue;
         }
 
-        if stale_meshes.contains(&mesh_id) || !scene.meshes.contains_key(&mesh_id) {
+        if !scene.meshes.contains_key(&mesh_id) {
             match meshes.get(mesh_id) {
                 // Still loading: the Added event brings it in later.
                 None => continue,
-                Some(mesh) => match MeshGeometry::from_mesh(mesh) {
-                    Ok(geometry) => {
-                        scene.meshes.insert(mesh_id, MeshState::Converted(Arc::new(geometry)));
-                    }
-                    Err(error) => {
-                        scene.warn_once(entity, format!("its mesh {mesh_id} cannot be traced: {error}"));
-                        scene.meshes.insert(mesh_id, MeshState::Failed);
-                    }
-                },
+                Some(mesh) => {
+                    let state = match MeshGeometry::from_mesh(mesh) {
+                        Ok(geometry) => MeshState::Converted(Arc::new(geometry)),
+                        Err(error) => MeshState::Failed(error.to_string()),
+                    };
+                    scene.meshes.insert(mesh_id, state);
+                }
             }
-            stale_meshes.remove(&mesh_id);
             scene.geometry_dirty = true;
         }
-        if matches!(scene.meshes.get(&mesh_id), Some(MeshState::Failed)) {
-            scene.warn_once(entity, format!("its mesh {mesh_id} cannot be traced"));
-            used_meshes.insert(mesh_id);
+        if let Some(MeshState::Failed(reason)) = scene.meshes.get(&mesh_id) {
+            let reason = format!("its mesh {mesh_id} cannot be traced: {reason}");
+            scene.warn_once(entity, reason);
             continue;
         }
 
-        if stale_materials.contains(&material_id) || !scene.materials.contains_key(&material_id) {
+        if !scene.materials.contains_key(&material_id) {
             let Some(material) = materials.get(material_id) else {
                 continue;
             };
@@ -182,14 +178,10 @@ pub fn extract_scene(
                 );
             }
             scene.images.extend(material_images(material));
-            let gpu = gpu_material(material);
-            if scene.materials.insert(material_id, gpu) != Some(gpu) {
-                scene.instances_dirty = true;
-            }
-            stale_materials.remove(&material_id);
+            scene.materials.insert(material_id, gpu_material(material));
+            scene.instances_dirty = true;
         }
 
-        used_meshes.insert(mesh_id);
         used_materials.insert(material_id);
         visible.insert(entity);
         list.push(ExtractedInstance {
@@ -200,10 +192,8 @@ pub fn extract_scene(
         });
     }
 
-    // Meshes and materials no instance uses any more are dropped; they come back on demand.
-    let before = scene.meshes.len();
-    scene.meshes.retain(|id, _| used_meshes.contains(id));
-    scene.geometry_dirty |= scene.meshes.len() != before;
+    // Meshes stay cached while their asset lives (a hidden instance shown again costs no BLAS
+    // build); materials are cheap and are dropped once unused.
     scene.materials.retain(|id, _| used_materials.contains(id));
     scene.warned.retain(|(entity, _)| !visible.contains(entity));
 
@@ -213,5 +203,33 @@ pub fn extract_scene(
     }
     if scene.instances_dirty || scene.geometry_dirty {
         scene.generation += 1;
+    }
+}
+
+/// Bevy lights and environments are not traced yet: name each kind once when it appears, so the
+/// difference from the raster image is never a mystery.
+pub fn warn_untraced_lights(
+    point: Extract<Query<Entity, Added<PointLight>>>,
+    spot: Extract<Query<Entity, Added<SpotLight>>>,
+    directional: Extract<Query<Entity, Added<DirectionalLight>>>,
+    environment: Extract<Query<Entity, Added<bevy::light::EnvironmentMapLight>>>,
+    mut warned: Local<[bool; 4]>,
+) {
+    let found = [
+        ("PointLight", point.iter().next()),
+        ("SpotLight", spot.iter().next()),
+        ("DirectionalLight", directional.iter().next()),
+        ("EnvironmentMapLight", environment.iter().next()),
+    ];
+    for (i, (kind, entity)) in found.into_iter().enumerate() {
+        if let Some(entity) = entity
+            && !warned[i]
+        {
+            warned[i] = true;
+            warn!(
+                "path tracer: {kind} (entity {entity}) is not traced; only emissive surfaces and \
+                 the clear colour light path-traced views"
+            );
+        }
     }
 }

@@ -119,8 +119,8 @@ pub fn prepare_scene(
                 MeshState::Ready(Arc::new(blas))
             }
             Err(error) => {
-                warn!("path tracer: skipping mesh {id}: {error}");
-                MeshState::Failed
+                warn!("path tracer: mesh {id} cannot be traced: {error}");
+                MeshState::Failed(error.to_string())
             }
         };
         scene.meshes.insert(id, state);

@@ -126,9 +126,7 @@ pub fn prepare_accumulation(
             state.key = key;
             state.scene_generation = scene.generation;
         }
-        if state.target_format != target_format {
-            state.target_format = target_format;
-        }
+        state.target_format = target_format;
 
         let ready = pipeline_cache.get_compute_pipeline(pipelines.trace).is_some()
             && pipelines.resolve_pipeline(&pipeline_cache, target_format).is_some();

@@ -1,0 +1,171 @@
+//! Demo scenes built in code, shared by the examples, the tests and the benchmarks.
+
+use bevy::asset::RenderAssetUsages;
+use bevy::mesh::{Indices, PrimitiveTopology};
+use bevy::prelude::*;
+
+/// The Cornell box as measured by the Cornell Program of Computer Graphics ("Cornell Box Data",
+/// graphics.cornell.edu/online/box/data.html), in metres: five walls, the ceiling light and two
+/// blocks, with the camera of the published data. The RGB reflectances and light radiance are
+/// those of the Mitsuba 3 RGB version of the same scene (`mitsuba-data`, `scenes/cbox`), so
+/// that the two renderers can be compared on one input. The blocks are white, as measured.
+pub struct CornellBox;
+
+/// Published vertices in millimetres; each quad is listed counter-clockwise as published.
+const FLOOR: [[f32; 3]; 4] =
+    [[552.8, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 559.2], [549.6, 0.0, 559.2]];
+const CEILING: [[f32; 3]; 4] =
+    [[556.0, 548.8, 0.0], [556.0, 548.8, 559.2], [0.0, 548.8, 559.2], [0.0, 548.8, 0.0]];
+const BACK: [[f32; 3]; 4] =
+    [[549.6, 0.0, 559.2], [0.0, 0.0, 559.2], [0.0, 548.8, 559.2], [556.0, 548.8, 559.2]];
+const GREEN_WALL: [[f32; 3]; 4] =
+    [[0.0, 0.0, 559.2], [0.0, 0.0, 0.0], [0.0, 548.8, 0.0], [0.0, 548.8, 559.2]];
+const RED_WALL: [[f32; 3]; 4] =
+    [[552.8, 0.0, 0.0], [549.6, 0.0, 559.2], [556.0, 548.8, 559.2], [556.0, 548.8, 0.0]];
+/// The light, 0.5 mm below the ceiling as in Mitsuba's version, so the two never coincide.
+const LIGHT: [[f32; 3]; 4] =
+    [[343.0, 548.3, 227.0], [343.0, 548.3, 332.0], [213.0, 548.3, 332.0], [213.0, 548.3, 227.0]];
+const SHORT_BLOCK_TOP: [[f32; 2]; 4] = [[130.0, 65.0], [82.0, 225.0], [240.0, 272.0], [290.0, 114.0]];
+const SHORT_BLOCK_HEIGHT: f32 = 165.0;
+const TALL_BLOCK_TOP: [[f32; 2]; 4] = [[423.0, 247.0], [265.0, 296.0], [314.0, 456.0], [472.0, 406.0]];
+const TALL_BLOCK_HEIGHT: f32 = 330.0;
+
+impl CornellBox {
+    /// Linear RGB reflectance of the white surfaces.
+    pub const WHITE: Color = Color::linear_rgb(0.885809, 0.698859, 0.666422);
+    pub const RED: Color = Color::linear_rgb(0.570068, 0.0430135, 0.0443706);
+    pub const GREEN: Color = Color::linear_rgb(0.105421, 0.37798, 0.076425);
+    /// Radiance of the light in nits (cd/m²), per channel.
+    pub const LIGHT_RADIANCE: LinearRgba = LinearRgba::rgb(18.387, 10.9873, 2.75357);
+    /// Vertical field of view of the published camera.
+    pub const FOV_Y_DEGREES: f32 = 39.3077;
+
+    /// The published camera: at (278, 273, −800) mm looking down +z.
+    pub fn camera_transform() -> Transform {
+        Transform::from_xyz(0.278, 0.273, -0.8).looking_at(Vec3::new(0.278, 0.273, 0.0), Vec3::Y)
+    }
+
+    pub fn projection() -> Projection {
+        Projection::Perspective(PerspectiveProjection {
+            fov: Self::FOV_Y_DEGREES.to_radians(),
+            near: 0.01,
+            ..default()
+        })
+    }
+
+    /// Spawns the box's meshes (and nothing else: no camera, no raster light). Returns the
+    /// entities in the order floor, ceiling, back, green wall, red wall, light, short block,
+    /// tall block.
+    pub fn spawn(
+        commands: &mut Commands,
+        meshes: &mut Assets<Mesh>,
+        materials: &mut Assets<StandardMaterial>,
+    ) -> Vec<Entity> {
+        let surface = |color: Color| StandardMaterial {
+            base_color: color,
+            perceptual_roughness: 1.0,
+            // Reflectance 0 makes Bevy's raster specular vanish, matching the pure Lambert walls.
+            reflectance: 0.0,
+            double_sided: true,
+            cull_mode: None,
+            ..default()
+        };
+        let white = materials.add(surface(Self::WHITE));
+        let red = materials.add(surface(Self::RED));
+        let green = materials.add(surface(Self::GREEN));
+        let light = materials.add(StandardMaterial {
+            emissive: Self::LIGHT_RADIANCE,
+            ..surface(Color::BLACK)
+        });
+        let centre = Vec3::new(278.0, 274.4, 279.6);
+        let mut spawn = |quads: Vec<[Vec3; 4]>, outward_from: Option<Vec3>, material: &Handle<StandardMaterial>| {
+            let mesh = quads_mesh(&quads, |q| match outward_from {
+                // Walls face the box's centre; blocks face away from their own.
+                None => centre - q,
+                Some(c) => q - c,
+            });
+            commands
+                .spawn((Mesh3d(meshes.add(mesh)), MeshMaterial3d(material.clone()), Transform::default()))
+                .id()
+        };
+        let quad = |q: [[f32; 3]; 4]| q.map(Vec3::from);
+        let mut entities = vec![
+            spawn(vec![quad(FLOOR)], None, &white),
+            spawn(vec![quad(CEILING)], None, &white),
+            spawn(vec![quad(BACK)], None, &white),
+            spawn(vec![quad(GREEN_WALL)], None, &green),
+            spawn(vec![quad(RED_WALL)], None, &red),
+            spawn(vec![quad(LIGHT)], None, &light),
+        ];
+        for (top, height) in [(SHORT_BLOCK_TOP, SHORT_BLOCK_HEIGHT), (TALL_BLOCK_TOP, TALL_BLOCK_HEIGHT)] {
+            let (quads, centre) = block(top, height);
+            entities.push(spawn(quads, Some(centre), &white));
+        }
+        entities
+    }
+}
+
+/// The top and four sides of a block standing on the floor.
+fn block(top: [[f32; 2]; 4], height: f32) -> (Vec<[Vec3; 4]>, Vec3) {
+    let up = top.map(|[x, z]| Vec3::new(x, height, z));
+    let down = top.map(|[x, z]| Vec3::new(x, 0.0, z));
+    let mut quads = vec![up];
+    for i in 0..4 {
+        let j = (i + 1) % 4;
+        quads.push([down[i], down[j], up[j], up[i]]);
+    }
+    let centre = up.iter().sum::<Vec3>() / 4.0 - Vec3::Y * height / 2.0;
+    (quads, centre)
+}
+
+/// A mesh of flat quads given in millimetres, in metres, each with its own four vertices so that
+/// the normals stay flat. `outward(p)` gives the side the normal must face for a quad at `p`.
+fn quads_mesh(quads: &[[Vec3; 4]], outward: impl Fn(Vec3) -> Vec3) -> Mesh {
+    let mut positions = Vec::new();
+    let mut normals = Vec::new();
+    let mut uvs = Vec::new();
+    let mut indices = Vec::new();
+    for q in quads {
+        let q = q.map(|p| p * 1e-3);
+        let centre = (q[0] + q[1] + q[2] + q[3]) / 4.0;
+        let mut n = (q[1] - q[0]).cross(q[2] - q[0]).normalize();
+        let flip = n.dot(outward(centre * 1e3)) < 0.0;
+        if flip {
+            n = -n;
+        }
+        let base = positions.len() as u32;
+        positions.extend(q.map(|p| p.to_array()));
+        normals.extend([n.to_array(); 4]);
+        uvs.extend([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]);
+        // Wind counter-clockwise around the normal, as Bevy's raster expects.
+        let tris = if flip { [0, 2, 1, 0, 3, 2] } else { [0, 1, 2, 0, 2, 3] };
+        indices.extend(tris.map(|i| base + i));
+    }
+    Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default())
+        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+        .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
+        .with_inserted_attribute(Mesh::ATTRIBUTE_UV_0, uvs)
+        .with_inserted_indices(Indices::U32(indices))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::mesh::MeshGeometry;
+
+    #[test]
+    fn quads_face_the_requested_side_and_wind_with_their_normals() {
+        let centre = Vec3::new(278.0, 274.4, 279.6);
+        let mesh = quads_mesh(&[FLOOR.map(Vec3::from), CEILING.map(Vec3::from)], |q| centre - q);
+        let g = MeshGeometry::from_mesh(&mesh).unwrap();
+        assert_eq!(g.normals[0], Vec3::Y, "the floor faces up");
+        assert_eq!(g.normals[4], Vec3::NEG_Y, "the ceiling faces down");
+        for t in &g.triangles {
+            let [a, b, c] = t.map(|i| g.positions[i as usize]);
+            let winding = (b - a).cross(c - a);
+            assert!(winding.dot(g.normals[t[0] as usize]) > 0.0);
+        }
+        let (quads, _) = block(SHORT_BLOCK_TOP, SHORT_BLOCK_HEIGHT);
+        assert_eq!(quads.len(), 5);
+    }
+}
