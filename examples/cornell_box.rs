@@ -11,6 +11,10 @@ use bevy::window::WindowResolution;
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::CornellBox;
 
+/// Lights that exist only to make the raster view resemble the traced one.
+#[derive(Component)]
+struct RasterStandIn;
+
 #[derive(Resource, Default)]
 struct ScreenshotRequest {
     path: Option<String>,
@@ -66,9 +70,11 @@ fn setup(
         Msaa::Off,
         PathTracer { max_samples: request.samples.max(1), ..default() },
     ));
-    // Raster mode has no area lights: a point light where the ceiling light hangs stands in for
-    // it (the path tracer ignores it and says so once).
+    // Raster has no area lights: a point light where the ceiling light hangs stands in for it,
+    // shown only while the view is raster (the path tracer traces the real emitter).
     commands.spawn((
+        RasterStandIn,
+        Visibility::Hidden,
         PointLight {
             color: Color::linear_rgb(1.0, 0.6, 0.15),
             intensity: 2.0,
@@ -79,13 +85,21 @@ fn setup(
     ));
 }
 
-fn toggle(keys: Res<ButtonInput<KeyCode>>, mut tracers: Query<&mut PathTracer>) {
+fn toggle(
+    keys: Res<ButtonInput<KeyCode>>,
+    mut tracers: Query<&mut PathTracer>,
+    mut stand_ins: Query<&mut Visibility, With<RasterStandIn>>,
+) {
     for mut tracer in &mut tracers {
         if keys.just_pressed(KeyCode::Space) {
             tracer.enabled = !tracer.enabled;
         }
         if keys.just_pressed(KeyCode::KeyR) {
             tracer.reset = true;
+        }
+        let wanted = if tracer.enabled { Visibility::Hidden } else { Visibility::Visible };
+        for mut visibility in &mut stand_ins {
+            visibility.set_if_neq(wanted);
         }
     }
 }

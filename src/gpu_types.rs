@@ -62,7 +62,67 @@ pub struct GpuMaterial {
     pub emissive: [f32; 4],
 }
 
-/// See `View` in `types.wgsl`. 112 bytes.
+/// See `LightTriangle` in `scene_bindings.wgsl`. 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuLightTriangle {
+    pub instance: u32,
+    pub triangle: u32,
+    pub probability: f32,
+    pub alias_slot: u32,
+}
+
+/// See `SceneInfo` in `scene_bindings.wgsl`. 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSceneInfo {
+    pub light_count: u32,
+    pub total_light_power: f32,
+    pub _pad: [u32; 2],
+}
+
+/// See `PunctualLight` in `scene_bindings.wgsl`. 64 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuPunctualLight {
+    pub position: [f32; 3],
+    pub kind: u32,
+    pub intensity: [f32; 3],
+    pub radius: f32,
+    pub direction: [f32; 3],
+    pub inverse_range_squared: f32,
+    pub spot_scale: f32,
+    pub spot_offset: f32,
+    pub one_minus_cos_angular_radius: f32,
+    pub _pad: u32,
+}
+
+/// `PunctualLight::kind` of a point light.
+pub const LIGHT_KIND_POINT: u32 = 0;
+/// `PunctualLight::kind` of a spot light.
+pub const LIGHT_KIND_SPOT: u32 = 1;
+/// `PunctualLight::kind` of a directional light.
+pub const LIGHT_KIND_DIRECTIONAL: u32 = 2;
+/// Capacity of `PunctualLights`, a uniform array; the brightest lights beyond it are dropped
+/// with a warning.
+pub const MAX_PUNCTUAL_LIGHTS: usize = 64;
+
+/// See `PunctualLights` in `scene_bindings.wgsl`. 4112 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuPunctualLights {
+    pub lights: [GpuPunctualLight; MAX_PUNCTUAL_LIGHTS],
+    pub count: u32,
+    pub _pad: [u32; 3],
+}
+
+impl Default for GpuPunctualLights {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
+/// See `View` in `types.wgsl`. 144 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuView {
@@ -71,11 +131,23 @@ pub struct GpuView {
     pub size: [u32; 2],
     pub background: [f32; 3],
     pub exposure: f32,
+    pub ambient: [f32; 3],
     pub sample_base: u32,
     pub sample_count: u32,
     pub max_bounces: u32,
     pub seed: u32,
+    pub light_sampling: u32,
+    pub russian_roulette_depth: u32,
+    pub firefly_clamp: f32,
+    pub _pad: [u32; 2],
 }
+
+/// `View::light_sampling`: both strategies, weighted by the power heuristic.
+pub const LIGHT_SAMPLING_MIS: u32 = 0;
+/// `View::light_sampling`: next-event estimation only.
+pub const LIGHT_SAMPLING_LIGHTS: u32 = 1;
+/// `View::light_sampling`: BSDF sampling only.
+pub const LIGHT_SAMPLING_BSDF: u32 = 2;
 
 /// See `AccumulatedPixel` in `types.wgsl`. 32 bytes.
 #[repr(C)]
@@ -111,7 +183,11 @@ const _: () = assert!(size_of::<GpuTriangle>() == 48);
 const _: () = assert!(size_of::<GpuVertex>() == 16);
 const _: () = assert!(size_of::<GpuInstance>() == 112);
 const _: () = assert!(size_of::<GpuMaterial>() == 32);
-const _: () = assert!(size_of::<GpuView>() == 112);
+const _: () = assert!(size_of::<GpuView>() == 144);
+const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
+const _: () = assert!(size_of::<GpuPunctualLights>() == 64 * MAX_PUNCTUAL_LIGHTS + 16);
+const _: () = assert!(size_of::<GpuLightTriangle>() == 16);
+const _: () = assert!(size_of::<GpuSceneInfo>() == 16);
 const _: () = assert!(size_of::<GpuAccumulatedPixel>() == 32);
 const _: () = assert!(size_of::<GpuCastRay>() == 32);
 const _: () = assert!(size_of::<GpuCastHit>() == 24);
@@ -123,6 +199,10 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("Vertex", size_of::<GpuVertex>()),
     ("Instance", size_of::<GpuInstance>()),
     ("Material", size_of::<GpuMaterial>()),
+    ("LightTriangle", size_of::<GpuLightTriangle>()),
+    ("SceneInfo", size_of::<GpuSceneInfo>()),
+    ("PunctualLight", size_of::<GpuPunctualLight>()),
+    ("PunctualLights", size_of::<GpuPunctualLights>()),
     ("View", size_of::<GpuView>()),
     ("AccumulatedPixel", size_of::<GpuAccumulatedPixel>()),
     ("CastRay", size_of::<GpuCastRay>()),

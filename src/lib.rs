@@ -25,11 +25,12 @@ pub mod scenes;
 mod settings;
 pub mod trace;
 
-pub use settings::{PathTracer, PathTracerStats};
+pub use scene::lights::SunDisc;
+pub use settings::{LightSampling, PathTracer, PathTracerStats};
 
 /// The types most apps need.
 pub mod prelude {
-    pub use crate::{PathTracer, PathTracerPlugin, PathTracerStats};
+    pub use crate::{LightSampling, PathTracer, PathTracerPlugin, PathTracerStats, SunDisc};
 }
 
 use bevy::asset::{embedded_asset, load_embedded_asset};
@@ -44,14 +45,16 @@ use bevy::shader::load_shader_library;
 use scene::{
     extract::{ExtractedScene, extract_scene, warn_untraced_lights},
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
+    lights::{ExtractedLights, extract_punctual_lights},
 };
 use trace::{
     accumulate::{ViewAccumulation, prepare_accumulation},
     pass::{init_path_trace_pipelines, path_trace},
 };
 
-/// Storage buffers the trace pass binds in one stage: six for the scene, one for accumulation.
-const REQUIRED_STORAGE_BUFFERS: u32 = 7;
+/// Storage buffers the trace pass binds in one stage: seven for the scene, one for accumulation.
+/// Eight is WebGPU's default limit, so every conforming adapter has them.
+const REQUIRED_STORAGE_BUFFERS: u32 = 8;
 
 /// Adds path tracing for cameras that carry a [`PathTracer`] component.
 ///
@@ -78,6 +81,7 @@ impl Plugin for PathTracerPlugin {
         load_shader_library!(app, "shaders/scene_bindings.wgsl");
         load_shader_library!(app, "shaders/bvh.wgsl");
         load_shader_library!(app, "shaders/surface.wgsl");
+        load_shader_library!(app, "shaders/lights.wgsl");
         embedded_asset!(app, "shaders/path_trace.wgsl");
         embedded_asset!(app, "shaders/resolve.wgsl");
         embedded_asset!(app, "shaders/ray_cast.wgsl");
@@ -88,6 +92,7 @@ impl Plugin for PathTracerPlugin {
         };
         app.register_type::<PathTracer>()
             .register_type::<PathTracerStats>()
+            .register_type::<SunDisc>()
             .insert_resource(shaders.clone());
         if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
             render_app.insert_resource(shaders);
@@ -104,12 +109,20 @@ impl Plugin for PathTracerPlugin {
         }
         render_app
             .init_resource::<ExtractedScene>()
+            .init_resource::<ExtractedLights>()
             .init_resource::<GpuScene>()
             .init_resource::<SceneBindGroupLayout>()
             .add_systems(RenderStartup, init_path_trace_pipelines)
             .add_systems(
                 ExtractSchedule,
-                (extract_scene, warn_untraced_lights, extract_path_tracer_views, sync_main_world).chain(),
+                (
+                    extract_scene,
+                    extract_punctual_lights,
+                    warn_untraced_lights,
+                    extract_path_tracer_views,
+                    sync_main_world,
+                )
+                    .chain(),
             )
             .add_systems(
                 Render,

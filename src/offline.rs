@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 
 /// How long a render may go without a new sample before it is given up (pipelines compiling on
 /// a CPU driver take seconds, not minutes).
-const STALL_TIMEOUT: Duration = Duration::from_secs(300);
+const STALL_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Bevy's default plugins, set up to render without a window or an event loop, one frame per
 /// `App::update`.

@@ -9,7 +9,8 @@ use bevy::prelude::*;
 /// raster image before Bevy's tonemapping, so exposure and tonemapping apply as usual and
 /// changing them costs no restart. Accumulation restarts whenever the converged image would
 /// change: the camera's transform, projection or viewport, any traced entity, mesh, material or
-/// texture, the clear colour, `max_bounces`, or `reset`.
+/// texture, any light, the clear colour or ambient light, `max_bounces`, `firefly_clamp`, or
+/// `reset`.
 #[derive(Component, Reflect, Clone, Debug, PartialEq)]
 #[reflect(Component, Default, Clone)]
 #[require(Hdr, PathTracerStats)]
@@ -29,6 +30,32 @@ pub struct PathTracer {
     pub max_samples: u32,
     /// Set to `true` to discard the accumulated samples once; the plugin sets it back to `false`.
     pub reset: bool,
+    /// How direct light from emissive surfaces is found. Every choice converges to the same
+    /// image; they differ in noise, so changing it keeps the samples.
+    pub light_sampling: LightSampling,
+    /// From this bounce on, paths are ended at random with a probability that grows as their
+    /// throughput falls, and survivors are reweighted (Russian roulette): unbiased, and cheaper
+    /// per sample. 0 turns it off. It does not change the converged image.
+    pub russian_roulette_depth: u32,
+    /// Caps the luminance of each sample at this value, scaling its colour down, to remove rare
+    /// very bright samples ("fireflies") early in a render. Biased: the image converges to a
+    /// darker one than the true mean wherever the cap bites. 0 (the default) turns it off.
+    pub firefly_clamp: f32,
+}
+
+/// Strategies for finding light, for [`PathTracer::light_sampling`].
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LightSampling {
+    /// Sample lights and the BSDF at every vertex and weigh the two with the power heuristic
+    /// (multiple importance sampling, Veach 1997). Robust for small and large lights alike.
+    #[default]
+    Mis,
+    /// Next-event estimation only: emission reached by BSDF sampling is ignored past the camera
+    /// ray. Low noise for small lights, high for large glossy reflections.
+    Lights,
+    /// BSDF sampling only: emission counts only where a path happens to hit it. The reference
+    /// that the other two must agree with.
+    Bsdf,
 }
 
 impl Default for PathTracer {
@@ -39,6 +66,9 @@ impl Default for PathTracer {
             samples_per_frame: 1,
             max_samples: 4096,
             reset: false,
+            light_sampling: LightSampling::Mis,
+            russian_roulette_depth: 3,
+            firefly_clamp: 0.0,
         }
     }
 }

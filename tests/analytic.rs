@@ -9,16 +9,22 @@ use bevy_path_tracer::prelude::*;
 /// bounces, Le·(1 − ρ^(B+1))/(1 − ρ) in every pixel: each path vertex adds Le times the
 /// throughput ρ^k so far, and no path escapes.
 ///
-/// Lambert sampling with cosine weighting makes every path's weight exactly ρ^k, so the
-/// per-sample variance is (nearly) zero and the bound is set by f32 rounding; the 4σ term is
-/// computed from the samples all the same, so any real noise would show.
+/// With BSDF sampling only and no Russian roulette, cosine-weighted Lambert sampling makes every
+/// path's weight exactly ρ^k, so the per-sample variance is (nearly) zero and the bound is set by
+/// f32 rounding; the 4σ term is computed from the samples all the same, so any real noise would
+/// show. (`tests/lights.rs` repeats this box with every strategy on.)
 #[test]
 fn closed_emissive_box_matches_the_geometric_series() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let rho = Vec3::new(0.3, 0.6, 0.9);
     let le = Vec3::new(0.5, 1.0, 2.0);
     let size = UVec2::new(24, 16);
-    let mut t = test_app(size, Vec3::new(0.2, -0.1, 0.3), Vec3::new(1.0, 0.4, -1.0), PathTracer::default());
+    let tracer = PathTracer {
+        light_sampling: LightSampling::Bsdf,
+        russian_roulette_depth: 0,
+        ..default()
+    };
+    let mut t = test_app(size, Vec3::new(0.2, -0.1, 0.3), Vec3::new(1.0, 0.4, -1.0), tracer);
     spawn_mesh(
         &mut t.app,
         Cuboid::new(2.0, 2.0, 2.0).mesh().build(),

@@ -21,6 +21,9 @@ pub struct TestApp {
 /// image with no tonemapping and no MSAA, and path traces with `tracer`.
 pub fn test_app(size: UVec2, eye: Vec3, look_at: Vec3, tracer: PathTracer) -> TestApp {
     let mut app = headless_app();
+    // Bevy's default ambient light (80 nits) would light every escaping bounce; tests that want
+    // it set it themselves.
+    app.insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() });
     let target = image_target(&mut app, size);
     let camera = app
         .world_mut()

@@ -5,6 +5,7 @@ mod analytic;
 mod camera;
 mod common;
 mod layout;
+mod lights;
 mod reset;
 mod shaders;
 mod traversal;

@@ -206,20 +206,16 @@ pub fn extract_scene(
     }
 }
 
-/// Bevy lights and environments are not traced yet: name each kind once when it appears, so the
-/// difference from the raster image is never a mystery.
+/// Environment lights are not traced yet: name each kind once when it appears, so the difference
+/// from the raster image is never a mystery.
 pub fn warn_untraced_lights(
-    point: Extract<Query<Entity, Added<PointLight>>>,
-    spot: Extract<Query<Entity, Added<SpotLight>>>,
-    directional: Extract<Query<Entity, Added<DirectionalLight>>>,
     environment: Extract<Query<Entity, Added<bevy::light::EnvironmentMapLight>>>,
-    mut warned: Local<[bool; 4]>,
+    skybox: Extract<Query<Entity, Added<bevy::core_pipeline::Skybox>>>,
+    mut warned: Local<[bool; 2]>,
 ) {
     let found = [
-        ("PointLight", point.iter().next()),
-        ("SpotLight", spot.iter().next()),
-        ("DirectionalLight", directional.iter().next()),
         ("EnvironmentMapLight", environment.iter().next()),
+        ("Skybox", skybox.iter().next()),
     ];
     for (i, (kind, entity)) in found.into_iter().enumerate() {
         if let Some(entity) = entity
@@ -227,8 +223,8 @@ pub fn warn_untraced_lights(
         {
             warned[i] = true;
             warn!(
-                "path tracer: {kind} (entity {entity}) is not traced; only emissive surfaces and \
-                 the clear colour light path-traced views"
+                "path tracer: {kind} (entity {entity}) is not traced yet; escaping rays see the \
+                 clear colour (plus the ambient light after the first bounce)"
             );
         }
     }

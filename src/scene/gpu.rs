@@ -3,8 +3,12 @@
 
 use super::bvh::{Blas, build_blas, build_tlas};
 use super::extract::{ExtractedScene, MeshState};
-use crate::gpu_types::bindings::read_only_storage;
-use crate::gpu_types::{GpuBvhNode, GpuInstance, GpuMaterial, GpuTriangle, GpuVertex};
+use super::lights::{ExtractedLights, alias_table, emissive_triangles};
+use crate::gpu_types::bindings::{read_only_storage, uniform};
+use crate::gpu_types::{
+    GpuBvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights, GpuSceneInfo,
+    GpuTriangle, GpuVertex,
+};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
@@ -36,6 +40,9 @@ impl SceneBindGroupLayout {
                     read_only_storage::<GpuVertex>(),
                     read_only_storage::<GpuInstance>(),
                     read_only_storage::<GpuMaterial>(),
+                    read_only_storage::<GpuLightTriangle>(),
+                    uniform::<GpuSceneInfo>(),
+                    uniform::<GpuPunctualLights>(),
                 ),
             ),
         ))
@@ -60,7 +67,8 @@ struct MeshOffsets {
 #[derive(Resource, Default)]
 pub struct GpuScene {
     pub bind_group: Option<BindGroup>,
-    /// The scene generation the buffers hold (see `ExtractedScene::generation`).
+    /// Changes whenever anything the buffers hold changes: the sum of the scene's and the
+    /// lights' generations, each of which only grows.
     pub generation: u64,
     /// For each GPU instance (TLAS leaf order): its entity and its mesh's BLAS.
     pub instances: Vec<(Entity, Arc<Blas>)>,
@@ -68,12 +76,18 @@ pub struct GpuScene {
     pub triangle_count: u64,
     /// Time spent building BLASes in the last rebuild.
     pub blas_build_time: Duration,
+    /// Emissive triangles in the light list.
+    pub light_count: u32,
     blas_nodes: Option<Buffer>,
     triangles: Option<Buffer>,
     vertices: Option<Buffer>,
     tlas_nodes: Option<Buffer>,
     instance_buffer: Option<Buffer>,
     materials: Option<Buffer>,
+    lights: Option<Buffer>,
+    scene_info: Option<Buffer>,
+    punctual_lights: Option<Buffer>,
+    punctual_generation: Option<u64>,
     offsets: HashMap<AssetId<Mesh>, MeshOffsets>,
 }
 
@@ -97,6 +111,7 @@ fn rows(m: Mat4) -> [[f32; 4]; 3] {
 /// Builds pending BLASes, then repacks whatever changed and recreates the bind group.
 pub fn prepare_scene(
     mut scene: ResMut<ExtractedScene>,
+    punctual: Res<ExtractedLights>,
     mut gpu: ResMut<GpuScene>,
     device: Res<RenderDevice>,
     layout: Res<SceneBindGroupLayout>,
@@ -203,7 +218,38 @@ pub fn prepare_scene(
         gpu.tlas_nodes = Some(storage_buffer(&device, "path_tracer_tlas_nodes", &tlas.nodes));
         gpu.instance_buffer = Some(storage_buffer(&device, "path_tracer_instances", &ordered));
         gpu.materials = Some(storage_buffer(&device, "path_tracer_materials", &materials));
+
+        let (emitters, weights) = emissive_triangles(
+            ordered.iter().zip(&gpu.instances).map(|(i, (_, blas))| (i, &blas.triangles[..])),
+            &materials,
+        );
+        let lights = alias_table(&emitters, &weights);
+        let info = GpuSceneInfo {
+            light_count: lights.len() as u32,
+            total_light_power: weights.iter().sum::<f64>() as f32,
+            _pad: [0; 2],
+        };
+        gpu.light_count = info.light_count;
+        gpu.lights = Some(storage_buffer(&device, "path_tracer_lights", &lights));
+        gpu.scene_info = Some(device.create_buffer_with_data(&BufferInitDescriptor {
+            label: Some("path_tracer_scene_info"),
+            contents: bytemuck::bytes_of(&info),
+            usage: BufferUsages::UNIFORM,
+        }));
         scene.instances_dirty = false;
+        rebuilt = true;
+    }
+
+    if gpu.punctual_generation != Some(punctual.generation) {
+        let mut block = GpuPunctualLights::default();
+        block.count = punctual.lights.len() as u32;
+        block.lights[..punctual.lights.len()].copy_from_slice(&punctual.lights);
+        gpu.punctual_lights = Some(device.create_buffer_with_data(&BufferInitDescriptor {
+            label: Some("path_tracer_punctual_lights"),
+            contents: bytemuck::bytes_of(&block),
+            usage: BufferUsages::UNIFORM,
+        }));
+        gpu.punctual_generation = Some(punctual.generation);
         rebuilt = true;
     }
 
@@ -215,6 +261,9 @@ pub fn prepare_scene(
             gpu.vertices.as_ref().unwrap().as_entire_binding(),
             gpu.instance_buffer.as_ref().unwrap().as_entire_binding(),
             gpu.materials.as_ref().unwrap().as_entire_binding(),
+            gpu.lights.as_ref().unwrap().as_entire_binding(),
+            gpu.scene_info.as_ref().unwrap().as_entire_binding(),
+            gpu.punctual_lights.as_ref().unwrap().as_entire_binding(),
         );
         gpu.bind_group = Some(device.create_bind_group(
             "path_tracer_scene_bind_group",
@@ -222,7 +271,7 @@ pub fn prepare_scene(
             &BindGroupEntries::sequential(buffers),
         ));
     }
-    gpu.generation = scene.generation;
+    gpu.generation = scene.generation + punctual.generation;
 }
 
 /// World bounds of an object-space box under an affine transform (Arvo's method).

@@ -4,5 +4,6 @@
 pub mod bvh;
 pub mod extract;
 pub mod gpu;
+pub mod lights;
 pub mod material;
 pub mod mesh;

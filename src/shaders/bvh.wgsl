@@ -132,7 +132,7 @@ fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec
 
 /// Closest hit within one instance's BLAS. The ray is in object space with an unnormalised
 /// direction, so t is the same parameter as in world space and `hit.t` carries across instances.
-fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, hit: ptr<function, RayHit>) {
+fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, any_hit: bool, hit: ptr<function, RayHit>) {
     let inv_d = safe_inverse(d);
     let wray = watertight_ray(o, d);
     var stack: array<u32, BLAS_STACK_SIZE>;
@@ -145,12 +145,15 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
         var enter_left = tl < INF;
         var enter_right = tr < INF;
         if enter_left && n.left_count > 0u {
-            intersect_leaf(inst, instance_index, wray, n.left_index, n.left_count, hit);
+            intersect_leaf(inst, instance_index, wray, n.left_index, n.left_count, any_hit, hit);
             enter_left = false;
         }
         if enter_right && n.right_count > 0u {
-            intersect_leaf(inst, instance_index, wray, n.right_index, n.right_count, hit);
+            intersect_leaf(inst, instance_index, wray, n.right_index, n.right_count, any_hit, hit);
             enter_right = false;
+        }
+        if any_hit && (*hit).instance != NO_HIT {
+            break;
         }
         if enter_left && enter_right {
             // Visit the nearer child first; the other waits on the stack.
@@ -172,7 +175,7 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
     }
 }
 
-fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, first: u32, count: u32, hit: ptr<function, RayHit>) {
+fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, first: u32, count: u32, any_hit: bool, hit: ptr<function, RayHit>) {
     for (var i = 0u; i < count; i += 1u) {
         let local = first + i;
         let tri = triangles[inst.triangle_offset + local];
@@ -182,22 +185,37 @@ fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, firs
             (*hit).instance = instance_index;
             (*hit).triangle = local;
             (*hit).barycentrics = h.yz;
+            if any_hit {
+                return;
+            }
         }
     }
 }
 
-fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, hit: ptr<function, RayHit>) {
+fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, any_hit: bool, hit: ptr<function, RayHit>) {
     for (var i = 0u; i < count; i += 1u) {
         let index = first + i;
         let inst = instances[index];
         let lo = transform_point(inst.object_from_world, o);
         let ld = transform_vector(inst.object_from_world, d);
-        traverse_blas(inst, index, lo, ld, hit);
+        traverse_blas(inst, index, lo, ld, any_hit, hit);
+        if any_hit && (*hit).instance != NO_HIT {
+            return;
+        }
     }
 }
 
 /// The closest hit along o + t·d for t in (0, t_max), over the two-level BVH.
 fn trace_closest(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
+    return trace_ray(o, d, t_max, false);
+}
+
+/// Whether anything lies along o + t·d for t in (0, t_max): stops at the first hit found.
+fn trace_occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
+    return trace_ray(o, d, t_max, true).instance != NO_HIT;
+}
+
+fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, any_hit: bool) -> RayHit {
     var hit: RayHit;
     hit.t = t_max;
     hit.instance = NO_HIT;
@@ -212,12 +230,15 @@ fn trace_closest(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
         var enter_left = tl < INF;
         var enter_right = tr < INF;
         if enter_left && n.left_count > 0u {
-            intersect_instances(o, d, n.left_index, n.left_count, &hit);
+            intersect_instances(o, d, n.left_index, n.left_count, any_hit, &hit);
             enter_left = false;
         }
         if enter_right && n.right_count > 0u {
-            intersect_instances(o, d, n.right_index, n.right_count, &hit);
+            intersect_instances(o, d, n.right_index, n.right_count, any_hit, &hit);
             enter_right = false;
+        }
+        if any_hit && hit.instance != NO_HIT {
+            break;
         }
         if enter_left && enter_right {
             let left_first = tl <= tr;

@@ -1,10 +1,11 @@
-#import bevy_path_tracer::types::{View, AccumulatedPixel, NO_HIT}
-#import bevy_path_tracer::scene_bindings::Material
-#import bevy_path_tracer::rng::{rng_seed, rand_vec2}
-#import bevy_path_tracer::bvh::{RayHit, trace_closest, RAY_T_FAR}
+#import bevy_path_tracer::types::{View, AccumulatedPixel, NO_HIT, LIGHT_SAMPLING_MIS, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_BSDF}
+#import bevy_path_tracer::scene_bindings::{Material, PunctualLight, scene_info, punctual_lights}
+#import bevy_path_tracer::rng::{rng_seed, rand_f32, rand_vec2}
+#import bevy_path_tracer::bvh::{RayHit, trace_closest, trace_occluded, RAY_T_FAR}
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_path_tracer::sampling::orthonormal_basis
-#import bevy_path_tracer::bsdf::{BsdfSample, lambert_sample}
+#import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, lambert_eval, lambert_pdf, lambert_sample}
+#import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light}
 
 @group(1) @binding(0) var<uniform> view: View;
 @group(1) @binding(1) var<storage, read_write> accumulation: array<AccumulatedPixel>;
@@ -35,26 +36,85 @@ fn camera_ray(pixel: vec2<f32>, jitter: vec2<f32>) -> array<vec3<f32>, 2> {
     return array(o, d);
 }
 
+/// Veach's power heuristic (β = 2) for the strategy of density `a` against one of density `b`.
+fn power_heuristic(a: f32, b: f32) -> f32 {
+    let a2 = a * a;
+    let b2 = b * b;
+    return select(0.0, a2 / (a2 + b2), a2 > 0.0);
+}
+
 fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     let ray = camera_ray(pixel, rand_vec2(rng));
     var o = ray[0];
     var d = ray[1];
     var throughput = vec3(1.0);
     var radiance = vec3(0.0);
+    let use_lights = view.light_sampling != LIGHT_SAMPLING_BSDF && scene_info.light_count > 0u;
+    let use_bsdf_hits = view.light_sampling != LIGHT_SAMPLING_LIGHTS;
+    // The density with which the current ray's direction was sampled, and whether that sample
+    // was a delta lobe, which light sampling cannot reach.
+    var bsdf_pdf = 0.0;
+    var bsdf_delta = true;
     for (var bounce = 0u; ; bounce += 1u) {
         let hit = trace_closest(o, d, RAY_T_FAR);
         if hit.instance == NO_HIT {
-            radiance += throughput * view.background;
+            var sky = view.background;
+            if bounce > 0u {
+                sky += view.ambient;
+            }
+            radiance += throughput * sky;
             break;
         }
         let s = resolve_surface(hit, d);
-        radiance += throughput * s.material.emissive.rgb;
+        let le = s.material.emissive.rgb;
+        if any(le > vec3(0.0)) {
+            // Emission found by the camera ray or a delta bounce has no light-sampling
+            // counterpart; otherwise weigh it against next-event estimation's density.
+            var weight = 1.0;
+            if !bsdf_delta && use_lights {
+                let light_pdf = emissive_light_pdf(le, hit.t, abs(dot(s.geometric_normal, d)));
+                weight = select(0.0, power_heuristic(bsdf_pdf, light_pdf), use_bsdf_hits);
+            }
+            radiance += throughput * le * weight;
+        }
         if bounce >= view.max_bounces {
             break;
         }
         let frame = orthonormal_basis(s.shading_normal);
         let wo = -d * frame;
-        let bs = lambert_sample(s.material.base_color.rgb, wo, rand_vec2(rng));
+        let albedo = s.material.base_color.rgb;
+        let origin = offset_ray_origin(s.position, s.geometric_normal);
+
+        if use_lights {
+            let u = vec4(rand_vec2(rng), rand_vec2(rng));
+            let ls = sample_emissive_light(s.position, u);
+            let wi = ls.direction * frame;
+            if ls.pdf > 0.0 && dot(ls.direction, s.geometric_normal) > 0.0 && wi.z > 0.0 {
+                let f = lambert_eval(albedo, wo, wi);
+                // Stop short of the light so the shadow ray does not hit the emitter itself.
+                if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
+                    var weight = 1.0;
+                    if use_bsdf_hits {
+                        weight = power_heuristic(ls.pdf, lambert_pdf(wo, wi));
+                    }
+                    radiance += throughput * f * wi.z * ls.radiance * (weight / ls.pdf);
+                }
+            }
+        }
+
+        // Bevy's lights are not in the BVH, so light sampling is their only strategy: no MIS.
+        for (var i = 0u; i < punctual_lights.count; i += 1u) {
+            let ls = sample_punctual_light(punctual_lights.lights[i], s.position, rand_vec2(rng));
+            let wi = ls.direction * frame;
+            if ls.pdf > 0.0 && dot(ls.direction, s.geometric_normal) > 0.0 && wi.z > 0.0 {
+                let f = lambert_eval(albedo, wo, wi);
+                if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
+                    radiance += throughput * f * wi.z * ls.radiance / ls.pdf;
+                }
+            }
+        }
+
+        let bs = lambert_sample(albedo, wo, rand_vec2(rng));
         if bs.pdf <= 0.0 {
             break;
         }
@@ -65,7 +125,19 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
             break;
         }
         throughput *= bs.f * abs(bs.wi.z) / bs.pdf;
-        o = offset_ray_origin(s.position, s.geometric_normal);
+        bsdf_pdf = bs.pdf;
+        bsdf_delta = (bs.flags & BSDF_FLAG_DELTA) != 0u;
+
+        // Russian roulette: continue with probability tied to the throughput and reweight the
+        // survivors, which keeps the estimate unbiased while cutting paths that add little.
+        if view.russian_roulette_depth > 0u && bounce + 1u >= view.russian_roulette_depth {
+            let survive = clamp(max(throughput.x, max(throughput.y, throughput.z)), 0.05, 1.0);
+            if rand_f32(rng) >= survive {
+                break;
+            }
+            throughput /= survive;
+        }
+        o = origin;
         d = wi;
     }
     return radiance;
@@ -82,7 +154,11 @@ fn path_trace(@builtin(global_invocation_id) id: vec3<u32>) {
     var rejected = 0.0;
     for (var i = 0u; i < view.sample_count; i += 1u) {
         var rng = rng_seed(pixel_index, view.sample_base + i, view.seed);
-        let l = radiance_sample(vec2<f32>(id.xy), &rng);
+        var l = radiance_sample(vec2<f32>(id.xy), &rng);
+        if view.firefly_clamp > 0.0 {
+            let y = luminance(l);
+            l *= select(1.0, view.firefly_clamp / y, y > view.firefly_clamp);
+        }
         if is_finite_vec3(l) {
             sum += l;
             let y = luminance(l);

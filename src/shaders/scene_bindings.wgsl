@@ -54,9 +54,58 @@ struct Material {
 }
 
 // Bind group 0 of every pass that traces rays: the whole scene, produced by `scene::gpu`.
+/// One slot of the alias table over emissive triangles (`scene::lights`): keep this triangle with
+/// `probability`, else take slot `alias_slot`'s. 16 bytes.
+struct LightTriangle {
+    instance: u32,
+    triangle: u32,
+    probability: f32,
+    alias_slot: u32,
+}
+
+/// Scene-wide constants. 16 bytes.
+struct SceneInfo {
+    light_count: u32,
+    /// Sum over emissive triangles of luminance(Le) · area: the light-selection normaliser.
+    total_light_power: f32,
+    _pad: vec2<u32>,
+}
+
+/// A Bevy point, spot or directional light, sampled by next-event estimation only (rays never
+/// hit it, as in Bevy's raster). `intensity` is linear RGB times candela (point, spot: Bevy's
+/// lumens / 4π) or lux (directional). `direction` is the spot's axis, or the direction towards a
+/// directional light. A sphere light has `radius` > 0; a sun disc has
+/// `one_minus_cos_angular_radius` > 0. 64 bytes.
+struct PunctualLight {
+    position: vec3<f32>,
+    kind: u32,
+    intensity: vec3<f32>,
+    radius: f32,
+    direction: vec3<f32>,
+    inverse_range_squared: f32,
+    spot_scale: f32,
+    spot_offset: f32,
+    one_minus_cos_angular_radius: f32,
+    _pad: u32,
+}
+
+const LIGHT_KIND_POINT: u32 = 0u;
+const LIGHT_KIND_SPOT: u32 = 1u;
+const LIGHT_KIND_DIRECTIONAL: u32 = 2u;
+const MAX_PUNCTUAL_LIGHTS: u32 = 64u;
+
+/// 4112 bytes.
+struct PunctualLights {
+    lights: array<PunctualLight, 64>,
+    count: u32,
+}
+
 @group(0) @binding(0) var<storage, read> tlas_nodes: array<BvhNode>;
 @group(0) @binding(1) var<storage, read> blas_nodes: array<BvhNode>;
 @group(0) @binding(2) var<storage, read> triangles: array<Triangle>;
 @group(0) @binding(3) var<storage, read> vertices: array<Vertex>;
 @group(0) @binding(4) var<storage, read> instances: array<Instance>;
 @group(0) @binding(5) var<storage, read> materials: array<Material>;
+@group(0) @binding(6) var<storage, read> lights: array<LightTriangle>;
+@group(0) @binding(7) var<uniform> scene_info: SceneInfo;
+@group(0) @binding(8) var<uniform> punctual_lights: PunctualLights;

@@ -5,18 +5,32 @@
 // the sizes.
 
 /// Per-view constants for one frame. `world_from_clip` is the inverse of the raster projection
-/// and view, so that camera rays match raster pixel for pixel. 112 bytes.
+/// and view, so that camera rays match raster pixel for pixel. `background` is the radiance every
+/// escaping ray sees; `ambient` (Bevy's ambient light) adds to it for rays after the first
+/// bounce, since in raster it lights surfaces without being seen. `light_sampling` is one of the
+/// `LIGHT_SAMPLING_*` constants; `russian_roulette_depth` is the bounce from which paths may be
+/// ended at random (0: never). `firefly_clamp` caps each sample's luminance (0: no cap).
+/// 144 bytes.
 struct View {
     world_from_clip: mat4x4<f32>,
     origin: vec2<u32>,
     size: vec2<u32>,
     background: vec3<f32>,
     exposure: f32,
+    ambient: vec3<f32>,
     sample_base: u32,
     sample_count: u32,
     max_bounces: u32,
     seed: u32,
+    light_sampling: u32,
+    russian_roulette_depth: u32,
+    firefly_clamp: f32,
+    _pad: vec2<u32>,
 }
+
+const LIGHT_SAMPLING_MIS: u32 = 0u;
+const LIGHT_SAMPLING_LIGHTS: u32 = 1u;
+const LIGHT_SAMPLING_BSDF: u32 = 2u;
 
 /// One accumulated pixel: a compensated (Kahan) sum of radiance in `sum.rgb`, the plain sum of
 /// squared luminance in `sum.a` (for error estimates), the running compensation in

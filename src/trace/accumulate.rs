@@ -2,10 +2,13 @@
 //! and the key of everything that, when it changes, makes those samples wrong.
 
 use super::pass::PathTracePipelines;
-use crate::gpu_types::{GpuAccumulatedPixel, GpuView};
+use crate::gpu_types::{
+    GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS,
+};
 use crate::scene::gpu::GpuScene;
-use crate::settings::PathTracer;
+use crate::settings::{LightSampling, PathTracer};
 use bevy::camera::{ClearColor, ClearColorConfig};
+use bevy::light::{AmbientLight, GlobalAmbientLight};
 use bevy::prelude::*;
 use bevy::render::{
     camera::ExtractedCamera,
@@ -25,7 +28,9 @@ struct AccumulationKey {
     origin: UVec2,
     size: UVec2,
     background: Vec3,
+    ambient: Vec3,
     max_bounces: u32,
+    firefly_clamp: f32,
 }
 
 /// A view's accumulated samples and the GPU objects that hold them.
@@ -50,6 +55,18 @@ pub struct ViewAccumulation {
     scene_generation: u64,
 }
 
+/// Bevy's ambient light as uniform radiance: colour × brightness, in nits.
+fn ambient(camera: Option<&AmbientLight>, global: Option<&GlobalAmbientLight>) -> Vec3 {
+    let (color, brightness) = match (camera, global) {
+        (Some(a), _) => (a.color, a.brightness),
+        (None, Some(g)) => (g.color, g.brightness),
+        (None, None) => return Vec3::ZERO,
+    };
+    let c = color.to_linear();
+    let v = Vec3::new(c.red, c.green, c.blue) * brightness;
+    if v.is_finite() { v.max(Vec3::ZERO) } else { Vec3::ZERO }
+}
+
 fn background(camera: &ExtractedCamera, clear_color: &ClearColor) -> Vec3 {
     let color = match camera.clear_color {
         ClearColorConfig::Default => clear_color.0,
@@ -71,8 +88,10 @@ pub fn prepare_accumulation(
         &ExtractedCamera,
         &ExtractedView,
         &ViewTarget,
+        Option<&AmbientLight>,
         Option<&mut ViewAccumulation>,
     )>,
+    global_ambient: Option<Res<GlobalAmbientLight>>,
     scene: Res<GpuScene>,
     mut pipelines: ResMut<PathTracePipelines>,
     pipeline_cache: Res<PipelineCache>,
@@ -80,7 +99,7 @@ pub fn prepare_accumulation(
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
 ) {
-    for (entity, settings, camera, view, target, accumulation) in &mut views {
+    for (entity, settings, camera, view, target, ambient_light, accumulation) in &mut views {
         let Some(size) = camera.physical_viewport_size else {
             continue;
         };
@@ -94,7 +113,9 @@ pub fn prepare_accumulation(
             origin,
             size,
             background: background(camera, &clear_color),
+            ambient: ambient(ambient_light, global_ambient.as_deref()),
             max_bounces: settings.max_bounces,
+            firefly_clamp: settings.firefly_clamp.max(0.0),
         };
         let target_format = target.main_texture_format();
         pipelines.queue_resolve(&pipeline_cache, target_format);
@@ -141,10 +162,19 @@ pub fn prepare_accumulation(
             size: size.to_array(),
             background: key.background.to_array(),
             exposure: camera.exposure,
+            ambient: key.ambient.to_array(),
             sample_base: state.samples,
             sample_count: dispatch,
             max_bounces: settings.max_bounces,
             seed: 0,
+            light_sampling: match settings.light_sampling {
+                LightSampling::Mis => LIGHT_SAMPLING_MIS,
+                LightSampling::Lights => LIGHT_SAMPLING_LIGHTS,
+                LightSampling::Bsdf => LIGHT_SAMPLING_BSDF,
+            },
+            russian_roulette_depth: settings.russian_roulette_depth,
+            firefly_clamp: key.firefly_clamp,
+            _pad: [0; 2],
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         state.dispatch_samples = dispatch;

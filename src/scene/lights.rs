@@ -1,0 +1,314 @@
+//! The light list: every emissive triangle, chosen in proportion to its emitted power through an
+//! alias table, so next-event estimation picks a light in O(1) whatever their number.
+
+use crate::gpu_types::{
+    GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLight, GpuTriangle,
+    LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_POINT, LIGHT_KIND_SPOT, MAX_PUNCTUAL_LIGHTS,
+};
+use bevy::prelude::*;
+use bevy::render::Extract;
+
+/// Rec. 709 luminance, the weight the shader uses for light selection (`lights.wgsl`).
+pub fn luminance(rgb: Vec3) -> f32 {
+    rgb.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
+/// Emissive triangles of the placed instances and their total selection weight.
+///
+/// A triangle's weight is luminance(Le) · area: its emitted power up to the constant π, which the
+/// normalisation removes. Zero-area and black triangles are left out, since they emit nothing.
+/// `instances` pairs each GPU instance (in GPU order) with its mesh's leaf-order triangles.
+pub fn emissive_triangles<'a>(
+    instances: impl IntoIterator<Item = (&'a GpuInstance, &'a [GpuTriangle])>,
+    materials: &[GpuMaterial],
+) -> (Vec<(u32, u32)>, Vec<f64>) {
+    let mut lights = Vec::new();
+    let mut weights = Vec::new();
+    for (index, (instance, triangles)) in instances.into_iter().enumerate() {
+        let emissive = Vec3::from_slice(&materials[instance.material as usize].emissive[..3]);
+        let y = luminance(emissive);
+        if !(y > 0.0) {
+            continue;
+        }
+        let m = instance.world_from_object;
+        let to_world = |p: [f32; 3]| {
+            let p = Vec4::new(p[0], p[1], p[2], 1.0);
+            Vec3::new(Vec4::from(m[0]).dot(p), Vec4::from(m[1]).dot(p), Vec4::from(m[2]).dot(p))
+        };
+        for (local, t) in triangles.iter().enumerate() {
+            let (a, b, c) = (to_world(t.a), to_world(t.b), to_world(t.c));
+            let area = 0.5 * (b - a).cross(c - a).length() as f64;
+            if area > 0.0 && area.is_finite() {
+                lights.push((index as u32, local as u32));
+                weights.push(y as f64 * area);
+            }
+        }
+    }
+    (lights, weights)
+}
+
+/// Vose's alias method ("A Linear Algorithm for Generating Random Numbers with a Given
+/// Distribution", IEEE TSE 1991): slot i keeps itself with probability `probability`, else
+/// yields `alias`, and each entry ends up chosen with probability weight / total.
+pub fn alias_table(entries: &[(u32, u32)], weights: &[f64]) -> Vec<GpuLightTriangle> {
+    let n = weights.len();
+    let total: f64 = weights.iter().sum();
+    if n == 0 || !(total > 0.0) {
+        return Vec::new();
+    }
+    let mut scaled: Vec<f64> = weights.iter().map(|w| w * n as f64 / total).collect();
+    let mut table: Vec<GpuLightTriangle> = entries
+        .iter()
+        .enumerate()
+        .map(|(i, &(instance, triangle))| GpuLightTriangle {
+            instance,
+            triangle,
+            probability: 1.0,
+            alias_slot: i as u32,
+        })
+        .collect();
+    let (mut small, mut large): (Vec<usize>, Vec<usize>) = (0..n).partition(|&i| scaled[i] < 1.0);
+    while let (Some(s), Some(&l)) = (small.pop(), large.last()) {
+        table[s].probability = scaled[s] as f32;
+        table[s].alias_slot = l as u32;
+        scaled[l] -= 1.0 - scaled[s];
+        if scaled[l] < 1.0 {
+            large.pop();
+            small.push(l);
+        }
+    }
+    // What remains is 1 up to rounding: those slots keep themselves.
+    table
+}
+
+/// Gives a `DirectionalLight` an angular size, so that it casts soft shadows in path-traced
+/// views: the light becomes a uniform disc of this angular diameter around its direction, with
+/// the same illuminance. Bevy's raster ignores it.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Component, Default, Clone)]
+pub struct SunDisc {
+    /// Full apparent angle across the disc, in radians. The Sun seen from Earth is about
+    /// 0.0093 (0.53°).
+    pub angular_diameter: f32,
+}
+
+impl Default for SunDisc {
+    fn default() -> Self {
+        Self { angular_diameter: 0.0093 }
+    }
+}
+
+/// Bevy's photometric units as its raster uses them (`bevy_pbr` `render/light.rs`): a point or
+/// spot light of Φ lumens has intensity Φ / 4π candela in every direction (a spot light is not
+/// brightened by narrowing its cone), and `range` fades it out smoothly (`getRangeFalloff`).
+fn lumens_to_candela(lumens: f32) -> f32 {
+    lumens / (4.0 * std::f32::consts::PI)
+}
+
+fn rgb(color: Color, scale: f32) -> [f32; 3] {
+    let c = color.to_linear();
+    let v = Vec3::new(c.red, c.green, c.blue) * scale;
+    if v.is_finite() { v.max(Vec3::ZERO).to_array() } else { [0.0; 3] }
+}
+
+fn inverse_range_squared(range: f32) -> f32 {
+    if range > 0.0 && range.is_finite() { 1.0 / (range * range) } else { 0.0 }
+}
+
+/// The GPU form of a point light at `transform`.
+pub fn point_light(light: &PointLight, transform: &GlobalTransform) -> GpuPunctualLight {
+    GpuPunctualLight {
+        position: transform.translation().to_array(),
+        kind: LIGHT_KIND_POINT,
+        intensity: rgb(light.color, lumens_to_candela(light.intensity)),
+        radius: light.radius.max(0.0),
+        inverse_range_squared: inverse_range_squared(light.range),
+        ..default()
+    }
+}
+
+/// The GPU form of a spot light: Bevy's cone falloff saturate(cos·scale + offset)², with
+/// scale = 1 / (cos inner − cos outer) and offset = −cos outer · scale.
+pub fn spot_light(light: &SpotLight, transform: &GlobalTransform) -> GpuPunctualLight {
+    let cos_outer = light.outer_angle.cos();
+    let scale = 1.0 / (light.inner_angle.cos() - cos_outer).max(1e-4);
+    GpuPunctualLight {
+        position: transform.translation().to_array(),
+        kind: LIGHT_KIND_SPOT,
+        intensity: rgb(light.color, lumens_to_candela(light.intensity)),
+        radius: light.radius.max(0.0),
+        direction: transform.forward().as_vec3().to_array(),
+        inverse_range_squared: inverse_range_squared(light.range),
+        spot_scale: scale,
+        spot_offset: -cos_outer * scale,
+        ..default()
+    }
+}
+
+/// The GPU form of a directional light (illuminance in lux), shining along the transform's
+/// forward axis, optionally spread into a sun disc.
+pub fn directional_light(
+    light: &DirectionalLight,
+    transform: &GlobalTransform,
+    disc: Option<&SunDisc>,
+) -> GpuPunctualLight {
+    // 1 − cos(θ/2) = 2 sin²(θ/4), which keeps precision for discs of a fraction of a degree.
+    let half = disc.map_or(0.0, |d| d.angular_diameter.clamp(0.0, std::f32::consts::PI) / 2.0);
+    let one_minus_cos = 2.0 * (half / 2.0).sin().powi(2);
+    GpuPunctualLight {
+        kind: LIGHT_KIND_DIRECTIONAL,
+        intensity: rgb(light.color, light.illuminance),
+        direction: transform.back().as_vec3().to_array(),
+        one_minus_cos_angular_radius: one_minus_cos,
+        ..default()
+    }
+}
+
+/// A rough emitted power, to choose which lights to keep when there are too many.
+fn power(light: &GpuPunctualLight) -> f32 {
+    let y = luminance(Vec3::from(light.intensity));
+    // Directional lights light everything: keep them first.
+    if light.kind == LIGHT_KIND_DIRECTIONAL { f32::INFINITY } else { y }
+}
+
+/// Visible Bevy lights, in a stable order (by entity), with the brightest kept when there are
+/// more than the shader holds.
+#[derive(Resource, Default, Clone, PartialEq, Debug)]
+pub struct ExtractedLights {
+    pub lights: Vec<GpuPunctualLight>,
+    /// Incremented whenever `lights` changes.
+    pub generation: u64,
+    warned_overflow: bool,
+}
+
+type LightQuery<'w, 's, L, X = ()> =
+    Query<'w, 's, (Entity, &'static L, &'static GlobalTransform, Option<&'static InheritedVisibility>, X)>;
+
+/// Copies Bevy's lights each frame; a few dozen at most, so comparing the whole list is cheaper
+/// than tracking each component's changes.
+pub fn extract_punctual_lights(
+    mut extracted: ResMut<ExtractedLights>,
+    points: Extract<LightQuery<PointLight>>,
+    spots: Extract<LightQuery<SpotLight>>,
+    directionals: Extract<LightQuery<DirectionalLight, Option<&'static SunDisc>>>,
+) {
+    let visible = |v: Option<&InheritedVisibility>| v.is_none_or(|v| v.get());
+    let mut lights: Vec<(Entity, GpuPunctualLight)> = Vec::new();
+    for (e, l, t, v, _) in &points {
+        if visible(v) {
+            lights.push((e, point_light(l, t)));
+        }
+    }
+    for (e, l, t, v, _) in &spots {
+        if visible(v) {
+            lights.push((e, spot_light(l, t)));
+        }
+    }
+    for (e, l, t, v, disc) in &directionals {
+        if visible(v) {
+            lights.push((e, directional_light(l, t, disc)));
+        }
+    }
+    lights.sort_by_key(|(e, _)| *e);
+    if lights.len() > MAX_PUNCTUAL_LIGHTS {
+        lights.sort_by(|a, b| power(&b.1).total_cmp(&power(&a.1)));
+        let dropped: Vec<String> =
+            lights[MAX_PUNCTUAL_LIGHTS..].iter().map(|(e, _)| e.to_string()).collect();
+        if !extracted.warned_overflow {
+            warn!(
+                "path tracer: {} lights exceed the {MAX_PUNCTUAL_LIGHTS} it traces; dropping the \
+                 dimmest: {}",
+                dropped.len(),
+                dropped.join(", ")
+            );
+            extracted.warned_overflow = true;
+        }
+        lights.truncate(MAX_PUNCTUAL_LIGHTS);
+        lights.sort_by_key(|(e, _)| *e);
+    }
+    let lights: Vec<GpuPunctualLight> = lights.into_iter().map(|(_, l)| l).collect();
+    if lights != extracted.lights {
+        extracted.lights = lights;
+        extracted.generation += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The probability of each entry implied by the table, as the shader samples it.
+    fn implied(table: &[GpuLightTriangle]) -> Vec<f64> {
+        let n = table.len() as f64;
+        let mut p = vec![0.0; table.len()];
+        for (i, e) in table.iter().enumerate() {
+            p[i] += e.probability as f64 / n;
+            p[e.alias_slot as usize] += (1.0 - e.probability as f64) / n;
+        }
+        p
+    }
+
+    #[test]
+    fn alias_table_reproduces_the_weights() {
+        let weights = [5.0, 1.0, 0.0, 3.0, 0.25, 10.0, 1e-6];
+        let entries: Vec<_> = (0..weights.len() as u32).map(|i| (i, 0)).collect();
+        let table = alias_table(&entries, &weights);
+        let total: f64 = weights.iter().sum();
+        for (p, w) in implied(&table).iter().zip(weights) {
+            assert!((p - w / total).abs() < 1e-6, "{p} vs {}", w / total);
+        }
+        assert!(alias_table(&[], &[]).is_empty());
+        assert!(alias_table(&[(0, 0)], &[0.0]).is_empty());
+    }
+
+    #[test]
+    fn bevy_units_convert_as_raster_does() {
+        let t = GlobalTransform::from(Transform::from_xyz(1.0, 2.0, 3.0).looking_to(Vec3::NEG_Y, Vec3::X));
+        let p = point_light(&PointLight { intensity: 4.0 * std::f32::consts::PI, range: 2.0, ..default() }, &t);
+        assert_eq!(p.position, [1.0, 2.0, 3.0]);
+        assert!((p.intensity[0] - 1.0).abs() < 1e-6, "4π lm is 1 cd");
+        assert_eq!(p.inverse_range_squared, 0.25);
+        let s = spot_light(&SpotLight { inner_angle: 0.2, outer_angle: 0.5, ..default() }, &t);
+        assert!((Vec3::from(s.direction) - Vec3::NEG_Y).length() < 1e-6);
+        // Full intensity inside the inner cone, none outside the outer one.
+        let falloff = |cos: f32| (cos * s.spot_scale + s.spot_offset).clamp(0.0, 1.0);
+        assert_eq!(falloff(0.2f32.cos()), 1.0);
+        assert_eq!(falloff(0.5f32.cos()), 0.0);
+        let d = directional_light(
+            &DirectionalLight { illuminance: 1000.0, ..default() },
+            &t,
+            Some(&SunDisc { angular_diameter: 0.01 }),
+        );
+        assert!((Vec3::from(d.direction) - Vec3::Y).length() < 1e-6, "towards the light");
+        let expected = 1.0 - (0.005f64).cos();
+        assert!(((d.one_minus_cos_angular_radius as f64 - expected) / expected).abs() < 1e-4);
+    }
+
+    #[test]
+    fn black_and_degenerate_emitters_are_left_out() {
+        let tri = |a: [f32; 3], b: [f32; 3], c: [f32; 3]| GpuTriangle { a, b, c, ..default() };
+        let identity = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let scaled = [[2.0, 0.0, 0.0, 0.0], [0.0, 2.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let triangles = [
+            tri([0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
+            tri([0.0; 3], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]),
+        ];
+        let materials = [
+            GpuMaterial { emissive: [1.0, 1.0, 1.0, 0.0], ..default() },
+            GpuMaterial::default(),
+        ];
+        let instance = |m, material| GpuInstance {
+            world_from_object: m,
+            material,
+            ..default()
+        };
+        let instances = [instance(identity, 0), instance(scaled, 0), instance(identity, 1)];
+        let (lights, weights) =
+            emissive_triangles(instances.iter().map(|i| (i, &triangles[..])), &materials);
+        // The collinear triangle and the black instance emit nothing.
+        assert_eq!(lights, vec![(0, 0), (1, 0)]);
+        assert_eq!(weights.len(), 2);
+        // The scaled instance has four times the area.
+        assert!((weights[1] / weights[0] - 4.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,155 @@
+#define_import_path bevy_path_tracer::lights
+
+#import bevy_path_tracer::scene_bindings::{LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, triangles, materials}
+#import bevy_path_tracer::bvh::transform_point
+#import bevy_path_tracer::sampling::orthonormal_basis
+
+// Next-event estimation towards emissive triangles. Both functions give solid-angle densities,
+// so that MIS can weigh them against BSDF sampling with the same measure.
+
+struct LightSample {
+    /// Unit direction from the shading point to the sampled point.
+    direction: vec3<f32>,
+    distance: f32,
+    radiance: vec3<f32>,
+    /// Solid-angle density of `direction`; 0 when nothing was sampled.
+    pdf: f32,
+}
+
+fn light_luminance(c: vec3<f32>) -> f32 {
+    return dot(c, vec3(0.2126, 0.7152, 0.0722));
+}
+
+/// Density of choosing, by `sample_emissive_light`, a direction that reaches an emitter of
+/// radiance `le` at distance `t` whose geometric normal makes `cos_light` with it:
+/// p = (luminance(le)·A / total) · (1/A) · t² / cos = luminance(le) · t² / (total · cos).
+/// The triangle's area cancels, so a hit needs no lookup into the light list.
+fn emissive_light_pdf(le: vec3<f32>, t: f32, cos_light: f32) -> f32 {
+    if scene_info.light_count == 0u || cos_light <= 0.0 || scene_info.total_light_power <= 0.0 {
+        return 0.0;
+    }
+    return light_luminance(le) * t * t / (scene_info.total_light_power * cos_light);
+}
+
+/// Picks an emissive triangle by power through the alias table (u.xy), then a uniform point on
+/// it (u.zw, with the square-root map of Osada et al., "Shape Distributions", TOG 2002).
+/// Emitters radiate from both faces.
+fn sample_emissive_light(p: vec3<f32>, u: vec4<f32>) -> LightSample {
+    var s: LightSample;
+    s.pdf = 0.0;
+    let count = scene_info.light_count;
+    if count == 0u {
+        return s;
+    }
+    let slot = min(u32(u.x * f32(count)), count - 1u);
+    var entry = lights[slot];
+    if u.y >= entry.probability {
+        entry = lights[entry.alias_slot];
+    }
+    let inst = instances[entry.instance];
+    let tri = triangles[inst.triangle_offset + entry.triangle];
+    let a = transform_point(inst.world_from_object, tri.a);
+    let b = transform_point(inst.world_from_object, tri.b);
+    let c = transform_point(inst.world_from_object, tri.c);
+    let su = sqrt(u.z);
+    let q = (1.0 - su) * a + (u.w * su) * b + (su - u.w * su) * c;
+    let n = cross(b - a, c - a);
+    let to_light = q - p;
+    let distance_squared = dot(to_light, to_light);
+    let len_n = length(n);
+    if distance_squared <= 0.0 || len_n <= 0.0 {
+        return s;
+    }
+    s.distance = sqrt(distance_squared);
+    s.direction = to_light / s.distance;
+    let cos_light = abs(dot(n, s.direction)) / len_n;
+    s.radiance = materials[inst.material].emissive.rgb;
+    s.pdf = emissive_light_pdf(s.radiance, s.distance, cos_light);
+    return s;
+}
+
+/// 1 − √(1 − x) without the cancellation that loses small x (distant small spheres).
+fn one_minus_sqrt_one_minus(x: f32) -> f32 {
+    return x / (1.0 + sqrt(max(1.0 - x, 0.0)));
+}
+
+/// A direction uniformly in the cone of half-angle θ around unit `axis`, given 1 − cos θ;
+/// pdf 1 / (2π (1 − cos θ)).
+fn sample_cone(axis: vec3<f32>, one_minus_cos_max: f32, u: vec2<f32>) -> vec3<f32> {
+    let one_minus_cos = u.x * one_minus_cos_max;
+    let cos_theta = 1.0 - one_minus_cos;
+    // sin² = (1 − cos)(1 + cos), exact for tiny cones.
+    let sin_theta = sqrt(max(one_minus_cos * (2.0 - one_minus_cos), 0.0));
+    let phi = 6.283185307179586 * u.y;
+    return orthonormal_basis(axis) * vec3(sin_theta * cos(phi), sin_theta * sin(phi), cos_theta);
+}
+
+/// Bevy's smooth range window (`getRangeFalloff` in `bevy_pbr`'s `pbr_lighting.wgsl`), applied so
+/// that lights fade out where raster fades them.
+fn range_falloff(distance_squared: f32, inverse_range_squared: f32) -> f32 {
+    if inverse_range_squared <= 0.0 {
+        return 1.0;
+    }
+    let factor = distance_squared * inverse_range_squared;
+    let smooth_factor = saturate(1.0 - factor * factor);
+    return smooth_factor * smooth_factor;
+}
+
+/// A sample of Bevy light `light` seen from `p`. Delta lights (radius 0, no sun disc) report
+/// pdf 1 and radiance that already holds the 1/d² of their irradiance, so that the estimator
+/// f · cos · radiance / pdf is the same expression for every light.
+fn sample_punctual_light(light: PunctualLight, p: vec3<f32>, u: vec2<f32>) -> LightSample {
+    var s: LightSample;
+    s.pdf = 0.0;
+    if light.kind == LIGHT_KIND_DIRECTIONAL {
+        s.distance = 3.0e38;
+        if light.one_minus_cos_angular_radius > 0.0 {
+            // A disc of uniform radiance L with the light's illuminance E at normal incidence:
+            // E = L π sin²θ.
+            let omc = light.one_minus_cos_angular_radius;
+            let sin2 = omc * (2.0 - omc);
+            s.direction = sample_cone(light.direction, omc, u);
+            s.radiance = light.intensity / (3.141592653589793 * sin2);
+            s.pdf = 1.0 / (6.283185307179586 * omc);
+        } else {
+            s.direction = light.direction;
+            s.radiance = light.intensity;
+            s.pdf = 1.0;
+        }
+        return s;
+    }
+    let to_centre = light.position - p;
+    let d2 = dot(to_centre, to_centre);
+    if d2 <= 0.0 {
+        return s;
+    }
+    let d = sqrt(d2);
+    var falloff = range_falloff(d2, light.inverse_range_squared);
+    if light.kind == LIGHT_KIND_SPOT {
+        let cd = dot(light.direction, -to_centre / d);
+        let a = saturate(cd * light.spot_scale + light.spot_offset);
+        falloff *= a * a;
+    }
+    if falloff <= 0.0 {
+        return s;
+    }
+    let r2 = light.radius * light.radius;
+    if light.radius > 0.0 && r2 < d2 {
+        // A sphere of radius r and intensity I has radiance I / (π r²); sample the cone it
+        // subtends uniformly (pbrt-v4, Sphere::Sample by solid angle).
+        let omc = one_minus_sqrt_one_minus(r2 / d2);
+        let axis = to_centre / d;
+        s.direction = sample_cone(axis, omc, u);
+        let cos_theta = dot(s.direction, axis);
+        s.distance = d * cos_theta - sqrt(max(r2 - d2 * (1.0 - cos_theta * cos_theta), 0.0));
+        s.radiance = light.intensity * falloff / (3.141592653589793 * r2);
+        s.pdf = 1.0 / (6.283185307179586 * omc);
+    } else {
+        // A point (or a shading point inside the sphere, where the sphere is treated as its centre).
+        s.direction = to_centre / d;
+        s.distance = d;
+        s.radiance = light.intensity * falloff / d2;
+        s.pdf = 1.0;
+    }
+    return s;
+}

@@ -1,0 +1,369 @@
+//! Next-event estimation and MIS against closed forms: every strategy must converge to the same,
+//! known answer, within the Monte Carlo error measured from its own samples.
+
+use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use bevy::prelude::*;
+use bevy_path_tracer::offline::{RenderedImage, luminance, render};
+use bevy_path_tracer::prelude::*;
+
+/// Mean luminance over the image and its standard error, from per-pixel sample variances.
+fn mean_and_sigma(image: &RenderedImage) -> (f32, f32) {
+    let n = image.radiance.len() as f32;
+    let mean = image.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
+    let variance_sum: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+    (mean, (variance_sum / image.samples as f32).sqrt() / n)
+}
+
+/// A unit square emitter (Le = 1) at height 1 over a Lambert plane of albedo ρ: the point
+/// below its centre sees it with view factor 0.239456 (the rectangle formula over four
+/// quarters), so its radiance is ρ · 0.239456. The camera sees a patch a few millimetres wide
+/// around that point, over which the view factor varies by less than 1e-5.
+#[test]
+fn square_light_over_lambert_point_agrees_for_every_strategy() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let rho = 0.5;
+    let expected = rho * 0.239456;
+    let tracer = PathTracer { max_bounces: 1, russian_roulette_depth: 0, ..default() };
+    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 0.5, 0.0), Vec3::ZERO, tracer);
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    let mut camera = t.app.world_mut().entity_mut(t.camera);
+    camera.get_mut::<Transform>().unwrap().rotation = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    camera.insert(Projection::Perspective(PerspectiveProjection {
+        fov: 0.5f32.to_radians(),
+        near: 0.01,
+        ..default()
+    }));
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(10.0)).mesh().build(),
+        StandardMaterial { base_color: Color::linear_rgb(rho, rho, rho), ..default() },
+        Transform::default(),
+    );
+    spawn_mesh(
+        &mut t.app,
+        Rectangle::new(1.0, 1.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            emissive: LinearRgba::rgb(1.0, 1.0, 1.0),
+            ..default()
+        },
+        Transform::from_xyz(0.0, 1.0, 0.0).with_rotation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2)),
+    );
+    let mut sigmas = Vec::new();
+    for (strategy, samples) in
+        [(LightSampling::Bsdf, 512), (LightSampling::Lights, 64), (LightSampling::Mis, 64)]
+    {
+        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().light_sampling = strategy;
+        let image = render(&mut t.app, t.camera, samples).unwrap();
+        assert_finite(image.radiance.iter().copied(), "square light");
+        let (mean, sigma) = mean_and_sigma(&image);
+        assert!(sigma > 0.0, "{strategy:?}: no noise at all is suspicious here");
+        assert!(
+            (mean - expected).abs() <= 4.0 * sigma + 1e-5,
+            "{strategy:?}: {mean} vs {expected} (σ = {sigma})"
+        );
+        // Per-sample standard deviation, comparable across sample counts.
+        sigmas.push(sigma * (samples as f32 * image.radiance.len() as f32).sqrt());
+    }
+    // Light sampling beats BSDF sampling by a wide margin for a light this size; MIS keeps
+    // most of that gain.
+    assert!(sigmas[1] < 0.5 * sigmas[0], "NEE σ {} vs BSDF σ {}", sigmas[1], sigmas[0]);
+    assert!(sigmas[2] < 0.5 * sigmas[0], "MIS σ {} vs BSDF σ {}", sigmas[2], sigmas[0]);
+}
+
+/// The closed emissive box again (every wall emits Le with albedo ρ), now with next-event
+/// estimation, MIS and Russian roulette, so every sample is random: the mean must still be the
+/// geometric series Le·(1 − ρ^(B+1))/(1 − ρ).
+#[test]
+fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (rho, le, bounces) = (0.7f32, 0.5f32, 5u32);
+    let tracer = PathTracer {
+        max_bounces: bounces,
+        russian_roulette_depth: 1,
+        light_sampling: LightSampling::Mis,
+        ..default()
+    };
+    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.3, 0.2, -0.1), Vec3::new(-1.0, -0.3, 0.5), tracer);
+    spawn_mesh(
+        &mut t.app,
+        Cuboid::new(2.0, 1.5, 3.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(rho, rho, rho),
+            emissive: LinearRgba::rgb(le, le, le),
+            ..default()
+        },
+        Transform::default(),
+    );
+    let expected = le * (1.0 - rho.powi(bounces as i32 + 1)) / (1.0 - rho);
+    for strategy in [LightSampling::Mis, LightSampling::Lights] {
+        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().light_sampling = strategy;
+        let image = render(&mut t.app, t.camera, 64).unwrap();
+        assert_finite(image.radiance.iter().copied(), "box");
+        let (mean, sigma) = mean_and_sigma(&image);
+        assert!(sigma > 0.0);
+        assert!(
+            (mean - expected).abs() <= 4.0 * sigma,
+            "{strategy:?}: {mean} vs {expected} (σ = {sigma})"
+        );
+    }
+}
+
+/// A camera looking straight down at a Lambert plane of albedo ρ, at exposure 1, tracing single
+/// scattering only.
+fn plane_scene(size: UVec2, projection: Projection, height: f32, rho: f32) -> crate::common::TestApp {
+    let tracer = PathTracer { max_bounces: 1, russian_roulette_depth: 0, ..default() };
+    let mut t = test_app(size, Vec3::new(0.0, height, 0.0), Vec3::ZERO, tracer);
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    let mut camera = t.app.world_mut().entity_mut(t.camera);
+    camera.get_mut::<Transform>().unwrap().rotation = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    camera.insert((projection, bevy::camera::Exposure { ev100: (1.0f32 / 1.2).log2() }));
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(20.0)).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(rho, rho, rho),
+            perceptual_roughness: 1.0,
+            reflectance: 0.0,
+            ..default()
+        },
+        Transform::default(),
+    );
+    t
+}
+
+/// Where the ray through viewport point `p` meets the plane y = 0, by Bevy's own projection.
+fn ground_point(app: &mut App, camera: Entity, p: Vec2) -> Vec3 {
+    let mut q = app.world_mut().query::<(&Camera, &GlobalTransform)>();
+    let (cam, transform) = q.get(app.world(), camera).unwrap();
+    let ray = cam.viewport_to_world(transform, p).unwrap();
+    let t = -ray.origin.y / ray.direction.y;
+    ray.origin + ray.direction * t
+}
+
+/// The mean of `f` over a 4×4 grid inside each pixel: the box-filtered reference a jittered
+/// renderer converges to.
+fn reference_image(app: &mut App, camera: Entity, size: UVec2, f: impl Fn(Vec3) -> f32) -> Vec<f32> {
+    // The camera knows its viewport once a frame has run.
+    app.update();
+    let mut out = Vec::new();
+    for y in 0..size.y {
+        for x in 0..size.x {
+            let mut sum = 0.0;
+            for j in 0..4 {
+                for i in 0..4 {
+                    let p = Vec2::new(x as f32 + (i as f32 + 0.5) / 4.0, y as f32 + (j as f32 + 0.5) / 4.0);
+                    sum += f(ground_point(app, camera, p));
+                }
+            }
+            out.push(sum / 16.0);
+        }
+    }
+    out
+}
+
+fn srgb_to_linear(v: u8) -> f32 {
+    let c = v as f32 / 255.0;
+    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+}
+
+/// A point light of Φ lumens over a Lambert plane: radiance ρ/π · (Φ/4π) · cos θ / d², Bevy's
+/// photometric convention, to 1% in every lit pixel; and Bevy's raster shows the same value
+/// within 2% where both renderers' diffuse models coincide (near normal incidence).
+#[test]
+fn point_light_matches_the_inverse_square_law_and_raster() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(40, 40);
+    let rho = 0.5;
+    let projection = Projection::Perspective(PerspectiveProjection { fov: 0.9, near: 0.01, ..default() });
+    let mut t = plane_scene(size, projection, 3.0, rho);
+    let lumens = 4.0 * std::f32::consts::PI * 2.0;
+    let light_position = Vec3::new(0.3, 1.0, -0.2);
+    t.app.world_mut().spawn((
+        PointLight { intensity: lumens, range: 100.0, radius: 0.0, ..default() },
+        Transform::from_translation(light_position),
+    ));
+    let candela = lumens / (4.0 * std::f32::consts::PI);
+    let analytic = |q: Vec3| {
+        let to_light = light_position - q;
+        let d2 = to_light.length_squared();
+        let cos = to_light.y / d2.sqrt();
+        // Bevy's range window, negligible at this range but part of the model.
+        let window = (1.0 - (d2 / 1e4).powi(2)).clamp(0.0, 1.0).powi(2);
+        rho / std::f32::consts::PI * candela * cos / d2 * window
+    };
+    let reference = reference_image(&mut t.app, t.camera, size, analytic);
+
+    // Raster first, then the path tracer on the same camera.
+    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().enabled = false;
+    for _ in 0..2000 {
+        t.app.update();
+        let shown = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target).unwrap().1;
+        if shown.chunks_exact(4).any(|p| p[0] > 20) {
+            break;
+        }
+    }
+    // A few more frames so the raster image is the settled one.
+    for _ in 0..3 {
+        t.app.update();
+    }
+    let raster = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target).unwrap().1;
+    let image = render(&mut t.app, t.camera, 64).unwrap();
+    assert_finite(image.radiance.iter().copied(), "point light");
+
+    let peak = reference.iter().copied().fold(0.0, f32::max);
+    let mut compared_raster = 0;
+    for (i, (&r, l)) in reference.iter().zip(&image.radiance).enumerate() {
+        // Jitter inside the pixel footprint is the only noise; its 4σ comes from the samples.
+        let sigma = (image.luminance_variance(i) / image.samples as f32).sqrt();
+        assert!(
+            (l.x - r).abs() <= 0.01 * r + 4.0 * sigma + 1e-5 * peak,
+            "pixel {i}: traced {} vs analytic {r} (σ = {sigma})",
+            l.x
+        );
+        let (x, y) = ((i as u32 % size.x) as f32 + 0.5, (i as u32 / size.x) as f32 + 0.5);
+        let q = ground_point(&mut t.app, t.camera, Vec2::new(x, y));
+        let cos_light = (light_position - q).normalize().y;
+        let cos_view = (Vec3::new(0.0, 3.0, 0.0) - q).normalize().y;
+        if cos_light > 0.97 && cos_view > 0.97 {
+            let shown = srgb_to_linear(raster[4 * i]);
+            // 8-bit storage adds up to half a step of rounding.
+            let step = srgb_to_linear(raster[4 * i].saturating_add(1)) - shown;
+            assert!(
+                (shown - l.x).abs() <= 0.02 * l.x + step,
+                "pixel {i}: raster {shown} vs traced {}",
+                l.x
+            );
+            compared_raster += 1;
+        }
+    }
+    assert!(compared_raster >= 20, "only {compared_raster} pixels compared with raster");
+}
+
+/// A spot light's cone follows Bevy's falloff saturate(cos · scale + offset)² between its inner
+/// and outer angles.
+#[test]
+fn spot_light_cone_follows_bevys_falloff() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(40, 40);
+    let rho = 0.8;
+    let projection = Projection::Perspective(PerspectiveProjection { fov: 1.0, near: 0.01, ..default() });
+    let mut t = plane_scene(size, projection, 3.0, rho);
+    let (inner, outer) = (0.25f32, 0.5f32);
+    let position = Vec3::new(-0.2, 1.5, 0.1);
+    let axis = Vec3::new(0.2, -1.0, 0.1).normalize();
+    let lumens = 4.0 * std::f32::consts::PI * 3.0;
+    t.app.world_mut().spawn((
+        SpotLight { intensity: lumens, range: 100.0, inner_angle: inner, outer_angle: outer, ..default() },
+        Transform::from_translation(position).looking_to(axis, Vec3::X),
+    ));
+    let scale = 1.0 / (inner.cos() - outer.cos());
+    let offset = -outer.cos() * scale;
+    let analytic = |q: Vec3| {
+        let to_light = position - q;
+        let d2 = to_light.length_squared();
+        let l = to_light / d2.sqrt();
+        let cone = (axis.dot(-l) * scale + offset).clamp(0.0, 1.0).powi(2);
+        let window = (1.0 - (d2 / 1e4).powi(2)).clamp(0.0, 1.0).powi(2);
+        rho / std::f32::consts::PI * 3.0 * l.y / d2 * cone * window
+    };
+    let reference = reference_image(&mut t.app, t.camera, size, analytic);
+    let image = render(&mut t.app, t.camera, 64).unwrap();
+    let peak = reference.iter().copied().fold(0.0, f32::max);
+    let (mut lit, mut dark) = (0, 0);
+    for (i, (&r, l)) in reference.iter().zip(&image.radiance).enumerate() {
+        // Jitter inside the pixel footprint is the only noise; at the cone's edge, where the
+        // falloff bends within a pixel, 16 reference points leave up to 1% of the peak.
+        let sigma = (image.luminance_variance(i) / image.samples as f32).sqrt();
+        assert!(
+            (l.x - r).abs() <= 0.01 * r + 4.0 * sigma + 0.01 * peak,
+            "pixel {i}: traced {} vs Bevy's {r} (σ = {sigma})",
+            l.x
+        );
+        if r > 0.5 * peak { lit += 1 }
+        if r == 0.0 { dark += 1 }
+    }
+    assert!(lit > 20 && dark > 20, "the cone must be inside the view: {lit} lit, {dark} dark");
+}
+
+/// A sun disc of angular radius θ behind a straight edge at height H casts a penumbra whose
+/// profile is the visible fraction of the disc: 1 − (acos u − u √(1 − u²)) / π with
+/// u = atan(x / H) / θ, x the distance from the geometric shadow line.
+#[test]
+fn sun_disc_penumbra_matches_the_occluded_disc() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(64, 16);
+    let projection = Projection::Orthographic(OrthographicProjection {
+        scaling_mode: bevy::camera::ScalingMode::Fixed { width: 0.64, height: 0.16 },
+        ..OrthographicProjection::default_3d()
+    });
+    let rho = 1.0;
+    // The camera sits between the plane and the occluder, so it sees the shadow, not the edge.
+    let mut t = plane_scene(size, projection, 0.5, rho);
+    let (height, half_angle) = (1.0f32, 5.0f32.to_radians());
+    spawn_mesh(
+        &mut t.app,
+        Cuboid::new(4.0, 0.02, 4.0).mesh().build(),
+        StandardMaterial { base_color: Color::BLACK, ..default() },
+        Transform::from_xyz(-2.0, height, 0.0),
+    );
+    let illuminance = 3.0;
+    t.app.world_mut().spawn((
+        DirectionalLight { illuminance, ..default() },
+        SunDisc { angular_diameter: 2.0 * half_angle },
+        Transform::default().looking_to(Vec3::NEG_Y, Vec3::X),
+    ));
+    let samples = 256;
+    let image = render(&mut t.app, t.camera, samples).unwrap();
+    assert_finite(image.radiance.iter().copied(), "penumbra");
+    let full = rho / std::f32::consts::PI * illuminance;
+    let visible = |x: f32| {
+        let u = ((x / (height - 0.01)).atan() / half_angle).clamp(-1.0, 1.0);
+        1.0 - (u.acos() - u * (1.0 - u * u).sqrt()) / std::f32::consts::PI
+    };
+    let mut in_penumbra = 0;
+    for column in 0..size.x {
+        let mut reference = 0.0;
+        for i in 0..8 {
+            let p = Vec2::new(column as f32 + (i as f32 + 0.5) / 8.0, size.y as f32 / 2.0);
+            reference += full * visible(ground_point(&mut t.app, t.camera, p).x) / 8.0;
+        }
+        let pixels: Vec<usize> = (0..size.y).map(|y| (y * size.x + column) as usize).collect();
+        let mean = pixels.iter().map(|&i| image.radiance[i].x).sum::<f32>() / size.y as f32;
+        // Each sample sees the disc or not: the column mean's error follows from the samples.
+        let var: f32 = pixels.iter().map(|&i| image.luminance_variance(i)).sum::<f32>();
+        let sigma = (var / samples as f32).sqrt() / size.y as f32;
+        assert!(
+            (mean - reference).abs() <= 4.0 * sigma + 0.01 * full,
+            "column {column}: traced {mean} vs {reference} (σ = {sigma})"
+        );
+        if reference > 0.1 * full && reference < 0.9 * full {
+            in_penumbra += 1;
+        }
+    }
+    // The penumbra is 2 H tan θ ≈ 0.175 m wide: about 14 of the 64 columns.
+    assert!((10..=20).contains(&in_penumbra), "{in_penumbra} columns in the penumbra");
+}
+
+/// Bevy's ambient light lights every surface a bounce sees and is not itself visible: a Lambert
+/// plane under ambient radiance A and a black clear colour shows ρ·A.
+#[test]
+fn ambient_light_lights_bounces_but_is_not_seen() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let projection = Projection::Perspective(PerspectiveProjection { fov: 0.3, near: 0.01, ..default() });
+    let mut t = plane_scene(UVec2::new(8, 8), projection, 1.0, 0.6);
+    t.app.insert_resource(bevy::light::GlobalAmbientLight {
+        color: Color::linear_rgb(1.0, 0.5, 0.25),
+        brightness: 2.0,
+        ..default()
+    });
+    let image = render(&mut t.app, t.camera, 8).unwrap();
+    let expected = Vec3::new(1.0, 0.5, 0.25) * 2.0 * 0.6;
+    for l in &image.radiance {
+        assert!((*l - expected).abs().max_element() < 1e-4, "{l} vs {expected}");
+    }
+    // Looking at the sky instead: the clear colour, not the ambient light.
+    t.app.world_mut().get_mut::<Transform>(t.camera).unwrap().rotation = Quat::from_rotation_x(std::f32::consts::FRAC_PI_2);
+    let image = render(&mut t.app, t.camera, 2).unwrap();
+    assert!(image.radiance.iter().all(|l| *l == Vec3::ZERO));
+}
