@@ -122,16 +122,25 @@ impl Default for GpuPunctualLights {
     }
 }
 
-/// See `View` in `types.wgsl`. 144 bytes.
+/// See `Environment` in `environment.wgsl`. 80 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuEnvironment {
+    pub env_from_world: [[f32; 4]; 4],
+    pub size: [u32; 2],
+    pub total: f32,
+    pub cdf_width: u32,
+}
+
+/// See `View` in `types.wgsl`. 128 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuView {
     pub world_from_clip: [[f32; 4]; 4],
     pub origin: [u32; 2],
     pub size: [u32; 2],
-    pub background: [f32; 3],
-    pub exposure: f32,
     pub ambient: [f32; 3],
+    pub exposure: f32,
     pub sample_base: u32,
     pub sample_count: u32,
     pub max_bounces: u32,
@@ -139,7 +148,7 @@ pub struct GpuView {
     pub light_sampling: u32,
     pub russian_roulette_depth: u32,
     pub firefly_clamp: f32,
-    pub _pad: [u32; 2],
+    pub _pad: u32,
 }
 
 /// `View::light_sampling`: both strategies, weighted by the power heuristic.
@@ -183,7 +192,8 @@ const _: () = assert!(size_of::<GpuTriangle>() == 48);
 const _: () = assert!(size_of::<GpuVertex>() == 16);
 const _: () = assert!(size_of::<GpuInstance>() == 112);
 const _: () = assert!(size_of::<GpuMaterial>() == 32);
-const _: () = assert!(size_of::<GpuView>() == 144);
+const _: () = assert!(size_of::<GpuView>() == 128);
+const _: () = assert!(size_of::<GpuEnvironment>() == 80);
 const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
 const _: () = assert!(size_of::<GpuPunctualLights>() == 64 * MAX_PUNCTUAL_LIGHTS + 16);
 const _: () = assert!(size_of::<GpuLightTriangle>() == 16);
@@ -204,6 +214,7 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("PunctualLight", size_of::<GpuPunctualLight>()),
     ("PunctualLights", size_of::<GpuPunctualLights>()),
     ("View", size_of::<GpuView>()),
+    ("Environment", size_of::<GpuEnvironment>()),
     ("AccumulatedPixel", size_of::<GpuAccumulatedPixel>()),
     ("CastRay", size_of::<GpuCastRay>()),
     ("CastHit", size_of::<GpuCastHit>()),

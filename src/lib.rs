@@ -26,11 +26,14 @@ mod settings;
 pub mod trace;
 
 pub use scene::lights::SunDisc;
+pub use trace::environment::PathTracedEnvironment;
 pub use settings::{LightSampling, PathTracer, PathTracerStats};
 
 /// The types most apps need.
 pub mod prelude {
-    pub use crate::{LightSampling, PathTracer, PathTracerPlugin, PathTracerStats, SunDisc};
+    pub use crate::{
+        LightSampling, PathTracedEnvironment, PathTracer, PathTracerPlugin, PathTracerStats, SunDisc,
+    };
 }
 
 use bevy::asset::{embedded_asset, load_embedded_asset};
@@ -47,8 +50,12 @@ use scene::{
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
     lights::{ExtractedLights, extract_punctual_lights},
 };
+use bevy::asset::AssetEvent;
+use bevy::ecs::entity::{EntityHashMap, EntityHashSet};
+use bevy::platform::collections::HashSet;
+use trace::environment::EnvironmentMap;
 use trace::{
-    accumulate::{ViewAccumulation, prepare_accumulation},
+    accumulate::{ExtractedEnvironment, ViewAccumulation, prepare_accumulation},
     pass::{init_path_trace_pipelines, path_trace},
 };
 
@@ -82,6 +89,7 @@ impl Plugin for PathTracerPlugin {
         load_shader_library!(app, "shaders/bvh.wgsl");
         load_shader_library!(app, "shaders/surface.wgsl");
         load_shader_library!(app, "shaders/lights.wgsl");
+        load_shader_library!(app, "shaders/environment.wgsl");
         embedded_asset!(app, "shaders/path_trace.wgsl");
         embedded_asset!(app, "shaders/resolve.wgsl");
         embedded_asset!(app, "shaders/ray_cast.wgsl");
@@ -93,6 +101,7 @@ impl Plugin for PathTracerPlugin {
         app.register_type::<PathTracer>()
             .register_type::<PathTracerStats>()
             .register_type::<SunDisc>()
+            .register_type::<PathTracedEnvironment>()
             .insert_resource(shaders.clone());
         if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
             render_app.insert_resource(shaders);
@@ -153,22 +162,85 @@ fn missing_gpu_support(world: &World) -> Option<String> {
     None
 }
 
-/// Mirrors each camera's [`PathTracer`] into the render world while it is enabled and the camera
-/// active, and removes it (and the accumulation) otherwise, so the raster image returns at once.
+/// A camera's decoded environment image, kept until the image or its intensity changes.
+struct CachedEnvironment {
+    image: AssetId<Image>,
+    intensity: f32,
+    extracted: ExtractedEnvironment,
+}
+
+/// Mirrors each camera's [`PathTracer`] (and environment) into the render world while it is
+/// enabled and the camera active, and removes it (and the accumulation) otherwise, so the raster
+/// image returns at once.
 fn extract_path_tracer_views(
     mut commands: Commands,
-    cameras: Extract<Query<(RenderEntity, &Camera, Option<&PathTracer>)>>,
+    cameras: Extract<
+        Query<(Entity, RenderEntity, &Camera, Option<&PathTracer>, Option<&PathTracedEnvironment>)>,
+    >,
+    images: Extract<Res<Assets<Image>>>,
+    mut image_events: Extract<MessageReader<AssetEvent<Image>>>,
+    mut cache: Local<EntityHashMap<CachedEnvironment>>,
+    mut versions: Local<u64>,
+    mut warned: Local<EntityHashSet>,
 ) {
-    for (entity, camera, tracer) in &cameras {
+    let changed_images: HashSet<AssetId<Image>> = image_events
+        .read()
+        .filter_map(|e| match *e {
+            AssetEvent::Added { id } | AssetEvent::Modified { id } | AssetEvent::Removed { id } => {
+                Some(id)
+            }
+            _ => None,
+        })
+        .collect();
+    for (main_entity, entity, camera, tracer, environment) in &cameras {
         let Ok(mut render_entity) = commands.get_entity(entity) else {
             continue;
         };
-        match tracer {
-            Some(tracer) if tracer.enabled && camera.is_active => {
-                render_entity.insert(tracer.clone());
+        let Some(tracer) = tracer.filter(|t| t.enabled && camera.is_active) else {
+            render_entity.remove::<(PathTracer, ViewAccumulation, ExtractedEnvironment)>();
+            continue;
+        };
+        render_entity.insert(tracer.clone());
+        let Some(environment) = environment else {
+            cache.remove(&main_entity);
+            render_entity.remove::<ExtractedEnvironment>();
+            continue;
+        };
+        let id = environment.image.id();
+        let stale = cache.get(&main_entity).is_none_or(|c| {
+            c.image != id || c.intensity != environment.intensity || changed_images.contains(&id)
+        });
+        if stale {
+            cache.remove(&main_entity);
+            match images.get(id).map(|image| EnvironmentMap::from_image(image, environment.intensity)) {
+                // Still loading: the clear colour stands in until it arrives.
+                None => {}
+                Some(Err(reason)) => {
+                    if warned.insert(main_entity) {
+                        warn!("path tracer: camera {main_entity}'s environment image {id} is unusable: {reason}");
+                    }
+                }
+                Some(Ok(map)) => {
+                    *versions += 1;
+                    let extracted = ExtractedEnvironment {
+                        map: std::sync::Arc::new(map),
+                        rotation: environment.rotation,
+                        version: *versions,
+                    };
+                    cache.insert(
+                        main_entity,
+                        CachedEnvironment { image: id, intensity: environment.intensity, extracted },
+                    );
+                }
             }
-            _ => {
-                render_entity.remove::<(PathTracer, ViewAccumulation)>();
+        }
+        match cache.get_mut(&main_entity) {
+            Some(cached) => {
+                cached.extracted.rotation = environment.rotation;
+                render_entity.insert(cached.extracted.clone());
+            }
+            None => {
+                render_entity.remove::<ExtractedEnvironment>();
             }
         }
     }

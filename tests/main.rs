@@ -4,6 +4,7 @@
 mod analytic;
 mod camera;
 mod common;
+mod environment;
 mod layout;
 mod lights;
 mod reset;

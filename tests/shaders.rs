@@ -6,7 +6,7 @@ use naga_oil::compose::{ComposableModuleDescriptor, Composer, NagaModuleDescript
 
 /// Libraries in dependency order (a library must be added after those it imports).
 const LIBRARIES: &[&str] =
-    &["types", "rng", "sampling", "bsdf", "scene_bindings", "bvh", "surface", "lights"];
+    &["types", "rng", "sampling", "bsdf", "scene_bindings", "bvh", "surface", "lights", "environment"];
 const ENTRY_POINTS: &[&str] = &["path_trace", "ray_cast", "resolve"];
 
 fn source(name: &str) -> (String, String) {

@@ -6,6 +6,7 @@
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, lambert_eval, lambert_pdf, lambert_sample}
 #import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light}
+#import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
 
 @group(1) @binding(0) var<uniform> view: View;
 @group(1) @binding(1) var<storage, read_write> accumulation: array<AccumulatedPixel>;
@@ -50,6 +51,7 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     var throughput = vec3(1.0);
     var radiance = vec3(0.0);
     let use_lights = view.light_sampling != LIGHT_SAMPLING_BSDF && scene_info.light_count > 0u;
+    let use_environment = view.light_sampling != LIGHT_SAMPLING_BSDF && environment.total > 0.0;
     let use_bsdf_hits = view.light_sampling != LIGHT_SAMPLING_LIGHTS;
     // The density with which the current ray's direction was sampled, and whether that sample
     // was a delta lobe, which light sampling cannot reach.
@@ -58,7 +60,13 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     for (var bounce = 0u; ; bounce += 1u) {
         let hit = trace_closest(o, d, RAY_T_FAR);
         if hit.instance == NO_HIT {
-            var sky = view.background;
+            // The environment, weighed against its own light sampling; Bevy's ambient light is
+            // never light-sampled, so BSDF sampling carries all of it.
+            var weight = 1.0;
+            if !bsdf_delta && use_environment {
+                weight = select(0.0, power_heuristic(bsdf_pdf, environment_pdf(d)), use_bsdf_hits);
+            }
+            var sky = weight * environment_radiance_from(d);
             if bounce > 0u {
                 sky += view.ambient;
             }
@@ -93,6 +101,21 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
                 let f = lambert_eval(albedo, wo, wi);
                 // Stop short of the light so the shadow ray does not hit the emitter itself.
                 if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
+                    var weight = 1.0;
+                    if use_bsdf_hits {
+                        weight = power_heuristic(ls.pdf, lambert_pdf(wo, wi));
+                    }
+                    radiance += throughput * f * wi.z * ls.radiance * (weight / ls.pdf);
+                }
+            }
+        }
+
+        if use_environment {
+            let ls = sample_environment(rand_vec2(rng));
+            let wi = ls.direction * frame;
+            if ls.pdf > 0.0 && dot(ls.direction, s.geometric_normal) > 0.0 && wi.z > 0.0 {
+                let f = lambert_eval(albedo, wo, wi);
+                if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, RAY_T_FAR) {
                     var weight = 1.0;
                     if use_bsdf_hits {
                         weight = power_heuristic(ls.pdf, lambert_pdf(wo, wi));

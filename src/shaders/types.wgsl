@@ -5,19 +5,18 @@
 // the sizes.
 
 /// Per-view constants for one frame. `world_from_clip` is the inverse of the raster projection
-/// and view, so that camera rays match raster pixel for pixel. `background` is the radiance every
-/// escaping ray sees; `ambient` (Bevy's ambient light) adds to it for rays after the first
-/// bounce, since in raster it lights surfaces without being seen. `light_sampling` is one of the
-/// `LIGHT_SAMPLING_*` constants; `russian_roulette_depth` is the bounce from which paths may be
-/// ended at random (0: never). `firefly_clamp` caps each sample's luminance (0: no cap).
-/// 144 bytes.
+/// and view, so that camera rays match raster pixel for pixel. Escaping rays see the view's
+/// environment (`environment.wgsl`); `ambient` (Bevy's ambient light) adds to it for rays after
+/// the first bounce, since in raster it lights surfaces without being seen. `light_sampling` is
+/// one of the `LIGHT_SAMPLING_*` constants; `russian_roulette_depth` is the bounce from which
+/// paths may be ended at random (0: never). `firefly_clamp` caps each sample's luminance (0: no
+/// cap). 128 bytes.
 struct View {
     world_from_clip: mat4x4<f32>,
     origin: vec2<u32>,
     size: vec2<u32>,
-    background: vec3<f32>,
-    exposure: f32,
     ambient: vec3<f32>,
+    exposure: f32,
     sample_base: u32,
     sample_count: u32,
     max_bounces: u32,
@@ -25,7 +24,17 @@ struct View {
     light_sampling: u32,
     russian_roulette_depth: u32,
     firefly_clamp: f32,
-    _pad: vec2<u32>,
+    _pad: u32,
+}
+
+/// The view's environment: what escaping rays see, with the sizes of its two textures (see
+/// `trace::environment`). `total` is the luminance sum that normalises texel probabilities; 0
+/// turns environment sampling off. 80 bytes.
+struct Environment {
+    env_from_world: mat4x4<f32>,
+    size: vec2<u32>,
+    total: f32,
+    cdf_width: u32,
 }
 
 const LIGHT_SAMPLING_MIS: u32 = 0u;

@@ -1,20 +1,25 @@
 //! The per-view accumulation state machine: a buffer sized to the viewport, the samples so far,
 //! and the key of everything that, when it changes, makes those samples wrong.
 
+use super::environment::EnvironmentMap;
 use super::pass::PathTracePipelines;
 use crate::gpu_types::{
-    GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS,
+    GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS,
+    LIGHT_SAMPLING_MIS,
 };
 use crate::scene::gpu::GpuScene;
 use crate::settings::{LightSampling, PathTracer};
 use bevy::camera::{ClearColor, ClearColorConfig};
 use bevy::light::{AmbientLight, GlobalAmbientLight};
 use bevy::prelude::*;
+use bevy::render::render_resource::TextureDataOrder;
+use std::sync::Arc;
 use bevy::render::{
     camera::ExtractedCamera,
     render_resource::{
-        BindGroup, BindGroupEntries, Buffer, BufferDescriptor, BufferUsages, PipelineCache,
-        TextureFormat,
+        BindGroup, BindGroupEntries, Buffer, BufferDescriptor, BufferInitDescriptor, BufferUsages,
+        Extent3d, PipelineCache, TextureDescriptor, TextureDimension, TextureFormat,
+        TextureUsages, TextureView, TextureViewDescriptor,
     },
     renderer::{RenderDevice, RenderQueue},
     view::{ExtractedView, ViewTarget},
@@ -27,10 +32,89 @@ struct AccumulationKey {
     world_from_clip: Mat4,
     origin: UVec2,
     size: UVec2,
-    background: Vec3,
+    environment: EnvironmentKey,
     ambient: Vec3,
     max_bounces: u32,
     firefly_clamp: f32,
+}
+
+/// The environment image of a path-traced camera, decoded in the main world (see
+/// `PathTracedEnvironment`). `version` changes whenever the map does.
+#[derive(Component, Clone)]
+pub struct ExtractedEnvironment {
+    pub map: Arc<EnvironmentMap>,
+    pub rotation: Quat,
+    pub version: u64,
+}
+
+/// Which environment a view's GPU objects hold.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum EnvironmentKey {
+    Image { version: u64, rotation: Quat },
+    /// The clear colour, as uniform radiance.
+    Uniform(Vec3),
+}
+
+/// A view's environment on the GPU: the uniform block and the radiance and CDF textures.
+struct EnvironmentGpu {
+    key: EnvironmentKey,
+    uniform: Buffer,
+    radiance: TextureView,
+    cdf: TextureView,
+}
+
+fn float_texture(
+    device: &RenderDevice,
+    queue: &RenderQueue,
+    label: &'static str,
+    size: UVec2,
+    format: TextureFormat,
+    data: &[u8],
+) -> TextureView {
+    device
+        .create_texture_with_data(
+            queue,
+            &TextureDescriptor {
+                label: Some(label),
+                size: Extent3d { width: size.x, height: size.y, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: TextureDimension::D2,
+                format,
+                usage: TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            TextureDataOrder::LayerMajor,
+            data,
+        )
+        .create_view(&TextureViewDescriptor::default())
+}
+
+impl EnvironmentGpu {
+    fn new(device: &RenderDevice, queue: &RenderQueue, key: EnvironmentKey, map: &EnvironmentMap, rotation: Quat) -> Self {
+        let uniform = device.create_buffer_with_data(&BufferInitDescriptor {
+            label: Some("path_tracer_environment"),
+            contents: bytemuck::bytes_of(&map.gpu(rotation)),
+            usage: BufferUsages::UNIFORM,
+        });
+        let radiance = float_texture(
+            device,
+            queue,
+            "path_tracer_environment_radiance",
+            map.size,
+            TextureFormat::Rgba32Float,
+            bytemuck::cast_slice(&map.radiance),
+        );
+        let cdf = float_texture(
+            device,
+            queue,
+            "path_tracer_environment_cdf",
+            UVec2::new(map.cdf_width, map.size.y + 1),
+            TextureFormat::R32Float,
+            bytemuck::cast_slice(&map.cdf),
+        );
+        Self { key, uniform, radiance, cdf }
+    }
 }
 
 /// A view's accumulated samples and the GPU objects that hold them.
@@ -51,6 +135,7 @@ pub struct ViewAccumulation {
     /// Format of the view target the resolve pass writes.
     pub target_format: TextureFormat,
     uniform: Buffer,
+    environment: EnvironmentGpu,
     key: AccumulationKey,
     scene_generation: u64,
 }
@@ -89,6 +174,7 @@ pub fn prepare_accumulation(
         &ExtractedView,
         &ViewTarget,
         Option<&AmbientLight>,
+        Option<&ExtractedEnvironment>,
         Option<&mut ViewAccumulation>,
     )>,
     global_ambient: Option<Res<GlobalAmbientLight>>,
@@ -99,7 +185,10 @@ pub fn prepare_accumulation(
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
 ) {
-    for (entity, settings, camera, view, target, ambient_light, accumulation) in &mut views {
+    let max_texture = device.limits().max_texture_dimension_2d;
+    for (entity, settings, camera, view, target, ambient_light, environment, accumulation) in
+        &mut views
+    {
         let Some(size) = camera.physical_viewport_size else {
             continue;
         };
@@ -108,17 +197,44 @@ pub fn prepare_accumulation(
         }
         let origin = camera.viewport.as_ref().map_or(UVec2::ZERO, |v| v.physical_position);
         let world_from_clip = view.world_from_view.to_matrix() * view.clip_from_view.inverse();
+        let environment = environment.filter(|e| {
+            let fits = e.map.size.max_element() <= max_texture;
+            if !fits {
+                warn_once!(
+                    "path tracer: an environment of {}×{} texels exceeds this GPU's {max_texture}; \
+                     using the clear colour instead",
+                    e.map.size.x,
+                    e.map.size.y
+                );
+            }
+            fits
+        });
+        let background = background(camera, &clear_color);
+        let environment_key = match environment {
+            Some(e) => EnvironmentKey::Image { version: e.version, rotation: e.rotation },
+            None => EnvironmentKey::Uniform(background),
+        };
         let key = AccumulationKey {
             world_from_clip,
             origin,
             size,
-            background: background(camera, &clear_color),
+            environment: environment_key,
             ambient: ambient(ambient_light, global_ambient.as_deref()),
             max_bounces: settings.max_bounces,
             firefly_clamp: settings.firefly_clamp.max(0.0),
         };
         let target_format = target.main_texture_format();
         pipelines.queue_resolve(&pipeline_cache, target_format);
+        let build_environment = || match environment {
+            Some(e) => EnvironmentGpu::new(&device, &queue, environment_key, &e.map, e.rotation),
+            None => EnvironmentGpu::new(
+                &device,
+                &queue,
+                environment_key,
+                &EnvironmentMap::uniform(background),
+                Quat::IDENTITY,
+            ),
+        };
 
         let fresh = accumulation.as_ref().is_none_or(|a| a.size != size);
         let mut state = match accumulation {
@@ -131,6 +247,7 @@ pub fn prepare_accumulation(
                     &pipelines,
                     size,
                     key,
+                    build_environment(),
                     scene.generation,
                     resets,
                     target_format,
@@ -141,6 +258,17 @@ pub fn prepare_accumulation(
             }
         };
 
+        if state.environment.key != environment_key {
+            state.environment = build_environment();
+            state.trace_bind_group = trace_bind_group(
+                &device,
+                &pipeline_cache,
+                &pipelines,
+                &state.uniform,
+                &state.buffer,
+                &state.environment,
+            );
+        }
         if settings.reset || state.key != key || state.scene_generation != scene.generation {
             state.samples = 0;
             state.resets += 1;
@@ -160,9 +288,8 @@ pub fn prepare_accumulation(
             world_from_clip: world_from_clip.to_cols_array_2d(),
             origin: origin.to_array(),
             size: size.to_array(),
-            background: key.background.to_array(),
-            exposure: camera.exposure,
             ambient: key.ambient.to_array(),
+            exposure: camera.exposure,
             sample_base: state.samples,
             sample_count: dispatch,
             max_bounces: settings.max_bounces,
@@ -174,13 +301,34 @@ pub fn prepare_accumulation(
             },
             russian_roulette_depth: settings.russian_roulette_depth,
             firefly_clamp: key.firefly_clamp,
-            _pad: [0; 2],
+            _pad: 0,
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         state.dispatch_samples = dispatch;
         state.samples += dispatch;
         state.converged = settings.max_samples != 0 && state.samples >= settings.max_samples;
     }
+}
+
+fn trace_bind_group(
+    device: &RenderDevice,
+    pipeline_cache: &PipelineCache,
+    pipelines: &PathTracePipelines,
+    uniform: &Buffer,
+    buffer: &Buffer,
+    environment: &EnvironmentGpu,
+) -> BindGroup {
+    device.create_bind_group(
+        "path_tracer_trace_bind_group",
+        &pipeline_cache.get_bind_group_layout(&pipelines.trace_layout),
+        &BindGroupEntries::sequential((
+            uniform.as_entire_binding(),
+            buffer.as_entire_binding(),
+            environment.uniform.as_entire_binding(),
+            &environment.radiance,
+            &environment.cdf,
+        )),
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -190,6 +338,7 @@ fn create_accumulation(
     pipelines: &PathTracePipelines,
     size: UVec2,
     key: AccumulationKey,
+    environment: EnvironmentGpu,
     scene_generation: u64,
     resets: u32,
     target_format: TextureFormat,
@@ -206,11 +355,8 @@ fn create_accumulation(
         usage: BufferUsages::UNIFORM | BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let trace_bind_group = device.create_bind_group(
-        "path_tracer_trace_bind_group",
-        &pipeline_cache.get_bind_group_layout(&pipelines.trace_layout),
-        &BindGroupEntries::sequential((uniform.as_entire_binding(), buffer.as_entire_binding())),
-    );
+    let trace_bind_group =
+        trace_bind_group(device, pipeline_cache, pipelines, &uniform, &buffer, &environment);
     let resolve_bind_group = device.create_bind_group(
         "path_tracer_resolve_bind_group",
         &pipeline_cache.get_bind_group_layout(&pipelines.resolve_layout),
@@ -227,6 +373,7 @@ fn create_accumulation(
         resolve_bind_group,
         target_format,
         uniform,
+        environment,
         key,
         scene_generation,
     }

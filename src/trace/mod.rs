@@ -1,4 +1,5 @@
 //! The passes that consume the scene: per-view accumulation and the `Core3d` path-trace system.
 
 pub mod accumulate;
+pub mod environment;
 pub mod pass;

@@ -3,7 +3,7 @@
 use super::accumulate::ViewAccumulation;
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
-use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuView};
+use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuView};
 use crate::scene::gpu::{GpuScene, SceneBindGroupLayout};
 use bevy::core_pipeline::FullscreenShader;
 use bevy::platform::collections::HashMap;
@@ -15,7 +15,7 @@ use bevy::render::{
         CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
         ComputePipelineDescriptor, FragmentState, LoadOp, Operations, PipelineCache,
         RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor,
-        ShaderStages, StoreOp, TextureFormat,
+        ShaderStages, StoreOp, TextureFormat, TextureSampleType, binding_types::texture_2d,
     },
     renderer::{RenderContext, ViewQuery},
     view::ViewTarget,
@@ -88,7 +88,13 @@ pub fn init_path_trace_pipelines(
         "path_tracer_trace_bind_group_layout",
         &BindGroupLayoutEntries::sequential(
             ShaderStages::COMPUTE,
-            (uniform::<GpuView>(), read_write_storage::<GpuAccumulatedPixel>()),
+            (
+                uniform::<GpuView>(),
+                read_write_storage::<GpuAccumulatedPixel>(),
+                uniform::<GpuEnvironment>(),
+                texture_2d(TextureSampleType::Float { filterable: false }),
+                texture_2d(TextureSampleType::Float { filterable: false }),
+            ),
         ),
     );
     let resolve_layout = BindGroupLayoutDescriptor::new(

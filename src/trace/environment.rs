@@ -1,0 +1,194 @@
+//! What escaping rays see: an equirectangular HDR image given with [`PathTracedEnvironment`],
+//! or, without one, the camera's clear colour. Either way it is importance sampled by
+//! luminance through a piecewise-constant 2D distribution (pbrt-v4's `PiecewiseConstant2D`
+//! idea: a marginal CDF over rows and a conditional CDF per row), so that next-event estimation
+//! finds a small bright sun in an environment as readily as an area light.
+
+use crate::gpu_types::GpuEnvironment;
+use bevy::prelude::*;
+use std::f32::consts::PI;
+
+/// Lights a path-traced camera's scene with an equirectangular (latitude-longitude) HDR image,
+/// such as a `.hdr` file loaded as an `Image`. The image's centre column looks along −Z, its
+/// top row straight up (+Y). Escaping rays see its radiance times `intensity`, camera rays
+/// included. Without this component, escaping rays see the camera's clear colour.
+#[derive(Component, Reflect, Clone, Debug)]
+#[reflect(Component, Default, Clone)]
+pub struct PathTracedEnvironment {
+    /// The image, in a format `Image::get_color_at` reads (8-bit, 16- or 32-bit float RGBA).
+    pub image: Handle<Image>,
+    /// Radiance scale: each texel's linear value times this is radiance in nits.
+    pub intensity: f32,
+    /// Orientation of the environment in the world.
+    pub rotation: Quat,
+}
+
+impl Default for PathTracedEnvironment {
+    fn default() -> Self {
+        Self { image: Handle::default(), intensity: 1.0, rotation: Quat::IDENTITY }
+    }
+}
+
+/// An environment ready for the GPU: linear radiance per texel and the sampling tables.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvironmentMap {
+    pub size: UVec2,
+    /// Row-major linear RGBA radiance (times intensity), `size.x * size.y` texels.
+    pub radiance: Vec<[f32; 4]>,
+    /// `cdf_width × (size.y + 1)` values: entry i of row j < size.y is the normalised CDF of
+    /// row j through texel i (so the last is 1); row size.y holds the marginal CDF over rows the
+    /// same way. Unused entries are 1. Leaving out the leading 0 keeps the width within the
+    /// texture limit whenever the image itself is.
+    pub cdf: Vec<f32>,
+    pub cdf_width: u32,
+    /// Σ luminance · sin θ over texels: turns a texel's weight into its probability. 0 when the
+    /// environment is black, which turns its sampling off.
+    pub total: f32,
+}
+
+fn luminance(c: [f32; 4]) -> f32 {
+    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+}
+
+impl EnvironmentMap {
+    /// A uniform environment of one radiance.
+    pub fn uniform(radiance: Vec3) -> Self {
+        Self::from_texels(UVec2::ONE, vec![radiance.extend(1.0).to_array()])
+    }
+
+    /// Reads an equirectangular image; `None` (with the reason) if its format is unreadable.
+    pub fn from_image(image: &Image, intensity: f32) -> Result<Self, String> {
+        let (w, h) = (image.width(), image.height());
+        if w == 0 || h == 0 {
+            return Err("it is empty".into());
+        }
+        let mut texels = Vec::with_capacity((w * h) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let c = image
+                    .get_color_at(x, y)
+                    .map_err(|e| format!("its format {:?} cannot be read: {e}", image.texture_descriptor.format))?
+                    .to_linear();
+                let v = Vec3::new(c.red, c.green, c.blue) * intensity;
+                let v = if v.is_finite() { v.max(Vec3::ZERO) } else { Vec3::ZERO };
+                texels.push(v.extend(1.0).to_array());
+            }
+        }
+        Ok(Self::from_texels(UVec2::new(w, h), texels))
+    }
+
+    fn from_texels(size: UVec2, radiance: Vec<[f32; 4]>) -> Self {
+        let (w, h) = (size.x as usize, size.y as usize);
+        let cdf_width = w.max(h) as u32;
+        let mut cdf = vec![1.0f32; cdf_width as usize * (h + 1)];
+        let mut row_sums = Vec::with_capacity(h);
+        for j in 0..h {
+            // Texel rows cover equal angles; sin θ at the row centre is their solid-angle weight.
+            let sin_theta = (PI * (j as f32 + 0.5) / h as f32).sin();
+            let row = &mut cdf[j * cdf_width as usize..][..w];
+            let mut acc = 0.0f64;
+            let mut running = Vec::with_capacity(w);
+            for i in 0..w {
+                acc += (luminance(radiance[j * w + i]) * sin_theta) as f64;
+                running.push(acc);
+            }
+            for i in 0..w {
+                row[i] = if acc > 0.0 { (running[i] / acc) as f32 } else { (i + 1) as f32 / w as f32 };
+            }
+            row[w - 1] = 1.0;
+            row_sums.push(acc);
+        }
+        let total: f64 = row_sums.iter().sum();
+        let marginal = &mut cdf[h * cdf_width as usize..][..h];
+        let mut acc = 0.0f64;
+        for j in 0..h {
+            acc += row_sums[j];
+            marginal[j] = if total > 0.0 { (acc / total) as f32 } else { (j + 1) as f32 / h as f32 };
+        }
+        marginal[h - 1] = 1.0;
+        Self { size, radiance, cdf, cdf_width, total: total as f32 }
+    }
+
+    /// The uniform block the shader reads alongside the two textures.
+    pub fn gpu(&self, rotation: Quat) -> GpuEnvironment {
+        GpuEnvironment {
+            env_from_world: Mat4::from_quat(rotation.inverse()).to_cols_array_2d(),
+            size: self.size.to_array(),
+            total: self.total,
+            cdf_width: self.cdf_width,
+        }
+    }
+
+    /// Solid-angle density with which the shader's `sample_environment` picks direction `d`
+    /// (environment space): P(texel) · W·H / (2π² sin θ).
+    pub fn pdf(&self, d: Vec3) -> f32 {
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        let (uv, sin_theta) = direction_to_uv(d);
+        let (w, h) = (self.size.x as f32, self.size.y as f32);
+        let i = ((uv.x * w) as u32).min(self.size.x - 1);
+        let j = ((uv.y * h) as u32).min(self.size.y - 1);
+        let row_sin = (PI * (j as f32 + 0.5) / h).sin();
+        let p = luminance(self.radiance[(j * self.size.x + i) as usize]) * row_sin / self.total;
+        if sin_theta <= 0.0 { 0.0 } else { p * w * h / (2.0 * PI * PI * sin_theta) }
+    }
+}
+
+/// The equirectangular mapping shared with `environment.wgsl`: u = ½ + atan2(x, −z) / 2π,
+/// v = acos(y) / π. Returns (u, v) and sin θ.
+pub fn direction_to_uv(d: Vec3) -> (Vec2, f32) {
+    let d = d.normalize();
+    let u = 0.5 + d.x.atan2(-d.z) / (2.0 * PI);
+    let v = d.y.clamp(-1.0, 1.0).acos() / PI;
+    (Vec2::new(u.rem_euclid(1.0), v), (1.0 - d.y * d.y).max(0.0).sqrt())
+}
+
+/// The inverse of [`direction_to_uv`].
+pub fn uv_to_direction(uv: Vec2) -> Vec3 {
+    let phi = (uv.x - 0.5) * 2.0 * PI;
+    let theta = uv.y * PI;
+    Vec3::new(theta.sin() * phi.sin(), theta.cos(), -theta.sin() * phi.cos())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mapping_round_trips_and_faces_minus_z_at_the_centre() {
+        assert!((uv_to_direction(Vec2::new(0.5, 0.5)) - Vec3::NEG_Z).length() < 1e-6);
+        assert!((uv_to_direction(Vec2::new(0.3, 0.0)) - Vec3::Y).length() < 1e-6);
+        for k in 0..100 {
+            let uv = Vec2::new((k as f32 * 0.137 + 0.01) % 1.0, (k as f32 * 0.071 + 0.02) % 0.98 + 0.01);
+            let (back, _) = direction_to_uv(uv_to_direction(uv));
+            assert!((back - uv).length() < 1e-4, "{uv} → {back}");
+        }
+    }
+
+    /// The tables are a probability distribution over the sphere: the solid-angle pdf
+    /// integrates to 1, and a black environment turns sampling off.
+    #[test]
+    fn pdf_integrates_to_one_over_the_sphere() {
+        let (w, h) = (16u32, 8u32);
+        let texels: Vec<[f32; 4]> =
+            (0..w * h).map(|i| [1.0 + (i % 7) as f32, 0.5, (i % 3) as f32, 1.0]).collect();
+        let env = EnvironmentMap::from_texels(UVec2::new(w, h), texels);
+        let n = 400;
+        let mut integral = 0.0f64;
+        for a in 0..n {
+            for b in 0..n {
+                // Midpoint rule in (u, v), dω = 2π² sin θ du dv.
+                let uv = Vec2::new((a as f32 + 0.5) / n as f32, (b as f32 + 0.5) / n as f32);
+                let d = uv_to_direction(uv);
+                let sin_theta = (uv.y * PI).sin();
+                integral += (env.pdf(d) * 2.0 * PI * PI * sin_theta) as f64 / (n * n) as f64;
+            }
+        }
+        assert!((integral - 1.0).abs() < 1e-3, "∫pdf = {integral}");
+        assert_eq!(EnvironmentMap::uniform(Vec3::ZERO).total, 0.0);
+        let marginal = &env.cdf[h as usize * env.cdf_width as usize..][..h as usize];
+        assert!(marginal.windows(2).all(|p| p[0] <= p[1]));
+        assert_eq!(marginal[h as usize - 1], 1.0);
+    }
+}
