@@ -1,40 +1,19 @@
 //! The Cornell box, built in code from the published measurements, path traced in a window.
 //!
-//! Space toggles raster ⇄ path traced, R restarts accumulation. The window title shows the
-//! mode and the samples per pixel so far.
-//!
-//! `--screenshot FILE --samples N` saves the window once N samples have accumulated, then exits.
+//! Space toggles raster ⇄ path traced, R restarts accumulation; the window title shows the
+//! samples per pixel so far. `--screenshot FILE --samples N` saves the window once N samples
+//! have accumulated, then exits.
+
+#[path = "support/mod.rs"]
+mod support;
 
 use bevy::prelude::*;
-use bevy::render::view::screenshot::{Screenshot, save_to_disk};
 use bevy::window::WindowResolution;
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::CornellBox;
-
-/// Lights that exist only to make the raster view resemble the traced one.
-#[derive(Component)]
-struct RasterStandIn;
-
-#[derive(Resource, Default)]
-struct ScreenshotRequest {
-    path: Option<String>,
-    samples: u32,
-    taken: bool,
-}
+use support::{DemoPlugin, RasterStandIn};
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let mut request = ScreenshotRequest { samples: 256, ..default() };
-    while let Some(arg) = args.next() {
-        match arg.as_str() {
-            "--screenshot" => request.path = args.next(),
-            "--samples" => request.samples = args.next().and_then(|s| s.parse().ok()).unwrap_or(256),
-            other => {
-                eprintln!("unknown argument {other}; use --screenshot FILE --samples N");
-                std::process::exit(2);
-            }
-        }
-    }
     App::new()
         .add_plugins((
             DefaultPlugins.set(WindowPlugin {
@@ -46,11 +25,11 @@ fn main() {
                 ..default()
             }),
             PathTracerPlugin,
+            DemoPlugin { title: "Cornell box" },
         ))
         .insert_resource(ClearColor(Color::BLACK))
-        .insert_resource(request)
+        .insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() })
         .add_systems(Startup, setup)
-        .add_systems(Update, (toggle, show_samples, screenshot_when_done))
         .run();
 }
 
@@ -58,7 +37,6 @@ fn setup(
     mut commands: Commands,
     mut meshes: ResMut<Assets<Mesh>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
-    request: Res<ScreenshotRequest>,
 ) {
     CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
     commands.spawn((
@@ -68,10 +46,9 @@ fn setup(
         // The box's light is a few nits: an exposure of 1 shows it as the measured data intends.
         bevy::camera::Exposure { ev100: (1.0f32 / 1.2).log2() },
         Msaa::Off,
-        PathTracer { max_samples: request.samples.max(1), ..default() },
+        PathTracer::default(),
     ));
-    // Raster has no area lights: a point light where the ceiling light hangs stands in for it,
-    // shown only while the view is raster (the path tracer traces the real emitter).
+    // Raster has no area lights: a point light where the ceiling light hangs stands in for it.
     commands.spawn((
         RasterStandIn,
         Visibility::Hidden,
@@ -83,61 +60,4 @@ fn setup(
         },
         Transform::from_xyz(0.278, 0.5, 0.28),
     ));
-}
-
-fn toggle(
-    keys: Res<ButtonInput<KeyCode>>,
-    mut tracers: Query<&mut PathTracer>,
-    mut stand_ins: Query<&mut Visibility, With<RasterStandIn>>,
-) {
-    for mut tracer in &mut tracers {
-        if keys.just_pressed(KeyCode::Space) {
-            tracer.enabled = !tracer.enabled;
-        }
-        if keys.just_pressed(KeyCode::KeyR) {
-            tracer.reset = true;
-        }
-        let wanted = if tracer.enabled { Visibility::Hidden } else { Visibility::Visible };
-        for mut visibility in &mut stand_ins {
-            visibility.set_if_neq(wanted);
-        }
-    }
-}
-
-fn show_samples(cameras: Query<(&PathTracer, &PathTracerStats)>, mut windows: Query<&mut Window>) {
-    let (Ok((tracer, stats)), Ok(mut window)) = (cameras.single(), windows.single_mut()) else {
-        return;
-    };
-    let title = if tracer.enabled {
-        format!("Cornell box: path traced, {} spp (Space: raster)", stats.samples)
-    } else {
-        "Cornell box: raster (Space: path traced)".to_string()
-    };
-    if window.title != title {
-        window.title = title;
-    }
-}
-
-fn screenshot_when_done(
-    mut commands: Commands,
-    mut request: ResMut<ScreenshotRequest>,
-    cameras: Query<&PathTracerStats>,
-    mut frames_since: Local<u32>,
-    mut exit: MessageWriter<AppExit>,
-) {
-    let Some(path) = request.path.clone() else {
-        return;
-    };
-    if request.taken {
-        // Give the capture a few frames to be read back and written.
-        *frames_since += 1;
-        if *frames_since > 10 {
-            exit.write(AppExit::Success);
-        }
-        return;
-    }
-    if cameras.single().is_ok_and(|s| s.converged) {
-        commands.spawn(Screenshot::primary_window()).observe(save_to_disk(path));
-        request.taken = true;
-    }
 }

@@ -367,3 +367,34 @@ fn ambient_light_lights_bounces_but_is_not_seen() {
     let image = render(&mut t.app, t.camera, 2).unwrap();
     assert!(image.radiance.iter().all(|l| *l == Vec3::ZERO));
 }
+
+/// The firefly clamp caps every sample's luminance (so each pixel's mean and second moment obey
+/// the cap), and restarts accumulation when it changes; with it off the image is unbiased again.
+#[test]
+fn firefly_clamp_caps_every_sample() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let cap = 0.2;
+    let tracer = PathTracer { max_bounces: 2, firefly_clamp: cap, ..default() };
+    let mut t = test_app(UVec2::new(12, 12), Vec3::new(0.0, 0.0, 3.0), Vec3::ZERO, tracer);
+    spawn_mesh(
+        &mut t.app,
+        Sphere::new(0.7).mesh().ico(4).unwrap(),
+        StandardMaterial { base_color: Color::WHITE, emissive: LinearRgba::rgb(2.0, 1.0, 0.5), ..default() },
+        Transform::default(),
+    );
+    let image = render(&mut t.app, t.camera, 16).unwrap();
+    let y_emitted = luminance(Vec3::new(2.0, 1.0, 0.5));
+    assert!(y_emitted > cap);
+    let mut capped = 0;
+    for (i, l) in image.radiance.iter().enumerate() {
+        assert!(luminance(*l) <= cap * (1.0 + 1e-5), "pixel {i}: {l}");
+        assert!(image.luminance_second_moment[i] <= cap * cap * (1.0 + 1e-4));
+        if (luminance(*l) - cap).abs() < 1e-4 {
+            capped += 1;
+        }
+    }
+    assert!(capped > 20, "the sphere's pixels should sit at the cap: {capped}");
+    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().firefly_clamp = 0.0;
+    let image = render(&mut t.app, t.camera, 4).unwrap();
+    assert!(image.radiance.iter().any(|l| luminance(*l) > y_emitted * 0.99));
+}

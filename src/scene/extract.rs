@@ -224,7 +224,8 @@ pub fn warn_untraced_lights(
             warned[i] = true;
             warn!(
                 "path tracer: {kind} (entity {entity}) is not traced yet; escaping rays see the \
-                 clear colour (plus the ambient light after the first bounce)"
+                 clear colour, or a PathTracedEnvironment (an equirectangular image) if the \
+                 camera has one"
             );
         }
     }

@@ -1,0 +1,103 @@
+//! Path-tracing throughput on the Cornell box, headless: wall time per frame over many frames
+//! after warm-up, with the GPU drained before the clock stops, so the figure is the sustained
+//! rate of frames (CPU and GPU overlapped), not one frame's latency.
+//!
+//! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]`
+
+use bevy::camera::RenderTarget;
+use bevy::prelude::*;
+use bevy::render::{
+    RenderApp,
+    render_resource::PollType,
+    renderer::{RenderAdapterInfo, RenderDevice},
+};
+use bevy_path_tracer::offline::{headless_app, image_target};
+use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scenes::CornellBox;
+use std::time::Instant;
+
+fn wait_for_gpu(app: &App) {
+    let device = app.sub_app(RenderApp).world().resource::<RenderDevice>();
+    let _ = device.poll(PollType::Wait { submission_index: None, timeout: None });
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let (mut size, mut spp_list, mut frames, mut bounces) = (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
+    while let Some(arg) = args.next() {
+        let value = args.next().unwrap_or_default();
+        match arg.as_str() {
+            "--size" => {
+                let (w, h) = value.split_once('x').expect("--size WxH");
+                size = UVec2::new(w.parse().expect("width"), h.parse().expect("height"));
+            }
+            "--spp" => spp_list = value.split(',').map(|s| s.parse().expect("--spp N,M,…")).collect(),
+            "--frames" => frames = value.parse().expect("--frames N"),
+            "--bounces" => bounces = value.parse().expect("--bounces N"),
+            other => {
+                eprintln!("unknown argument {other}");
+                std::process::exit(2);
+            }
+        }
+    }
+
+    let mut app = headless_app();
+    app.insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() });
+    app.insert_resource(ClearColor(Color::BLACK));
+    let target = image_target(&mut app, size);
+    let world = app.world_mut();
+    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
+        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
+            let mut queue = bevy::ecs::world::CommandQueue::default();
+            let mut commands = Commands::new(&mut queue, world);
+            CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
+            queue.apply(world);
+        });
+    });
+    let camera = app
+        .world_mut()
+        .spawn((
+            Camera3d::default(),
+            RenderTarget::Image(target.into()),
+            CornellBox::camera_transform(),
+            CornellBox::projection(),
+            Msaa::Off,
+            PathTracer { max_samples: 0, max_bounces: bounces, ..default() },
+        ))
+        .id();
+
+    // Warm up: pipelines compile, the BVH builds, the first samples land.
+    let started = Instant::now();
+    while app.world().get::<PathTracerStats>(camera).unwrap().samples == 0 {
+        app.update();
+        assert!(started.elapsed().as_secs() < 300, "the path tracer never started");
+    }
+    let adapter = app.sub_app(RenderApp).world().resource::<RenderAdapterInfo>().0.clone();
+    println!("adapter: {} ({:?}, {})", adapter.name, adapter.backend, adapter.driver_info);
+    println!("scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce 3", size.x, size.y);
+
+    let mut rows = Vec::new();
+    for &spp in &spp_list {
+        app.world_mut().get_mut::<PathTracer>(camera).unwrap().samples_per_frame = spp;
+        for _ in 0..10 {
+            app.update();
+        }
+        wait_for_gpu(&app);
+        let t0 = Instant::now();
+        for _ in 0..frames {
+            app.update();
+        }
+        wait_for_gpu(&app);
+        let elapsed = t0.elapsed().as_secs_f64();
+        let ms_frame = elapsed * 1e3 / frames as f64;
+        let ms_spp = ms_frame / spp as f64;
+        let mpaths = (size.x as f64 * size.y as f64 * spp as f64 * frames as f64) / elapsed / 1e6;
+        rows.push((spp, ms_frame, ms_spp, mpaths));
+    }
+    println!();
+    println!("| spp/frame | ms/frame | ms per spp | Mpaths/s |");
+    println!("| --- | --- | --- | --- |");
+    for (spp, ms_frame, ms_spp, mpaths) in rows {
+        println!("| {spp} | {ms_frame:.2} | {ms_spp:.2} | {mpaths:.0} |");
+    }
+}
