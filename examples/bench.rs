@@ -98,6 +98,6 @@ fn main() {
     println!("| spp/frame | ms/frame | ms per spp | Mpaths/s |");
     println!("| --- | --- | --- | --- |");
     for (spp, ms_frame, ms_spp, mpaths) in rows {
-        println!("| {spp} | {ms_frame:.2} | {ms_spp:.2} | {mpaths:.0} |");
+        println!("| {spp} | {ms_frame:.2} | {ms_spp:.3} | {mpaths:.1} |");
     }
 }
