@@ -65,8 +65,9 @@ const REQUIRED_STORAGE_BUFFERS: u32 = 8;
 
 /// Adds path tracing for cameras that carry a [`PathTracer`] component.
 ///
-/// Needs compute shaders and storage buffers only. Where the GPU lacks them, the plugin warns
-/// once and every camera keeps rendering raster.
+/// Needs compute shaders and storage buffers (also readable in fragment shaders) only, and no
+/// ray-tracing hardware. Where the GPU lacks them, the plugin warns once and every camera keeps
+/// rendering raster.
 #[derive(Default)]
 pub struct PathTracerPlugin;
 
@@ -150,8 +151,13 @@ impl Plugin for PathTracerPlugin {
 fn missing_gpu_support(world: &World) -> Option<String> {
     let adapter = world.get_resource::<RenderAdapter>()?;
     let limits = adapter.limits();
-    if !adapter.get_downlevel_capabilities().flags.contains(DownlevelFlags::COMPUTE_SHADERS) {
+    let flags = adapter.get_downlevel_capabilities().flags;
+    if !flags.contains(DownlevelFlags::COMPUTE_SHADERS) {
         return Some("has no compute shaders".into());
+    }
+    // The resolve pass reads the accumulation buffer in a fragment shader.
+    if !flags.contains(DownlevelFlags::FRAGMENT_STORAGE) {
+        return Some("cannot read storage buffers in fragment shaders".into());
     }
     if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
         return Some(format!(
