@@ -18,12 +18,16 @@ use std::time::Instant;
 
 fn wait_for_gpu(app: &App) {
     let device = app.sub_app(RenderApp).world().resource::<RenderDevice>();
-    let _ = device.poll(PollType::Wait { submission_index: None, timeout: None });
+    let _ = device.poll(PollType::Wait {
+        submission_index: None,
+        timeout: None,
+    });
 }
 
 fn main() {
     let mut args = std::env::args().skip(1);
-    let (mut size, mut spp_list, mut frames, mut bounces) = (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
+    let (mut size, mut spp_list, mut frames, mut bounces) =
+        (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
     while let Some(arg) = args.next() {
         let value = args.next().unwrap_or_default();
         match arg.as_str() {
@@ -31,7 +35,12 @@ fn main() {
                 let (w, h) = value.split_once('x').expect("--size WxH");
                 size = UVec2::new(w.parse().expect("width"), h.parse().expect("height"));
             }
-            "--spp" => spp_list = value.split(',').map(|s| s.parse().expect("--spp N,M,…")).collect(),
+            "--spp" => {
+                spp_list = value
+                    .split(',')
+                    .map(|s| s.parse().expect("--spp N,M,…"))
+                    .collect()
+            }
             "--frames" => frames = value.parse().expect("--frames N"),
             "--bounces" => bounces = value.parse().expect("--bounces N"),
             other => {
@@ -42,7 +51,10 @@ fn main() {
     }
 
     let mut app = headless_app();
-    app.insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() });
+    app.insert_resource(bevy::light::GlobalAmbientLight {
+        brightness: 0.0,
+        ..default()
+    });
     app.insert_resource(ClearColor(Color::BLACK));
     let target = image_target(&mut app, size);
     let world = app.world_mut();
@@ -62,7 +74,11 @@ fn main() {
             CornellBox::camera_transform(),
             CornellBox::projection(),
             Msaa::Off,
-            PathTracer { max_samples: 0, max_bounces: bounces, ..default() },
+            PathTracer {
+                max_samples: 0,
+                max_bounces: bounces,
+                ..default()
+            },
         ))
         .id();
 
@@ -70,15 +86,32 @@ fn main() {
     let started = Instant::now();
     while app.world().get::<PathTracerStats>(camera).unwrap().samples == 0 {
         app.update();
-        assert!(started.elapsed().as_secs() < 300, "the path tracer never started");
+        assert!(
+            started.elapsed().as_secs() < 300,
+            "the path tracer never started"
+        );
     }
-    let adapter = app.sub_app(RenderApp).world().resource::<RenderAdapterInfo>().0.clone();
-    println!("adapter: {} ({:?}, {})", adapter.name, adapter.backend, adapter.driver_info);
-    println!("scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce 3", size.x, size.y);
+    let adapter = app
+        .sub_app(RenderApp)
+        .world()
+        .resource::<RenderAdapterInfo>()
+        .0
+        .clone();
+    println!(
+        "adapter: {} ({:?}, {})",
+        adapter.name, adapter.backend, adapter.driver_info
+    );
+    println!(
+        "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce 3",
+        size.x, size.y
+    );
 
     let mut rows = Vec::new();
     for &spp in &spp_list {
-        app.world_mut().get_mut::<PathTracer>(camera).unwrap().samples_per_frame = spp;
+        app.world_mut()
+            .get_mut::<PathTracer>(camera)
+            .unwrap()
+            .samples_per_frame = spp;
         for _ in 0..10 {
             app.update();
         }

@@ -25,10 +25,15 @@ fn main() {
                 ..default()
             }),
             PathTracerPlugin,
-            DemoPlugin { title: "Cornell box" },
+            DemoPlugin {
+                title: "Cornell box",
+            },
         ))
         .insert_resource(ClearColor(Color::BLACK))
-        .insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() })
+        .insert_resource(bevy::light::GlobalAmbientLight {
+            brightness: 0.0,
+            ..default()
+        })
         .add_systems(Startup, setup)
         .run();
 }
@@ -44,7 +49,9 @@ fn setup(
         CornellBox::camera_transform(),
         CornellBox::projection(),
         // The box's light is a few nits: an exposure of 1 shows it as the measured data intends.
-        bevy::camera::Exposure { ev100: (1.0f32 / 1.2).log2() },
+        bevy::camera::Exposure {
+            ev100: (1.0f32 / 1.2).log2(),
+        },
         Msaa::Off,
         PathTracer::default(),
     ));

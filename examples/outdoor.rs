@@ -36,7 +36,10 @@ fn main() {
         ))
         // Raster has no sky light: ambient light at the sky's mean radiance stands in for it.
         .insert_resource(RasterAmbient(0.5 * (ZENITH + HORIZON)))
-        .insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() })
+        .insert_resource(bevy::light::GlobalAmbientLight {
+            brightness: 0.0,
+            ..default()
+        })
         .add_systems(Startup, setup)
         .run();
 }
@@ -63,7 +66,11 @@ fn sky_image() -> Image {
         }
     }
     Image::new(
-        Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
         TextureDimension::D2,
         data,
         TextureFormat::Rgba32Float,
@@ -78,7 +85,12 @@ fn setup(
     mut images: ResMut<Assets<Image>>,
 ) {
     let mut diffuse = |color: Color| {
-        materials.add(StandardMaterial { base_color: color, perceptual_roughness: 1.0, reflectance: 0.0, ..default() })
+        materials.add(StandardMaterial {
+            base_color: color,
+            perceptual_roughness: 1.0,
+            reflectance: 0.0,
+            ..default()
+        })
     };
     let ground = diffuse(Color::srgb(0.45, 0.42, 0.38));
     commands.spawn((
@@ -104,11 +116,16 @@ fn setup(
         commands.spawn((
             Mesh3d(mesh),
             MeshMaterial3d(material),
-            Transform::from_xyz(x, y, (i as f32 * 1.3).sin()).with_rotation(Quat::from_rotation_y(i as f32 * 0.5)),
+            Transform::from_xyz(x, y, (i as f32 * 1.3).sin())
+                .with_rotation(Quat::from_rotation_y(i as f32 * 0.5)),
         ));
     }
     commands.spawn((
-        DirectionalLight { illuminance: lux::DIRECT_SUNLIGHT, shadow_maps_enabled: true, ..default() },
+        DirectionalLight {
+            illuminance: lux::DIRECT_SUNLIGHT,
+            shadow_maps_enabled: true,
+            ..default()
+        },
         SunDisc::default(),
         Transform::default().looking_to(Vec3::new(-0.5, -0.8, -0.35), Vec3::Y),
     ));
@@ -118,6 +135,9 @@ fn setup(
         Exposure::SUNLIGHT,
         Msaa::Off,
         PathTracer::default(),
-        PathTracedEnvironment { image: images.add(sky_image()), ..default() },
+        PathTracedEnvironment {
+            image: images.add(sky_image()),
+            ..default()
+        },
     ));
 }

@@ -225,7 +225,9 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
 pub mod bindings {
     use bevy::render::render_resource::{
         BindGroupLayoutEntryBuilder,
-        binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized},
+        binding_types::{
+            storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized,
+        },
     };
     use std::num::NonZeroU64;
 

@@ -18,6 +18,9 @@
 //!     .run();
 //! ```
 
+// Bevy systems name their queries inline; aliases for each would hide what a system touches.
+#![allow(clippy::type_complexity)]
+
 pub mod gpu_types;
 pub mod offline;
 pub mod scene;
@@ -26,23 +29,27 @@ mod settings;
 pub mod trace;
 
 pub use scene::lights::SunDisc;
-pub use trace::environment::PathTracedEnvironment;
 pub use settings::{LightSampling, PathTracer, PathTracerStats};
+pub use trace::environment::PathTracedEnvironment;
 
 /// The types most apps need.
 pub mod prelude {
     pub use crate::{
-        LightSampling, PathTracedEnvironment, PathTracer, PathTracerPlugin, PathTracerStats, SunDisc,
+        LightSampling, PathTracedEnvironment, PathTracer, PathTracerPlugin, PathTracerStats,
+        SunDisc,
     };
 }
 
+use bevy::asset::AssetEvent;
 use bevy::asset::{embedded_asset, load_embedded_asset};
 use bevy::core_pipeline::{Core3d, Core3dSystems, tonemapping::tonemapping};
+use bevy::ecs::entity::{EntityHashMap, EntityHashSet};
+use bevy::platform::collections::HashSet;
 use bevy::prelude::*;
 use bevy::render::{
-    ExtractSchedule, MainWorld, Render, RenderApp, RenderStartup, RenderSystems,
+    Extract, ExtractSchedule, MainWorld, Render, RenderApp, RenderStartup, RenderSystems,
     render_resource::DownlevelFlags, renderer::RenderAdapter, sync_world::MainEntity,
-    sync_world::RenderEntity, Extract,
+    sync_world::RenderEntity,
 };
 use bevy::shader::load_shader_library;
 use scene::{
@@ -50,9 +57,6 @@ use scene::{
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
     lights::{ExtractedLights, extract_punctual_lights},
 };
-use bevy::asset::AssetEvent;
-use bevy::ecs::entity::{EntityHashMap, EntityHashSet};
-use bevy::platform::collections::HashSet;
 use trace::environment::EnvironmentMap;
 use trace::{
     accumulate::{ExtractedEnvironment, ViewAccumulation, prepare_accumulation},
@@ -142,7 +146,9 @@ impl Plugin for PathTracerPlugin {
             )
             .add_systems(
                 Core3d,
-                path_trace.after(Core3dSystems::MainPass).before(tonemapping),
+                path_trace
+                    .after(Core3dSystems::MainPass)
+                    .before(tonemapping),
             );
     }
 }
@@ -181,7 +187,13 @@ struct CachedEnvironment {
 fn extract_path_tracer_views(
     mut commands: Commands,
     cameras: Extract<
-        Query<(Entity, RenderEntity, &Camera, Option<&PathTracer>, Option<&PathTracedEnvironment>)>,
+        Query<(
+            Entity,
+            RenderEntity,
+            &Camera,
+            Option<&PathTracer>,
+            Option<&PathTracedEnvironment>,
+        )>,
     >,
     images: Extract<Res<Assets<Image>>>,
     mut image_events: Extract<MessageReader<AssetEvent<Image>>>,
@@ -218,14 +230,18 @@ fn extract_path_tracer_views(
         });
         if stale {
             cache.remove(&main_entity);
-            match images.get(id).map(|image| EnvironmentMap::from_image(image, environment.intensity)) {
+            match images
+                .get(id)
+                .map(|image| EnvironmentMap::from_image(image, environment.intensity))
+            {
                 // Still loading: the clear colour stands in until it arrives.
                 None => {}
-                Some(Err(reason)) => {
-                    if warned.insert(main_entity) {
-                        warn!("path tracer: camera {main_entity}'s environment image {id} is unusable: {reason}");
-                    }
+                Some(Err(reason)) if warned.insert(main_entity) => {
+                    warn!(
+                        "path tracer: camera {main_entity}'s environment image {id} is unusable: {reason}"
+                    );
                 }
+                Some(Err(_)) => {}
                 Some(Ok(map)) => {
                     *versions += 1;
                     let extracted = ExtractedEnvironment {
@@ -235,7 +251,11 @@ fn extract_path_tracer_views(
                     };
                     cache.insert(
                         main_entity,
-                        CachedEnvironment { image: id, intensity: environment.intensity, extracted },
+                        CachedEnvironment {
+                            image: id,
+                            intensity: environment.intensity,
+                            extracted,
+                        },
                     );
                 }
             }
@@ -259,7 +279,15 @@ fn sync_main_world(
     mut main_world: ResMut<MainWorld>,
     views: Query<(&MainEntity, &ViewAccumulation)>,
     gpu_scene: Res<GpuScene>,
-    mut tracers: Local<Option<QueryState<(Entity, &'static mut PathTracer, &'static mut PathTracerStats)>>>,
+    mut tracers: Local<
+        Option<
+            QueryState<(
+                Entity,
+                &'static mut PathTracer,
+                &'static mut PathTracerStats,
+            )>,
+        >,
+    >,
 ) {
     let query = tracers.get_or_insert_with(|| main_world.query());
     for (entity, mut tracer, mut stats) in query.iter_mut(&mut main_world) {

@@ -16,9 +16,10 @@ use bevy::render::{
     pipelined_rendering::PipelinedRenderingPlugin,
     render_asset::RenderAssets,
     render_resource::{
-        BindGroupEntries, Buffer, CachedPipelineState, BufferDescriptor, BufferInitDescriptor, BufferUsages,
-        CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode, PipelineCache,
-        PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat, TextureUsages,
+        BindGroupEntries, Buffer, BufferDescriptor, BufferInitDescriptor, BufferUsages,
+        CachedPipelineState, CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode,
+        PipelineCache, PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat,
+        TextureUsages,
     },
     renderer::{RenderDevice, RenderQueue},
     sync_world::MainEntity,
@@ -145,7 +146,10 @@ pub fn render(app: &mut App, camera: Entity, samples: u32) -> Result<RenderedIma
         entity.insert(tracer);
     }
     run_until_samples(app, camera, samples)?;
-    read_accumulation(app, camera).ok_or(OfflineError::Stalled { samples: 0, wanted: samples })
+    read_accumulation(app, camera).ok_or(OfflineError::Stalled {
+        samples: 0,
+        wanted: samples,
+    })
 }
 
 /// Runs frames until `camera`'s image holds at least `samples` samples.
@@ -156,14 +160,21 @@ pub fn run_until_samples(app: &mut App, camera: Entity, samples: u32) -> Result<
     loop {
         app.update();
         pipeline_errors(app)?;
-        let stats = app.world().get::<PathTracerStats>(camera).cloned().unwrap_or_default();
+        let stats = app
+            .world()
+            .get::<PathTracerStats>(camera)
+            .cloned()
+            .unwrap_or_default();
         if stats.samples >= samples && render_world_samples(app, camera) >= samples {
             return Ok(());
         }
         if stats.samples != last.0 {
             last = (stats.samples, Instant::now());
         } else if last.1.elapsed() > STALL_TIMEOUT {
-            return Err(OfflineError::Stalled { samples: stats.samples, wanted: samples });
+            return Err(OfflineError::Stalled {
+                samples: stats.samples,
+                wanted: samples,
+            });
         }
     }
 }
@@ -171,16 +182,18 @@ pub fn run_until_samples(app: &mut App, camera: Entity, samples: u32) -> Result<
 /// Fails fast when a path-tracer pipeline failed to compile, with the compiler's message.
 fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
     let world = app.sub_app(RenderApp).world();
-    let (Some(pipelines), Some(cache)) =
-        (world.get_resource::<PathTracePipelines>(), world.get_resource::<PipelineCache>())
-    else {
+    let (Some(pipelines), Some(cache)) = (
+        world.get_resource::<PathTracePipelines>(),
+        world.get_resource::<PipelineCache>(),
+    ) else {
         return Ok(());
     };
     for id in [pipelines.trace, pipelines.cast] {
         match cache.get_compute_pipeline_state(id) {
             // Shaders still loading: the cache retries these.
             CachedPipelineState::Err(
-                ShaderCacheError::ShaderNotLoaded(_) | ShaderCacheError::ShaderImportNotYetAvailable,
+                ShaderCacheError::ShaderNotLoaded(_)
+                | ShaderCacheError::ShaderImportNotYetAvailable,
             ) => {}
             CachedPipelineState::Err(error) => {
                 return Err(OfflineError::Gpu(format!(
@@ -196,7 +209,10 @@ fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
 fn render_world_samples(app: &mut App, camera: Entity) -> u32 {
     let world = app.sub_app_mut(RenderApp).world_mut();
     let mut views = world.query::<(&MainEntity, &ViewAccumulation)>();
-    views.iter(world).find(|(m, _)| m.id() == camera).map_or(0, |(_, a)| a.samples)
+    views
+        .iter(world)
+        .find(|(m, _)| m.id() == camera)
+        .map_or(0, |(_, a)| a.samples)
 }
 
 /// Copies a GPU buffer's first `size` bytes back to the CPU, blocking until done.
@@ -222,7 +238,10 @@ fn map_and_read(device: &RenderDevice, staging: &Buffer) -> Result<Vec<u8>, Offl
         let _ = tx.send(r);
     });
     device
-        .poll(PollType::Wait { submission_index: None, timeout: None })
+        .poll(PollType::Wait {
+            submission_index: None,
+            timeout: None,
+        })
         .map_err(|e| OfflineError::Gpu(e.to_string()))?;
     rx.recv()
         .map_err(|e| OfflineError::Gpu(e.to_string()))?
@@ -245,7 +264,10 @@ pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage>
     Some(RenderedImage {
         size,
         samples,
-        radiance: pixels.iter().map(|p| Vec3::from_slice(&p.sum[..3]) / n).collect(),
+        radiance: pixels
+            .iter()
+            .map(|p| Vec3::from_slice(&p.sum[..3]) / n)
+            .collect(),
         luminance_second_moment: pixels.iter().map(|p| p.sum[3] / n).collect(),
         rejected: pixels.iter().map(|p| p.compensation[3] as u32).collect(),
     })
@@ -277,7 +299,11 @@ pub fn read_image_target(app: &mut App, image: &Handle<Image>) -> Option<(UVec2,
                 rows_per_image: Some(h),
             },
         },
-        Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
     );
     world.resource::<RenderQueue>().submit([encoder.finish()]);
     let data = map_and_read(world.resource::<RenderDevice>(), &staging).ok()?;
@@ -313,18 +339,27 @@ pub fn cast_rays(
         app.update();
         let world = app.sub_app(RenderApp).world();
         let ready = world.get_resource::<PathTracePipelines>().is_some_and(|p| {
-            world.resource::<PipelineCache>().get_compute_pipeline(p.cast).is_some()
+            world
+                .resource::<PipelineCache>()
+                .get_compute_pipeline(p.cast)
+                .is_some()
         }) && world.resource::<GpuScene>().bind_group.is_some();
         if ready {
             break;
         }
         pipeline_errors(app)?;
         if started.elapsed() > STALL_TIMEOUT {
-            return Err(OfflineError::Stalled { samples: 0, wanted: 0 });
+            return Err(OfflineError::Stalled {
+                samples: 0,
+                wanted: 0,
+            });
         }
     }
     let world = app.sub_app(RenderApp).world();
-    let (device, queue) = (world.resource::<RenderDevice>(), world.resource::<RenderQueue>());
+    let (device, queue) = (
+        world.resource::<RenderDevice>(),
+        world.resource::<RenderQueue>(),
+    );
     let pipelines = world.resource::<PathTracePipelines>();
     let cache = world.resource::<PipelineCache>();
     let scene = world.resource::<GpuScene>();
@@ -352,7 +387,10 @@ pub fn cast_rays(
     let bind_group = device.create_bind_group(
         "path_tracer_cast_bind_group",
         &cache.get_bind_group_layout(&pipelines.cast_layout),
-        &BindGroupEntries::sequential((ray_buffer.as_entire_binding(), hit_buffer.as_entire_binding())),
+        &BindGroupEntries::sequential((
+            ray_buffer.as_entire_binding(),
+            hit_buffer.as_entire_binding(),
+        )),
     );
     let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
     {
@@ -360,12 +398,20 @@ pub fn cast_rays(
             label: Some("path_tracer_cast"),
             timestamp_writes: None,
         });
-        pass.set_pipeline(cache.get_compute_pipeline(pipelines.cast).expect("checked above"));
+        pass.set_pipeline(
+            cache
+                .get_compute_pipeline(pipelines.cast)
+                .expect("checked above"),
+        );
         pass.set_bind_group(0, scene.bind_group.as_ref().expect("checked above"), &[]);
         pass.set_bind_group(1, &bind_group, &[]);
         let groups = (rays.len() as u32).div_ceil(CAST_WORKGROUP);
         // Dispatches are limited to 65535 groups a dimension: spread large batches over y.
-        let (x, y) = if groups <= 65535 { (groups, 1) } else { (65535, groups.div_ceil(65535)) };
+        let (x, y) = if groups <= 65535 {
+            (groups, 1)
+        } else {
+            (65535, groups.div_ceil(65535))
+        };
         pass.dispatch_workgroups(x, y, 1);
     }
     queue.submit([encoder.finish()]);

@@ -12,22 +12,52 @@ use bevy::prelude::*;
 pub struct CornellBox;
 
 /// Published vertices in millimetres; each quad is listed counter-clockwise as published.
-const FLOOR: [[f32; 3]; 4] =
-    [[552.8, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 559.2], [549.6, 0.0, 559.2]];
-const CEILING: [[f32; 3]; 4] =
-    [[556.0, 548.8, 0.0], [556.0, 548.8, 559.2], [0.0, 548.8, 559.2], [0.0, 548.8, 0.0]];
-const BACK: [[f32; 3]; 4] =
-    [[549.6, 0.0, 559.2], [0.0, 0.0, 559.2], [0.0, 548.8, 559.2], [556.0, 548.8, 559.2]];
-const GREEN_WALL: [[f32; 3]; 4] =
-    [[0.0, 0.0, 559.2], [0.0, 0.0, 0.0], [0.0, 548.8, 0.0], [0.0, 548.8, 559.2]];
-const RED_WALL: [[f32; 3]; 4] =
-    [[552.8, 0.0, 0.0], [549.6, 0.0, 559.2], [556.0, 548.8, 559.2], [556.0, 548.8, 0.0]];
+const FLOOR: [[f32; 3]; 4] = [
+    [552.8, 0.0, 0.0],
+    [0.0, 0.0, 0.0],
+    [0.0, 0.0, 559.2],
+    [549.6, 0.0, 559.2],
+];
+const CEILING: [[f32; 3]; 4] = [
+    [556.0, 548.8, 0.0],
+    [556.0, 548.8, 559.2],
+    [0.0, 548.8, 559.2],
+    [0.0, 548.8, 0.0],
+];
+const BACK: [[f32; 3]; 4] = [
+    [549.6, 0.0, 559.2],
+    [0.0, 0.0, 559.2],
+    [0.0, 548.8, 559.2],
+    [556.0, 548.8, 559.2],
+];
+const GREEN_WALL: [[f32; 3]; 4] = [
+    [0.0, 0.0, 559.2],
+    [0.0, 0.0, 0.0],
+    [0.0, 548.8, 0.0],
+    [0.0, 548.8, 559.2],
+];
+const RED_WALL: [[f32; 3]; 4] = [
+    [552.8, 0.0, 0.0],
+    [549.6, 0.0, 559.2],
+    [556.0, 548.8, 559.2],
+    [556.0, 548.8, 0.0],
+];
 /// The light, 0.5 mm below the ceiling as in Mitsuba's version, so the two never coincide.
-const LIGHT: [[f32; 3]; 4] =
-    [[343.0, 548.3, 227.0], [343.0, 548.3, 332.0], [213.0, 548.3, 332.0], [213.0, 548.3, 227.0]];
-const SHORT_BLOCK_TOP: [[f32; 2]; 4] = [[130.0, 65.0], [82.0, 225.0], [240.0, 272.0], [290.0, 114.0]];
+const LIGHT: [[f32; 3]; 4] = [
+    [343.0, 548.3, 227.0],
+    [343.0, 548.3, 332.0],
+    [213.0, 548.3, 332.0],
+    [213.0, 548.3, 227.0],
+];
+const SHORT_BLOCK_TOP: [[f32; 2]; 4] =
+    [[130.0, 65.0], [82.0, 225.0], [240.0, 272.0], [290.0, 114.0]];
 const SHORT_BLOCK_HEIGHT: f32 = 165.0;
-const TALL_BLOCK_TOP: [[f32; 2]; 4] = [[423.0, 247.0], [265.0, 296.0], [314.0, 456.0], [472.0, 406.0]];
+const TALL_BLOCK_TOP: [[f32; 2]; 4] = [
+    [423.0, 247.0],
+    [265.0, 296.0],
+    [314.0, 456.0],
+    [472.0, 406.0],
+];
 const TALL_BLOCK_HEIGHT: f32 = 330.0;
 
 impl CornellBox {
@@ -78,14 +108,20 @@ impl CornellBox {
             ..surface(Color::BLACK)
         });
         let centre = Vec3::new(278.0, 274.4, 279.6);
-        let mut spawn = |quads: Vec<[Vec3; 4]>, outward_from: Option<Vec3>, material: &Handle<StandardMaterial>| {
+        let mut spawn = |quads: Vec<[Vec3; 4]>,
+                         outward_from: Option<Vec3>,
+                         material: &Handle<StandardMaterial>| {
             let mesh = quads_mesh(&quads, |q| match outward_from {
                 // Walls face the box's centre; blocks face away from their own.
                 None => centre - q,
                 Some(c) => q - c,
             });
             commands
-                .spawn((Mesh3d(meshes.add(mesh)), MeshMaterial3d(material.clone()), Transform::default()))
+                .spawn((
+                    Mesh3d(meshes.add(mesh)),
+                    MeshMaterial3d(material.clone()),
+                    Transform::default(),
+                ))
                 .id()
         };
         let quad = |q: [[f32; 3]; 4]| q.map(Vec3::from);
@@ -97,7 +133,10 @@ impl CornellBox {
             spawn(vec![quad(RED_WALL)], None, &red),
             spawn(vec![quad(LIGHT)], None, &light),
         ];
-        for (top, height) in [(SHORT_BLOCK_TOP, SHORT_BLOCK_HEIGHT), (TALL_BLOCK_TOP, TALL_BLOCK_HEIGHT)] {
+        for (top, height) in [
+            (SHORT_BLOCK_TOP, SHORT_BLOCK_HEIGHT),
+            (TALL_BLOCK_TOP, TALL_BLOCK_HEIGHT),
+        ] {
             let (quads, centre) = block(top, height);
             entities.push(spawn(quads, Some(centre), &white));
         }
@@ -138,14 +177,21 @@ fn quads_mesh(quads: &[[Vec3; 4]], outward: impl Fn(Vec3) -> Vec3) -> Mesh {
         normals.extend([n.to_array(); 4]);
         uvs.extend([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]);
         // Wind counter-clockwise around the normal, as Bevy's raster expects.
-        let tris = if flip { [0, 2, 1, 0, 3, 2] } else { [0, 1, 2, 0, 2, 3] };
+        let tris = if flip {
+            [0, 2, 1, 0, 3, 2]
+        } else {
+            [0, 1, 2, 0, 2, 3]
+        };
         indices.extend(tris.map(|i| base + i));
     }
-    Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default())
-        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
-        .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
-        .with_inserted_attribute(Mesh::ATTRIBUTE_UV_0, uvs)
-        .with_inserted_indices(Indices::U32(indices))
+    Mesh::new(
+        PrimitiveTopology::TriangleList,
+        RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+    .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
+    .with_inserted_attribute(Mesh::ATTRIBUTE_UV_0, uvs)
+    .with_inserted_indices(Indices::U32(indices))
 }
 
 #[cfg(test)]
@@ -156,7 +202,9 @@ mod tests {
     #[test]
     fn quads_face_the_requested_side_and_wind_with_their_normals() {
         let centre = Vec3::new(278.0, 274.4, 279.6);
-        let mesh = quads_mesh(&[FLOOR.map(Vec3::from), CEILING.map(Vec3::from)], |q| centre - q);
+        let mesh = quads_mesh(&[FLOOR.map(Vec3::from), CEILING.map(Vec3::from)], |q| {
+            centre - q
+        });
         let g = MeshGeometry::from_mesh(&mesh).unwrap();
         assert_eq!(g.normals[0], Vec3::Y, "the floor faces up");
         assert_eq!(g.normals[4], Vec3::NEG_Y, "the ceiling faces down");

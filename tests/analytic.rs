@@ -24,7 +24,12 @@ fn closed_emissive_box_matches_the_geometric_series() {
         russian_roulette_depth: 0,
         ..default()
     };
-    let mut t = test_app(size, Vec3::new(0.2, -0.1, 0.3), Vec3::new(1.0, 0.4, -1.0), tracer);
+    let mut t = test_app(
+        size,
+        Vec3::new(0.2, -0.1, 0.3),
+        Vec3::new(1.0, 0.4, -1.0),
+        tracer,
+    );
     spawn_mesh(
         &mut t.app,
         Cuboid::new(2.0, 2.0, 2.0).mesh().build(),
@@ -36,7 +41,11 @@ fn closed_emissive_box_matches_the_geometric_series() {
         Transform::default(),
     );
     for bounces in [0u32, 1, 4, 12] {
-        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().max_bounces = bounces;
+        t.app
+            .world_mut()
+            .get_mut::<PathTracer>(t.camera)
+            .unwrap()
+            .max_bounces = bounces;
         let samples = 16;
         let image = render(&mut t.app, t.camera, samples).unwrap();
         assert_eq!(image.size, size);
@@ -49,7 +58,9 @@ fn closed_emissive_box_matches_the_geometric_series() {
         let n = image.radiance.len() as f32;
         let mean = image.radiance.iter().sum::<Vec3>() / n;
         // Standard error of the image mean of luminance, from the per-pixel sample variances.
-        let variance_sum: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+        let variance_sum: f32 = (0..image.radiance.len())
+            .map(|p| image.luminance_variance(p))
+            .sum();
         let sigma = (variance_sum / samples as f32).sqrt() / n;
         for c in 0..3 {
             let tolerance = 4.0 * sigma + 2e-5 * expected[c];
@@ -77,15 +88,27 @@ fn closed_emissive_box_matches_the_geometric_series() {
 fn lambert_plane_under_uniform_sky_reflects_albedo() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let sky = Vec3::new(0.25, 0.5, 1.0);
-    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, PathTracer::default());
-    t.app.insert_resource(ClearColor(Color::linear_rgb(sky.x, sky.y, sky.z)));
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 2.0, 0.0),
+        Vec3::ZERO,
+        PathTracer::default(),
+    );
+    t.app
+        .insert_resource(ClearColor(Color::linear_rgb(sky.x, sky.y, sky.z)));
     // Looking straight down needs an up vector other than +y.
-    t.app.world_mut().get_mut::<Transform>(t.camera).unwrap().rotation =
-        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    t.app
+        .world_mut()
+        .get_mut::<Transform>(t.camera)
+        .unwrap()
+        .rotation = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
     spawn_mesh(
         &mut t.app,
         Plane3d::new(Vec3::Y, Vec2::splat(50.0)).mesh().build(),
-        StandardMaterial { base_color: Color::linear_rgb(0.5, 0.5, 0.5), ..default() },
+        StandardMaterial {
+            base_color: Color::linear_rgb(0.5, 0.5, 0.5),
+            ..default()
+        },
         Transform::default(),
     );
     let samples = 64;
@@ -95,7 +118,9 @@ fn lambert_plane_under_uniform_sky_reflects_albedo() {
     let mean = image.radiance.iter().sum::<Vec3>() / n;
     // Each sample is ρ·sky exactly (the bounce always escapes to the sky), so again the error
     // is rounding plus whatever noise the samples show.
-    let variance_sum: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+    let variance_sum: f32 = (0..image.radiance.len())
+        .map(|p| image.luminance_variance(p))
+        .sum();
     let sigma = (variance_sum / samples as f32).sqrt() / n;
     for c in 0..3 {
         assert!(
@@ -107,7 +132,11 @@ fn lambert_plane_under_uniform_sky_reflects_albedo() {
     }
 
     // Bounce 0 shows only emission: a black plane.
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().max_bounces = 0;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .max_bounces = 0;
     let image = render(&mut t.app, t.camera, 4).unwrap();
     assert!(image.radiance.iter().all(|l| *l == Vec3::ZERO));
 }

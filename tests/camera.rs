@@ -15,11 +15,21 @@ use bevy_path_tracer::prelude::*;
 fn path_traced_edges_land_on_raster_pixels() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let size = UVec2::new(48, 32);
-    let tracer = PathTracer { max_bounces: 0, ..default() };
-    let mut t = test_app(size, Vec3::new(0.2, -0.1, 0.0), Vec3::new(0.2, -0.1, -1.0), tracer);
+    let tracer = PathTracer {
+        max_bounces: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        size,
+        Vec3::new(0.2, -0.1, 0.0),
+        Vec3::new(0.2, -0.1, -1.0),
+        tracer,
+    );
     t.app.insert_resource(ClearColor(Color::BLACK));
     // Exposure 1: raster shows emissive unscaled, the path tracer scales radiance by exposure.
-    t.app.world_mut().entity_mut(t.camera).insert(Exposure { ev100: (1.0f32 / 1.2).log2() });
+    t.app.world_mut().entity_mut(t.camera).insert(Exposure {
+        ev100: (1.0f32 / 1.2).log2(),
+    });
     let emission = 0.5;
     spawn_mesh(
         &mut t.app,
@@ -35,7 +45,11 @@ fn path_traced_edges_land_on_raster_pixels() {
     );
 
     // Raster first: the same camera with the path tracer off.
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().enabled = false;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .enabled = false;
     // Raster pipelines compile in the background: wait until the quad shows.
     let mut raster = (UVec2::ZERO, Vec::new());
     for _ in 0..2000 {
@@ -74,18 +88,30 @@ fn path_traced_edges_land_on_raster_pixels() {
             let i = (y * size.x + x) as usize;
             let covered = raster[4 * i] > 127;
             let coverage = image.radiance[i].x / emission;
-            assert!((-1e-6..=1.0 + 1e-5).contains(&coverage), "pixel ({x}, {y}): coverage {coverage}");
+            assert!(
+                (-1e-6..=1.0 + 1e-5).contains(&coverage),
+                "pixel ({x}, {y}): coverage {coverage}"
+            );
             if covered {
                 inside += 1;
-                assert!(coverage > 0.5 - 4.0 * sigma_max, "pixel ({x}, {y}) raster-covered, traced {coverage}");
+                assert!(
+                    coverage > 0.5 - 4.0 * sigma_max,
+                    "pixel ({x}, {y}) raster-covered, traced {coverage}"
+                );
             } else {
                 outside += 1;
-                assert!(coverage < 0.5 + 4.0 * sigma_max, "pixel ({x}, {y}) raster-empty, traced {coverage}");
+                assert!(
+                    coverage < 0.5 + 4.0 * sigma_max,
+                    "pixel ({x}, {y}) raster-empty, traced {coverage}"
+                );
             }
             if coverage > 0.05 && coverage < 0.95 {
                 edge += 1;
             }
         }
     }
-    assert!(inside > 200 && outside > 200 && edge > 40, "{inside} in, {outside} out, {edge} on edges");
+    assert!(
+        inside > 200 && outside > 200 && edge > 40,
+        "{inside} in, {outside} out, {edge} on edges"
+    );
 }

@@ -23,7 +23,10 @@ pub fn test_app(size: UVec2, eye: Vec3, look_at: Vec3, tracer: PathTracer) -> Te
     let mut app = headless_app();
     // Bevy's default ambient light (80 nits) would light every escaping bounce; tests that want
     // it set it themselves.
-    app.insert_resource(bevy::light::GlobalAmbientLight { brightness: 0.0, ..default() });
+    app.insert_resource(bevy::light::GlobalAmbientLight {
+        brightness: 0.0,
+        ..default()
+    });
     let target = image_target(&mut app, size);
     let camera = app
         .world_mut()
@@ -36,7 +39,11 @@ pub fn test_app(size: UVec2, eye: Vec3, look_at: Vec3, tracer: PathTracer) -> Te
             tracer,
         ))
         .id();
-    TestApp { app, camera, target }
+    TestApp {
+        app,
+        camera,
+        target,
+    }
 }
 
 /// Spawns a mesh with a fresh material.
@@ -47,7 +54,10 @@ pub fn spawn_mesh(
     transform: Transform,
 ) -> (Entity, Handle<StandardMaterial>) {
     let mesh = app.world_mut().resource_mut::<Assets<Mesh>>().add(mesh);
-    let material = app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(material);
+    let material = app
+        .world_mut()
+        .resource_mut::<Assets<StandardMaterial>>()
+        .add(material);
     let entity = app
         .world_mut()
         .spawn((Mesh3d(mesh), MeshMaterial3d(material.clone()), transform))

@@ -10,7 +10,9 @@ use bevy_path_tracer::prelude::*;
 fn mean_and_sigma(image: &RenderedImage) -> (f32, f32) {
     let n = image.radiance.len() as f32;
     let mean = image.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
-    let variance: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+    let variance: f32 = (0..image.radiance.len())
+        .map(|p| image.luminance_variance(p))
+        .sum();
     (mean, (variance / image.samples as f32).sqrt() / n)
 }
 
@@ -20,21 +22,44 @@ fn mean_and_sigma(image: &RenderedImage) -> (f32, f32) {
 #[test]
 fn white_furnace_is_exactly_one_with_mis() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let tracer = PathTracer { max_bounces: 16, russian_roulette_depth: 2, ..default() };
-    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 0.0, 2.2), Vec3::ZERO, tracer);
+    let tracer = PathTracer {
+        max_bounces: 16,
+        russian_roulette_depth: 2,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 0.0, 2.2),
+        Vec3::ZERO,
+        tracer,
+    );
     t.app.insert_resource(ClearColor(Color::WHITE));
     spawn_mesh(
         &mut t.app,
         Sphere::new(1.0).mesh().ico(8).unwrap(),
-        StandardMaterial { base_color: Color::WHITE, ..default() },
+        StandardMaterial {
+            base_color: Color::WHITE,
+            ..default()
+        },
         Transform::default(),
     );
-    for strategy in [LightSampling::Mis, LightSampling::Lights, LightSampling::Bsdf] {
-        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().light_sampling = strategy;
+    for strategy in [
+        LightSampling::Mis,
+        LightSampling::Lights,
+        LightSampling::Bsdf,
+    ] {
+        t.app
+            .world_mut()
+            .get_mut::<PathTracer>(t.camera)
+            .unwrap()
+            .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, 32).unwrap();
         assert_finite(image.radiance.iter().copied(), "furnace");
         let (mean, sigma) = mean_and_sigma(&image);
-        assert!((mean - 1.0).abs() <= 4.0 * sigma + 1e-5, "{strategy:?}: {mean} (σ = {sigma})");
+        assert!(
+            (mean - 1.0).abs() <= 4.0 * sigma + 1e-5,
+            "{strategy:?}: {mean} (σ = {sigma})"
+        );
     }
 }
 
@@ -43,7 +68,10 @@ fn white_furnace_is_exactly_one_with_mis() {
 /// has less variance than cosine sampling.
 #[test]
 fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/scenes/envmaps/spiaggia_di_mondello_1k.hdr");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/scenes/envmaps/spiaggia_di_mondello_1k.hdr"
+    );
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let hdr = Image::from_buffer(
         &bytes,
@@ -57,25 +85,49 @@ fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
     assert_eq!(hdr.width(), 1024);
 
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let tracer = PathTracer { max_bounces: 1, russian_roulette_depth: 0, ..default() };
-    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 1.0, 0.0), Vec3::ZERO, tracer);
+    let tracer = PathTracer {
+        max_bounces: 1,
+        russian_roulette_depth: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 1.0, 0.0),
+        Vec3::ZERO,
+        tracer,
+    );
     let mut camera = t.app.world_mut().entity_mut(t.camera);
-    camera.get_mut::<Transform>().unwrap().rotation = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    camera.get_mut::<Transform>().unwrap().rotation =
+        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
     let handle = t.app.world_mut().resource_mut::<Assets<Image>>().add(hdr);
-    t.app.world_mut().entity_mut(t.camera).insert(PathTracedEnvironment {
-        image: handle,
-        intensity: 1.0,
-        rotation: Quat::from_rotation_y(0.7),
-    });
+    t.app
+        .world_mut()
+        .entity_mut(t.camera)
+        .insert(PathTracedEnvironment {
+            image: handle,
+            intensity: 1.0,
+            rotation: Quat::from_rotation_y(0.7),
+        });
     spawn_mesh(
         &mut t.app,
         Plane3d::new(Vec3::Y, Vec2::splat(100.0)).mesh().build(),
-        StandardMaterial { base_color: Color::linear_rgb(0.5, 0.5, 0.5), ..default() },
+        StandardMaterial {
+            base_color: Color::linear_rgb(0.5, 0.5, 0.5),
+            ..default()
+        },
         Transform::default(),
     );
     let mut results = Vec::new();
-    for strategy in [LightSampling::Bsdf, LightSampling::Lights, LightSampling::Mis] {
-        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().light_sampling = strategy;
+    for strategy in [
+        LightSampling::Bsdf,
+        LightSampling::Lights,
+        LightSampling::Mis,
+    ] {
+        t.app
+            .world_mut()
+            .get_mut::<PathTracer>(t.camera)
+            .unwrap()
+            .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, 128).unwrap();
         assert_finite(image.radiance.iter().copied(), "environment");
         let (mean, sigma) = mean_and_sigma(&image);
@@ -90,6 +142,16 @@ fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
             "{strategy:?}: {mean} vs BSDF sampling's {reference} (tolerance {tolerance})"
         );
     }
-    assert!(results[1].2 < results[0].2, "importance sampling σ {} ≥ cosine σ {}", results[1].2, results[0].2);
-    assert!(results[2].2 < results[0].2, "MIS σ {} ≥ cosine σ {}", results[2].2, results[0].2);
+    assert!(
+        results[1].2 < results[0].2,
+        "importance sampling σ {} ≥ cosine σ {}",
+        results[1].2,
+        results[0].2
+    );
+    assert!(
+        results[2].2 < results[0].2,
+        "MIS σ {} ≥ cosine σ {}",
+        results[2].2,
+        results[0].2
+    );
 }

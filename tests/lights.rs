@@ -10,7 +10,9 @@ use bevy_path_tracer::prelude::*;
 fn mean_and_sigma(image: &RenderedImage) -> (f32, f32) {
     let n = image.radiance.len() as f32;
     let mean = image.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
-    let variance_sum: f32 = (0..image.radiance.len()).map(|p| image.luminance_variance(p)).sum();
+    let variance_sum: f32 = (0..image.radiance.len())
+        .map(|p| image.luminance_variance(p))
+        .sum();
     (mean, (variance_sum / image.samples as f32).sqrt() / n)
 }
 
@@ -23,11 +25,21 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let rho = 0.5;
     let expected = rho * 0.239456;
-    let tracer = PathTracer { max_bounces: 1, russian_roulette_depth: 0, ..default() };
-    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 0.5, 0.0), Vec3::ZERO, tracer);
+    let tracer = PathTracer {
+        max_bounces: 1,
+        russian_roulette_depth: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 0.5, 0.0),
+        Vec3::ZERO,
+        tracer,
+    );
     t.app.insert_resource(ClearColor(Color::BLACK));
     let mut camera = t.app.world_mut().entity_mut(t.camera);
-    camera.get_mut::<Transform>().unwrap().rotation = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    camera.get_mut::<Transform>().unwrap().rotation =
+        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
     camera.insert(Projection::Perspective(PerspectiveProjection {
         fov: 0.5f32.to_radians(),
         near: 0.01,
@@ -36,7 +48,10 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
     spawn_mesh(
         &mut t.app,
         Plane3d::new(Vec3::Y, Vec2::splat(10.0)).mesh().build(),
-        StandardMaterial { base_color: Color::linear_rgb(rho, rho, rho), ..default() },
+        StandardMaterial {
+            base_color: Color::linear_rgb(rho, rho, rho),
+            ..default()
+        },
         Transform::default(),
     );
     spawn_mesh(
@@ -47,17 +62,27 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
             emissive: LinearRgba::rgb(1.0, 1.0, 1.0),
             ..default()
         },
-        Transform::from_xyz(0.0, 1.0, 0.0).with_rotation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2)),
+        Transform::from_xyz(0.0, 1.0, 0.0)
+            .with_rotation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2)),
     );
     let mut sigmas = Vec::new();
-    for (strategy, samples) in
-        [(LightSampling::Bsdf, 512), (LightSampling::Lights, 64), (LightSampling::Mis, 64)]
-    {
-        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().light_sampling = strategy;
+    for (strategy, samples) in [
+        (LightSampling::Bsdf, 512),
+        (LightSampling::Lights, 64),
+        (LightSampling::Mis, 64),
+    ] {
+        t.app
+            .world_mut()
+            .get_mut::<PathTracer>(t.camera)
+            .unwrap()
+            .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, samples).unwrap();
         assert_finite(image.radiance.iter().copied(), "square light");
         let (mean, sigma) = mean_and_sigma(&image);
-        assert!(sigma > 0.0, "{strategy:?}: no noise at all is suspicious here");
+        assert!(
+            sigma > 0.0,
+            "{strategy:?}: no noise at all is suspicious here"
+        );
         assert!(
             (mean - expected).abs() <= 4.0 * sigma + 1e-5,
             "{strategy:?}: {mean} vs {expected} (σ = {sigma})"
@@ -67,8 +92,18 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
     }
     // Light sampling beats BSDF sampling by a wide margin for a light this size; MIS keeps
     // most of that gain.
-    assert!(sigmas[1] < 0.5 * sigmas[0], "NEE σ {} vs BSDF σ {}", sigmas[1], sigmas[0]);
-    assert!(sigmas[2] < 0.5 * sigmas[0], "MIS σ {} vs BSDF σ {}", sigmas[2], sigmas[0]);
+    assert!(
+        sigmas[1] < 0.5 * sigmas[0],
+        "NEE σ {} vs BSDF σ {}",
+        sigmas[1],
+        sigmas[0]
+    );
+    assert!(
+        sigmas[2] < 0.5 * sigmas[0],
+        "MIS σ {} vs BSDF σ {}",
+        sigmas[2],
+        sigmas[0]
+    );
 }
 
 /// The closed emissive box again (every wall emits Le with albedo ρ), now with next-event
@@ -84,7 +119,12 @@ fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
         light_sampling: LightSampling::Mis,
         ..default()
     };
-    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.3, 0.2, -0.1), Vec3::new(-1.0, -0.3, 0.5), tracer);
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.3, 0.2, -0.1),
+        Vec3::new(-1.0, -0.3, 0.5),
+        tracer,
+    );
     spawn_mesh(
         &mut t.app,
         Cuboid::new(2.0, 1.5, 3.0).mesh().build(),
@@ -97,7 +137,11 @@ fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
     );
     let expected = le * (1.0 - rho.powi(bounces as i32 + 1)) / (1.0 - rho);
     for strategy in [LightSampling::Mis, LightSampling::Lights] {
-        t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().light_sampling = strategy;
+        t.app
+            .world_mut()
+            .get_mut::<PathTracer>(t.camera)
+            .unwrap()
+            .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, 64).unwrap();
         assert_finite(image.radiance.iter().copied(), "box");
         let (mean, sigma) = mean_and_sigma(&image);
@@ -111,13 +155,28 @@ fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
 
 /// A camera looking straight down at a Lambert plane of albedo ρ, at exposure 1, tracing single
 /// scattering only.
-fn plane_scene(size: UVec2, projection: Projection, height: f32, rho: f32) -> crate::common::TestApp {
-    let tracer = PathTracer { max_bounces: 1, russian_roulette_depth: 0, ..default() };
+fn plane_scene(
+    size: UVec2,
+    projection: Projection,
+    height: f32,
+    rho: f32,
+) -> crate::common::TestApp {
+    let tracer = PathTracer {
+        max_bounces: 1,
+        russian_roulette_depth: 0,
+        ..default()
+    };
     let mut t = test_app(size, Vec3::new(0.0, height, 0.0), Vec3::ZERO, tracer);
     t.app.insert_resource(ClearColor(Color::BLACK));
     let mut camera = t.app.world_mut().entity_mut(t.camera);
-    camera.get_mut::<Transform>().unwrap().rotation = Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
-    camera.insert((projection, bevy::camera::Exposure { ev100: (1.0f32 / 1.2).log2() }));
+    camera.get_mut::<Transform>().unwrap().rotation =
+        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    camera.insert((
+        projection,
+        bevy::camera::Exposure {
+            ev100: (1.0f32 / 1.2).log2(),
+        },
+    ));
     spawn_mesh(
         &mut t.app,
         Plane3d::new(Vec3::Y, Vec2::splat(20.0)).mesh().build(),
@@ -143,7 +202,12 @@ fn ground_point(app: &mut App, camera: Entity, p: Vec2) -> Vec3 {
 
 /// The mean of `f` over a 4×4 grid inside each pixel: the box-filtered reference a jittered
 /// renderer converges to.
-fn reference_image(app: &mut App, camera: Entity, size: UVec2, f: impl Fn(Vec3) -> f32) -> Vec<f32> {
+fn reference_image(
+    app: &mut App,
+    camera: Entity,
+    size: UVec2,
+    f: impl Fn(Vec3) -> f32,
+) -> Vec<f32> {
     // The camera knows its viewport once a frame has run.
     app.update();
     let mut out = Vec::new();
@@ -152,7 +216,10 @@ fn reference_image(app: &mut App, camera: Entity, size: UVec2, f: impl Fn(Vec3) 
             let mut sum = 0.0;
             for j in 0..4 {
                 for i in 0..4 {
-                    let p = Vec2::new(x as f32 + (i as f32 + 0.5) / 4.0, y as f32 + (j as f32 + 0.5) / 4.0);
+                    let p = Vec2::new(
+                        x as f32 + (i as f32 + 0.5) / 4.0,
+                        y as f32 + (j as f32 + 0.5) / 4.0,
+                    );
                     sum += f(ground_point(app, camera, p));
                 }
             }
@@ -164,7 +231,11 @@ fn reference_image(app: &mut App, camera: Entity, size: UVec2, f: impl Fn(Vec3) 
 
 fn srgb_to_linear(v: u8) -> f32 {
     let c = v as f32 / 255.0;
-    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 /// A point light of Φ lumens over a Lambert plane: radiance ρ/π · (Φ/4π) · cos θ / d², Bevy's
@@ -175,12 +246,21 @@ fn point_light_matches_the_inverse_square_law_and_raster() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let size = UVec2::new(40, 40);
     let rho = 0.5;
-    let projection = Projection::Perspective(PerspectiveProjection { fov: 0.9, near: 0.01, ..default() });
+    let projection = Projection::Perspective(PerspectiveProjection {
+        fov: 0.9,
+        near: 0.01,
+        ..default()
+    });
     let mut t = plane_scene(size, projection, 3.0, rho);
     let lumens = 4.0 * std::f32::consts::PI * 2.0;
     let light_position = Vec3::new(0.3, 1.0, -0.2);
     t.app.world_mut().spawn((
-        PointLight { intensity: lumens, range: 100.0, radius: 0.0, ..default() },
+        PointLight {
+            intensity: lumens,
+            range: 100.0,
+            radius: 0.0,
+            ..default()
+        },
         Transform::from_translation(light_position),
     ));
     let candela = lumens / (4.0 * std::f32::consts::PI);
@@ -195,10 +275,16 @@ fn point_light_matches_the_inverse_square_law_and_raster() {
     let reference = reference_image(&mut t.app, t.camera, size, analytic);
 
     // Raster first, then the path tracer on the same camera.
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().enabled = false;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .enabled = false;
     for _ in 0..2000 {
         t.app.update();
-        let shown = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target).unwrap().1;
+        let shown = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
+            .unwrap()
+            .1;
         if shown.chunks_exact(4).any(|p| p[0] > 20) {
             break;
         }
@@ -207,7 +293,9 @@ fn point_light_matches_the_inverse_square_law_and_raster() {
     for _ in 0..3 {
         t.app.update();
     }
-    let raster = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target).unwrap().1;
+    let raster = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
+        .unwrap()
+        .1;
     let image = render(&mut t.app, t.camera, 64).unwrap();
     assert_finite(image.radiance.iter().copied(), "point light");
 
@@ -221,7 +309,10 @@ fn point_light_matches_the_inverse_square_law_and_raster() {
             "pixel {i}: traced {} vs analytic {r} (σ = {sigma})",
             l.x
         );
-        let (x, y) = ((i as u32 % size.x) as f32 + 0.5, (i as u32 / size.x) as f32 + 0.5);
+        let (x, y) = (
+            (i as u32 % size.x) as f32 + 0.5,
+            (i as u32 / size.x) as f32 + 0.5,
+        );
         let q = ground_point(&mut t.app, t.camera, Vec2::new(x, y));
         let cos_light = (light_position - q).normalize().y;
         let cos_view = (Vec3::new(0.0, 3.0, 0.0) - q).normalize().y;
@@ -237,7 +328,10 @@ fn point_light_matches_the_inverse_square_law_and_raster() {
             compared_raster += 1;
         }
     }
-    assert!(compared_raster >= 20, "only {compared_raster} pixels compared with raster");
+    assert!(
+        compared_raster >= 20,
+        "only {compared_raster} pixels compared with raster"
+    );
 }
 
 /// A spot light's cone follows Bevy's falloff saturate(cos · scale + offset)² between its inner
@@ -247,14 +341,24 @@ fn spot_light_cone_follows_bevys_falloff() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let size = UVec2::new(40, 40);
     let rho = 0.8;
-    let projection = Projection::Perspective(PerspectiveProjection { fov: 1.0, near: 0.01, ..default() });
+    let projection = Projection::Perspective(PerspectiveProjection {
+        fov: 1.0,
+        near: 0.01,
+        ..default()
+    });
     let mut t = plane_scene(size, projection, 3.0, rho);
     let (inner, outer) = (0.25f32, 0.5f32);
     let position = Vec3::new(-0.2, 1.5, 0.1);
     let axis = Vec3::new(0.2, -1.0, 0.1).normalize();
     let lumens = 4.0 * std::f32::consts::PI * 3.0;
     t.app.world_mut().spawn((
-        SpotLight { intensity: lumens, range: 100.0, inner_angle: inner, outer_angle: outer, ..default() },
+        SpotLight {
+            intensity: lumens,
+            range: 100.0,
+            inner_angle: inner,
+            outer_angle: outer,
+            ..default()
+        },
         Transform::from_translation(position).looking_to(axis, Vec3::X),
     ));
     let scale = 1.0 / (inner.cos() - outer.cos());
@@ -280,10 +384,17 @@ fn spot_light_cone_follows_bevys_falloff() {
             "pixel {i}: traced {} vs Bevy's {r} (σ = {sigma})",
             l.x
         );
-        if r > 0.5 * peak { lit += 1 }
-        if r == 0.0 { dark += 1 }
+        if r > 0.5 * peak {
+            lit += 1
+        }
+        if r == 0.0 {
+            dark += 1
+        }
     }
-    assert!(lit > 20 && dark > 20, "the cone must be inside the view: {lit} lit, {dark} dark");
+    assert!(
+        lit > 20 && dark > 20,
+        "the cone must be inside the view: {lit} lit, {dark} dark"
+    );
 }
 
 /// A sun disc of angular radius θ behind a straight edge at height H casts a penumbra whose
@@ -294,7 +405,10 @@ fn sun_disc_penumbra_matches_the_occluded_disc() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let size = UVec2::new(64, 16);
     let projection = Projection::Orthographic(OrthographicProjection {
-        scaling_mode: bevy::camera::ScalingMode::Fixed { width: 0.64, height: 0.16 },
+        scaling_mode: bevy::camera::ScalingMode::Fixed {
+            width: 0.64,
+            height: 0.16,
+        },
         ..OrthographicProjection::default_3d()
     });
     let rho = 1.0;
@@ -304,13 +418,21 @@ fn sun_disc_penumbra_matches_the_occluded_disc() {
     spawn_mesh(
         &mut t.app,
         Cuboid::new(4.0, 0.02, 4.0).mesh().build(),
-        StandardMaterial { base_color: Color::BLACK, ..default() },
+        StandardMaterial {
+            base_color: Color::BLACK,
+            ..default()
+        },
         Transform::from_xyz(-2.0, height, 0.0),
     );
     let illuminance = 3.0;
     t.app.world_mut().spawn((
-        DirectionalLight { illuminance, ..default() },
-        SunDisc { angular_diameter: 2.0 * half_angle },
+        DirectionalLight {
+            illuminance,
+            ..default()
+        },
+        SunDisc {
+            angular_diameter: 2.0 * half_angle,
+        },
         Transform::default().looking_to(Vec3::NEG_Y, Vec3::X),
     ));
     let samples = 256;
@@ -328,10 +450,15 @@ fn sun_disc_penumbra_matches_the_occluded_disc() {
             let p = Vec2::new(column as f32 + (i as f32 + 0.5) / 8.0, size.y as f32 / 2.0);
             reference += full * visible(ground_point(&mut t.app, t.camera, p).x) / 8.0;
         }
-        let pixels: Vec<usize> = (0..size.y).map(|y| (y * size.x + column) as usize).collect();
+        let pixels: Vec<usize> = (0..size.y)
+            .map(|y| (y * size.x + column) as usize)
+            .collect();
         let mean = pixels.iter().map(|&i| image.radiance[i].x).sum::<f32>() / size.y as f32;
         // Each sample sees the disc or not: the column mean's error follows from the samples.
-        let var: f32 = pixels.iter().map(|&i| image.luminance_variance(i)).sum::<f32>();
+        let var: f32 = pixels
+            .iter()
+            .map(|&i| image.luminance_variance(i))
+            .sum::<f32>();
         let sigma = (var / samples as f32).sqrt() / size.y as f32;
         assert!(
             (mean - reference).abs() <= 4.0 * sigma + 0.01 * full,
@@ -342,7 +469,10 @@ fn sun_disc_penumbra_matches_the_occluded_disc() {
         }
     }
     // The penumbra is 2 H tan θ ≈ 0.175 m wide: about 14 of the 64 columns.
-    assert!((10..=20).contains(&in_penumbra), "{in_penumbra} columns in the penumbra");
+    assert!(
+        (10..=20).contains(&in_penumbra),
+        "{in_penumbra} columns in the penumbra"
+    );
 }
 
 /// Bevy's ambient light lights every surface a bounce sees and is not itself visible: a Lambert
@@ -350,7 +480,11 @@ fn sun_disc_penumbra_matches_the_occluded_disc() {
 #[test]
 fn ambient_light_lights_bounces_but_is_not_seen() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let projection = Projection::Perspective(PerspectiveProjection { fov: 0.3, near: 0.01, ..default() });
+    let projection = Projection::Perspective(PerspectiveProjection {
+        fov: 0.3,
+        near: 0.01,
+        ..default()
+    });
     let mut t = plane_scene(UVec2::new(8, 8), projection, 1.0, 0.6);
     t.app.insert_resource(bevy::light::GlobalAmbientLight {
         color: Color::linear_rgb(1.0, 0.5, 0.25),
@@ -360,10 +494,17 @@ fn ambient_light_lights_bounces_but_is_not_seen() {
     let image = render(&mut t.app, t.camera, 8).unwrap();
     let expected = Vec3::new(1.0, 0.5, 0.25) * 2.0 * 0.6;
     for l in &image.radiance {
-        assert!((*l - expected).abs().max_element() < 1e-4, "{l} vs {expected}");
+        assert!(
+            (*l - expected).abs().max_element() < 1e-4,
+            "{l} vs {expected}"
+        );
     }
     // Looking at the sky instead: the clear colour, not the ambient light.
-    t.app.world_mut().get_mut::<Transform>(t.camera).unwrap().rotation = Quat::from_rotation_x(std::f32::consts::FRAC_PI_2);
+    t.app
+        .world_mut()
+        .get_mut::<Transform>(t.camera)
+        .unwrap()
+        .rotation = Quat::from_rotation_x(std::f32::consts::FRAC_PI_2);
     let image = render(&mut t.app, t.camera, 2).unwrap();
     assert!(image.radiance.iter().all(|l| *l == Vec3::ZERO));
 }
@@ -374,12 +515,25 @@ fn ambient_light_lights_bounces_but_is_not_seen() {
 fn firefly_clamp_caps_every_sample() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let cap = 0.2;
-    let tracer = PathTracer { max_bounces: 2, firefly_clamp: cap, ..default() };
-    let mut t = test_app(UVec2::new(12, 12), Vec3::new(0.0, 0.0, 3.0), Vec3::ZERO, tracer);
+    let tracer = PathTracer {
+        max_bounces: 2,
+        firefly_clamp: cap,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(12, 12),
+        Vec3::new(0.0, 0.0, 3.0),
+        Vec3::ZERO,
+        tracer,
+    );
     spawn_mesh(
         &mut t.app,
         Sphere::new(0.7).mesh().ico(4).unwrap(),
-        StandardMaterial { base_color: Color::WHITE, emissive: LinearRgba::rgb(2.0, 1.0, 0.5), ..default() },
+        StandardMaterial {
+            base_color: Color::WHITE,
+            emissive: LinearRgba::rgb(2.0, 1.0, 0.5),
+            ..default()
+        },
         Transform::default(),
     );
     let image = render(&mut t.app, t.camera, 16).unwrap();
@@ -393,8 +547,20 @@ fn firefly_clamp_caps_every_sample() {
             capped += 1;
         }
     }
-    assert!(capped > 20, "the sphere's pixels should sit at the cap: {capped}");
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().firefly_clamp = 0.0;
+    assert!(
+        capped > 20,
+        "the sphere's pixels should sit at the cap: {capped}"
+    );
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .firefly_clamp = 0.0;
     let image = render(&mut t.app, t.camera, 4).unwrap();
-    assert!(image.radiance.iter().any(|l| luminance(*l) > y_emitted * 0.99));
+    assert!(
+        image
+            .radiance
+            .iter()
+            .any(|l| luminance(*l) > y_emitted * 0.99)
+    );
 }

@@ -10,4 +10,3 @@ mod lights;
 mod reset;
 mod shaders;
 mod traversal;
-

@@ -43,8 +43,15 @@ fn assert_restarts(
             break;
         }
     }
-    assert_eq!(after.resets, before_stats.resets + 1, "{what}: {before_stats:?} → {after:?}");
-    assert!(after.samples < before_stats.samples, "{what}: {before_stats:?} → {after:?}");
+    assert_eq!(
+        after.resets,
+        before_stats.resets + 1,
+        "{what}: {before_stats:?} → {after:?}"
+    );
+    assert!(
+        after.samples < before_stats.samples,
+        "{what}: {before_stats:?} → {after:?}"
+    );
     let image = read_accumulation(&mut t.app, t.camera).unwrap();
     assert_finite(image.radiance.iter().copied(), what);
     if image.radiance.len() == before.len() {
@@ -56,9 +63,20 @@ fn assert_restarts(
 #[test]
 fn changes_restart_accumulation_and_toggle_restores_raster() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let tracer = PathTracer { max_bounces: 2, samples_per_frame: 1, max_samples: 0, ..default() };
-    let mut t = test_app(UVec2::new(32, 24), Vec3::new(0.0, 1.5, 5.0), Vec3::ZERO, tracer);
-    t.app.insert_resource(ClearColor(Color::linear_rgb(0.3, 0.3, 0.3)));
+    let tracer = PathTracer {
+        max_bounces: 2,
+        samples_per_frame: 1,
+        max_samples: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(32, 24),
+        Vec3::new(0.0, 1.5, 5.0),
+        Vec3::ZERO,
+        tracer,
+    );
+    t.app
+        .insert_resource(ClearColor(Color::linear_rgb(0.3, 0.3, 0.3)));
     t.app.world_mut().spawn((
         DirectionalLight::default(),
         Transform::default().looking_to(Vec3::new(-1.0, -1.0, -1.0), Vec3::Y),
@@ -66,7 +84,10 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
     let (cube, material) = spawn_mesh(
         &mut t.app,
         Cuboid::new(1.0, 1.0, 1.0).mesh().build(),
-        StandardMaterial { base_color: Color::linear_rgb(0.8, 0.2, 0.2), ..default() },
+        StandardMaterial {
+            base_color: Color::linear_rgb(0.8, 0.2, 0.2),
+            ..default()
+        },
         Transform::from_xyz(0.0, 0.5, 0.0),
     );
     spawn_mesh(
@@ -97,16 +118,26 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
     });
     assert_restarts(&mut t, "camera transform", |app| {
         let camera = t_camera(app);
-        app.world_mut().get_mut::<Transform>(camera).unwrap().translation.x += 0.5;
+        app.world_mut()
+            .get_mut::<Transform>(camera)
+            .unwrap()
+            .translation
+            .x += 0.5;
     });
     assert_restarts(&mut t, "camera projection", |app| {
         let camera = t_camera(app);
-        if let Projection::Perspective(p) = &mut *app.world_mut().get_mut::<Projection>(camera).unwrap() {
+        if let Projection::Perspective(p) =
+            &mut *app.world_mut().get_mut::<Projection>(camera).unwrap()
+        {
             p.fov *= 0.8;
         }
     });
     assert_restarts(&mut t, "entity moved", |app| {
-        app.world_mut().get_mut::<Transform>(cube).unwrap().translation.y += 0.3;
+        app.world_mut()
+            .get_mut::<Transform>(cube)
+            .unwrap()
+            .translation
+            .y += 0.3;
     });
     assert_restarts(&mut t, "entity hidden", |app| {
         app.world_mut().entity_mut(cube).insert(Visibility::Hidden);
@@ -122,27 +153,45 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
     });
     assert_restarts(&mut t, "max bounces", |app| {
         let camera = t_camera(app);
-        app.world_mut().get_mut::<PathTracer>(camera).unwrap().max_bounces = 1;
+        app.world_mut()
+            .get_mut::<PathTracer>(camera)
+            .unwrap()
+            .max_bounces = 1;
     });
     // The manual reset does not change the image; it only restarts it, then clears itself.
     let before = run_to(&mut t.app, t.camera, 4);
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().reset = true;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .reset = true;
     t.app.update();
     t.app.update();
     let after = stats(&t.app, t.camera);
     assert_eq!(after.resets, before.resets + 1);
-    assert!(!t.app.world().get::<PathTracer>(t.camera).unwrap().reset, "reset did not clear");
+    assert!(
+        !t.app.world().get::<PathTracer>(t.camera).unwrap().reset,
+        "reset did not clear"
+    );
 
     let target = t.target.clone();
     let resized = assert_restarts(&mut t, "viewport resize", |app| {
         let mut images = app.world_mut().resource_mut::<Assets<Image>>();
-        images.get_mut(&target).unwrap().resize(Extent3d { width: 20, height: 10, depth_or_array_layers: 1 });
+        images.get_mut(&target).unwrap().resize(Extent3d {
+            width: 20,
+            height: 10,
+            depth_or_array_layers: 1,
+        });
     });
     assert_eq!(resized.len(), 20 * 10);
 
     // max_samples stops tracing but keeps showing the image.
     let camera = t.camera;
-    t.app.world_mut().get_mut::<PathTracer>(camera).unwrap().max_samples = 12;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(camera)
+        .unwrap()
+        .max_samples = 12;
     let done = run_to(&mut t.app, camera, 12);
     for _ in 0..4 {
         t.app.update();
@@ -154,14 +203,25 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
 
     // Toggle: raster, path traced, raster again. The raster frames must be identical.
     let path_traced = read_image_target(&mut t.app, &target).unwrap();
-    t.app.world_mut().get_mut::<PathTracer>(camera).unwrap().enabled = false;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(camera)
+        .unwrap()
+        .enabled = false;
     t.app.update();
     t.app.update();
     let raster = read_image_target(&mut t.app, &target).unwrap();
     assert_eq!(stats(&t.app, camera), PathTracerStats::default());
     assert!(read_accumulation(&mut t.app, camera).is_none());
-    assert_ne!(raster.1, path_traced.1, "disabling did not bring raster back");
-    t.app.world_mut().get_mut::<PathTracer>(camera).unwrap().enabled = true;
+    assert_ne!(
+        raster.1, path_traced.1,
+        "disabling did not bring raster back"
+    );
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(camera)
+        .unwrap()
+        .enabled = true;
     run_to(&mut t.app, camera, 3);
     let traced_again = read_image_target(&mut t.app, &target).unwrap();
     assert_ne!(traced_again.1, raster.1);
@@ -169,11 +229,17 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
     t.app.update();
     t.app.update();
     let raster_again = read_image_target(&mut t.app, &target).unwrap();
-    assert_eq!(raster_again, raster, "removing the component did not restore the raster image");
+    assert_eq!(
+        raster_again, raster,
+        "removing the component did not restore the raster image"
+    );
 }
 
 fn t_camera(app: &mut App) -> Entity {
-    app.world_mut().query_filtered::<Entity, With<Camera3d>>().single(app.world()).unwrap()
+    app.world_mut()
+        .query_filtered::<Entity, With<Camera3d>>()
+        .single(app.world())
+        .unwrap()
 }
 
 /// Meshes the tracer cannot use are skipped (each with a warning) while the rest renders, and a
@@ -183,32 +249,70 @@ fn bad_meshes_are_skipped_and_repairs_picked_up() {
     use bevy::asset::RenderAssetUsages;
     use bevy::mesh::{Indices, PrimitiveTopology};
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let mut t = test_app(UVec2::new(16, 16), Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, PathTracer::default());
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 0.0, 4.0),
+        Vec3::ZERO,
+        PathTracer::default(),
+    );
     let lines = Mesh::new(PrimitiveTopology::LineList, RenderAssetUsages::default())
-        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, vec![[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0]]);
-    spawn_mesh(&mut t.app, lines, StandardMaterial::default(), Transform::default());
-    let broken = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default())
         .with_inserted_attribute(
             Mesh::ATTRIBUTE_POSITION,
-            vec![[-1.0f32, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]],
-        )
-        .with_inserted_indices(Indices::U32(vec![0, 1, 7]));
-    let (broken_entity, _) = spawn_mesh(&mut t.app, broken, StandardMaterial::default(), Transform::default());
+            vec![[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0]],
+        );
+    spawn_mesh(
+        &mut t.app,
+        lines,
+        StandardMaterial::default(),
+        Transform::default(),
+    );
+    let broken = Mesh::new(
+        PrimitiveTopology::TriangleList,
+        RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(
+        Mesh::ATTRIBUTE_POSITION,
+        vec![[-1.0f32, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]],
+    )
+    .with_inserted_indices(Indices::U32(vec![0, 1, 7]));
+    let (broken_entity, _) = spawn_mesh(
+        &mut t.app,
+        broken,
+        StandardMaterial::default(),
+        Transform::default(),
+    );
     spawn_mesh(
         &mut t.app,
         Sphere::new(0.5).mesh().ico(2).unwrap(),
-        StandardMaterial { emissive: LinearRgba::rgb(1.0, 1.0, 1.0), ..default() },
+        StandardMaterial {
+            emissive: LinearRgba::rgb(1.0, 1.0, 1.0),
+            ..default()
+        },
         Transform::default(),
     );
     let s = run_to(&mut t.app, t.camera, 2);
     assert_eq!(s.instances, 1, "only the sphere is traceable");
     let image = read_accumulation(&mut t.app, t.camera).unwrap();
     assert_finite(image.radiance.iter().copied(), "bad meshes");
-    assert!(image.radiance.iter().any(|l| l.x > 0.5), "the sphere is missing");
+    assert!(
+        image.radiance.iter().any(|l| l.x > 0.5),
+        "the sphere is missing"
+    );
 
     // Repair the broken mesh's indices: it joins the scene and the image restarts.
-    let handle = t.app.world().get::<Mesh3d>(broken_entity).unwrap().0.clone();
-    t.app.world_mut().resource_mut::<Assets<Mesh>>().get_mut(&handle).unwrap().insert_indices(Indices::U32(vec![0, 1, 2]));
+    let handle = t
+        .app
+        .world()
+        .get::<Mesh3d>(broken_entity)
+        .unwrap()
+        .0
+        .clone();
+    t.app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .get_mut(&handle)
+        .unwrap()
+        .insert_indices(Indices::U32(vec![0, 1, 2]));
     let mut repaired = stats(&t.app, t.camera);
     for _ in 0..5 {
         t.app.update();

@@ -5,8 +5,17 @@
 use naga_oil::compose::{ComposableModuleDescriptor, Composer, NagaModuleDescriptor};
 
 /// Libraries in dependency order (a library must be added after those it imports).
-const LIBRARIES: &[&str] =
-    &["types", "rng", "sampling", "bsdf", "scene_bindings", "bvh", "surface", "lights", "environment"];
+const LIBRARIES: &[&str] = &[
+    "types",
+    "rng",
+    "sampling",
+    "bsdf",
+    "scene_bindings",
+    "bvh",
+    "surface",
+    "lights",
+    "environment",
+];
 const ENTRY_POINTS: &[&str] = &["path_trace", "ray_cast", "resolve"];
 
 fn source(name: &str) -> (String, String) {
@@ -53,11 +62,20 @@ fn every_shader_file_is_listed() {
     let dir = format!("{}/src/shaders", env!("CARGO_MANIFEST_DIR"));
     let mut on_disk: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().trim_end_matches(".wgsl").to_string())
+        .map(|e| {
+            e.unwrap()
+                .file_name()
+                .to_string_lossy()
+                .trim_end_matches(".wgsl")
+                .to_string()
+        })
         .collect();
     on_disk.sort();
-    let mut listed: Vec<String> =
-        LIBRARIES.iter().chain(ENTRY_POINTS).map(|s| s.to_string()).collect();
+    let mut listed: Vec<String> = LIBRARIES
+        .iter()
+        .chain(ENTRY_POINTS)
+        .map(|s| s.to_string())
+        .collect();
     listed.sort();
     assert_eq!(on_disk, listed);
 }

@@ -71,7 +71,9 @@ fn check(scene: &[WorldMesh], rays: &[(Vec3, Vec3, f32)], gpu: &[Option<RayHit>]
             (None, None) => assert!(!must_hit),
             (Some(h), Some(&(_, _, best))) => {
                 let t_ok = ((h.t as f64 - best) / best).abs() < 1e-4;
-                let id_ok = candidates.iter().any(|c| c.0 == h.entity && c.1 == h.triangle);
+                let id_ok = candidates
+                    .iter()
+                    .any(|c| c.0 == h.entity && c.1 == h.triangle);
                 if !t_ok || !id_ok {
                     failures.push(format!("ray {k}: gpu {h:?}, reference {candidates:?}"));
                 }
@@ -91,10 +93,20 @@ fn check(scene: &[WorldMesh], rays: &[(Vec3, Vec3, f32)], gpu: &[Option<RayHit>]
 #[test]
 fn closed_mesh_matches_brute_force_and_never_leaks() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let mut t = test_app(UVec2::splat(8), Vec3::Z * 5.0, Vec3::ZERO, PathTracer::default());
+    let mut t = test_app(
+        UVec2::splat(8),
+        Vec3::Z * 5.0,
+        Vec3::ZERO,
+        PathTracer::default(),
+    );
     let mesh = Sphere::new(1.0).mesh().ico(16).unwrap();
     let transform = Transform::from_xyz(0.3, -0.2, 0.1);
-    let (entity, _) = spawn_mesh(&mut t.app, mesh.clone(), StandardMaterial::default(), transform);
+    let (entity, _) = spawn_mesh(
+        &mut t.app,
+        mesh.clone(),
+        StandardMaterial::default(),
+        transform,
+    );
     let scene = [world_mesh(entity, &mesh, &transform)];
     assert!(scene[0].triangles.len() >= 5000);
     let centre = transform.translation;
@@ -122,7 +134,10 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
             aimed.push((0.5 * (pa + pb), vec![a, b]));
         }
     }
-    let edge_rays: Vec<_> = aimed.iter().map(|(p, _)| (centre, p.normalize(), 1e30)).collect();
+    let edge_rays: Vec<_> = aimed
+        .iter()
+        .map(|(p, _)| (centre, p.normalize(), 1e30))
+        .collect();
     let hits = cast_rays(&mut t.app, &edge_rays).unwrap();
     for (k, ((p, touching), hit)) in aimed.iter().zip(&hits).enumerate() {
         let h = hit.unwrap_or_else(|| panic!("edge ray {k} towards {p} leaked through the mesh"));
@@ -131,7 +146,12 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
             touching.iter().all(|v| tri.contains(v)),
             "edge ray {k} hit triangle {tri:?}, which does not touch {touching:?}"
         );
-        assert!((h.t - p.length()).abs() < 1e-4 * p.length(), "edge ray {k}: t {} vs {}", h.t, p.length());
+        assert!(
+            (h.t - p.length()).abs() < 1e-4 * p.length(),
+            "edge ray {k}: t {} vs {}",
+            h.t,
+            p.length()
+        );
     }
 
     // From outside: a mix of hits and misses, and a t_max that cuts some hits off.
@@ -144,7 +164,10 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
     let hits = cast_rays(&mut t.app, &outside).unwrap();
     check(&scene, &outside, &hits, false);
     let misses = hits.iter().filter(|h| h.is_none()).count();
-    assert!(misses > 100 && misses < 2900, "{misses} misses: the test needs both");
+    assert!(
+        misses > 100 && misses < 2900,
+        "{misses} misses: the test needs both"
+    );
     let cut: Vec<_> = outside.iter().map(|&(o, d, _)| (o, d, 1.5)).collect();
     let cut_hits = cast_rays(&mut t.app, &cut).unwrap();
     for (h, full) in cut_hits.iter().zip(&hits) {
@@ -160,11 +183,28 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
 #[test]
 fn two_level_scene_matches_brute_force() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let mut t = test_app(UVec2::splat(8), Vec3::Z * 20.0, Vec3::ZERO, PathTracer::default());
-    let torus = Torus::new(0.4, 1.0).mesh().minor_resolution(12).major_resolution(24).build();
+    let mut t = test_app(
+        UVec2::splat(8),
+        Vec3::Z * 20.0,
+        Vec3::ZERO,
+        PathTracer::default(),
+    );
+    let torus = Torus::new(0.4, 1.0)
+        .mesh()
+        .minor_resolution(12)
+        .major_resolution(24)
+        .build();
     let sphere = Sphere::new(1.0).mesh().ico(3).unwrap();
-    let torus_handle = t.app.world_mut().resource_mut::<Assets<Mesh>>().add(torus.clone());
-    let material = t.app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial::default());
+    let torus_handle = t
+        .app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(torus.clone());
+    let material = t
+        .app
+        .world_mut()
+        .resource_mut::<Assets<StandardMaterial>>()
+        .add(StandardMaterial::default());
     let mut rng = Rng(2);
     let mut scene = Vec::new();
     // Instances of one mesh share its BLAS; rotations and non-uniform scales exercise the
@@ -182,31 +222,56 @@ fn two_level_scene_matches_brute_force() {
         let entity = t
             .app
             .world_mut()
-            .spawn((Mesh3d(torus_handle.clone()), MeshMaterial3d(material.clone()), transform))
+            .spawn((
+                Mesh3d(torus_handle.clone()),
+                MeshMaterial3d(material.clone()),
+                transform,
+            ))
             .id();
         scene.push(world_mesh(entity, &torus, &transform));
     }
     for i in 0..3 {
         let transform = Transform::from_xyz(i as f32 * 4.0 - 4.0, 0.0, -3.0)
             .with_scale(Vec3::new(1.0, 2.0, 0.5));
-        let (entity, _) = spawn_mesh(&mut t.app, sphere.clone(), StandardMaterial::default(), transform);
+        let (entity, _) = spawn_mesh(
+            &mut t.app,
+            sphere.clone(),
+            StandardMaterial::default(),
+            transform,
+        );
         scene.push(world_mesh(entity, &sphere, &transform));
     }
     let mut rays = Vec::new();
     for _ in 0..4000 {
         let o = Vec3::new(rng.f32() * 16.0 - 8.0, rng.f32() * 12.0 - 6.0, 8.0);
-        let aim = Vec3::new(rng.f32() * 12.0 - 6.0, rng.f32() * 9.0 - 4.5, rng.f32() * 4.0 - 4.0);
+        let aim = Vec3::new(
+            rng.f32() * 12.0 - 6.0,
+            rng.f32() * 9.0 - 4.5,
+            rng.f32() * 4.0 - 4.0,
+        );
         rays.push((o, (aim - o).normalize(), 1e30));
     }
     // Incoherent rays from inside the scene.
     for _ in 0..1000 {
-        let o = Vec3::new(rng.f32() * 12.0 - 6.0, rng.f32() * 9.0 - 4.5, rng.f32() * 4.0 - 2.0);
+        let o = Vec3::new(
+            rng.f32() * 12.0 - 6.0,
+            rng.f32() * 9.0 - 4.5,
+            rng.f32() * 4.0 - 2.0,
+        );
         rays.push((o, rng.unit_vector(), 1e30));
     }
     let hits = cast_rays(&mut t.app, &rays).unwrap();
     check(&scene, &rays, &hits, false);
     let hit_count = hits.iter().filter(|h| h.is_some()).count();
-    assert!(hit_count > 1500, "only {hit_count} hits: the scene is not exercised");
-    let stats_entities: std::collections::HashSet<_> = hits.iter().flatten().map(|h| h.entity).collect();
-    assert!(stats_entities.len() >= 10, "rays reached only {} instances", stats_entities.len());
+    assert!(
+        hit_count > 1500,
+        "only {hit_count} hits: the scene is not exercised"
+    );
+    let stats_entities: std::collections::HashSet<_> =
+        hits.iter().flatten().map(|h| h.entity).collect();
+    assert!(
+        stats_entities.len() >= 10,
+        "rays reached only {} instances",
+        stats_entities.len()
+    );
 }

@@ -50,9 +50,14 @@ fn parse_args() -> (Option<String>, u32) {
 impl Plugin for DemoPlugin {
     fn build(&self, app: &mut App) {
         let (screenshot, samples) = parse_args();
-        app.insert_resource(Demo { title: self.title, screenshot, samples, taken: false })
-            .add_systems(PostStartup, apply_sample_limit)
-            .add_systems(Update, (toggle, show_samples, screenshot_when_done));
+        app.insert_resource(Demo {
+            title: self.title,
+            screenshot,
+            samples,
+            taken: false,
+        })
+        .add_systems(PostStartup, apply_sample_limit)
+        .add_systems(Update, (toggle, show_samples, screenshot_when_done));
     }
 }
 
@@ -76,12 +81,20 @@ fn toggle(
         if keys.just_pressed(KeyCode::KeyR) {
             tracer.reset = true;
         }
-        let wanted = if tracer.enabled { Visibility::Hidden } else { Visibility::Visible };
+        let wanted = if tracer.enabled {
+            Visibility::Hidden
+        } else {
+            Visibility::Visible
+        };
         for mut visibility in &mut stand_ins {
             visibility.set_if_neq(wanted);
         }
         if let Some(raster_ambient) = &raster_ambient {
-            let brightness = if tracer.enabled { 0.0 } else { raster_ambient.0 };
+            let brightness = if tracer.enabled {
+                0.0
+            } else {
+                raster_ambient.0
+            };
             if ambient.brightness != brightness {
                 ambient.brightness = brightness;
             }
@@ -98,7 +111,10 @@ fn show_samples(
         return;
     };
     let title = if tracer.enabled {
-        format!("{}: path traced, {} spp (Space: raster, R: restart)", demo.title, stats.samples)
+        format!(
+            "{}: path traced, {} spp (Space: raster, R: restart)",
+            demo.title, stats.samples
+        )
     } else {
         format!("{}: raster (Space: path traced)", demo.title)
     };
@@ -126,7 +142,9 @@ fn screenshot_when_done(
         return;
     }
     if cameras.single().is_ok_and(|s| s.converged) {
-        commands.spawn(Screenshot::primary_window()).observe(save_to_disk(path));
+        commands
+            .spawn(Screenshot::primary_window())
+            .observe(save_to_disk(path));
         demo.taken = true;
     }
 }

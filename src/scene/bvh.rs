@@ -51,7 +51,10 @@ impl std::fmt::Display for BvhError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             BvhError::TooDeep { depth, limit } => {
-                write!(f, "its BVH is {depth} levels deep, deeper than the traversal's {limit}")
+                write!(
+                    f,
+                    "its BVH is {depth} levels deep, deeper than the traversal's {limit}"
+                )
             }
             BvhError::TooLarge { triangles } => {
                 write!(f, "{triangles} triangles exceed the 2^31 a mesh may have")
@@ -67,7 +70,9 @@ fn vec3a(v: Vec3) -> Vec3A {
 /// Builds the BLAS of a converted mesh.
 pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Blas, BvhError> {
     if geometry.triangles.len() >= (1 << 31) {
-        return Err(BvhError::TooLarge { triangles: geometry.triangles.len() });
+        return Err(BvhError::TooLarge {
+            triangles: geometry.triangles.len(),
+        });
     }
     let start = Instant::now();
     let tris: Vec<Triangle> = geometry
@@ -75,13 +80,20 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
         .iter()
         .map(|t| {
             let [a, b, c] = t.map(|i| vec3a(geometry.positions[i as usize]));
-            Triangle { v0: a, v1: b, v2: c }
+            Triangle {
+                v0: a,
+                v1: b,
+                v2: c,
+            }
         })
         .collect();
     let bvh = build_bvh2_from_tris(&tris, params, &mut Duration::default());
     let (nodes, depth) = flatten(&bvh);
     if depth > BLAS_STACK_SIZE {
-        return Err(BvhError::TooDeep { depth, limit: BLAS_STACK_SIZE });
+        return Err(BvhError::TooDeep {
+            depth,
+            limit: BLAS_STACK_SIZE,
+        });
     }
     // Spatial splits may reference a triangle from several leaves; each reference gets a copy.
     let source_triangles = bvh.primitive_indices.clone();
@@ -90,14 +102,25 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
         .map(|&s| {
             let [i0, i1, i2] = geometry.triangles[s as usize];
             let p = |i: u32| geometry.positions[i as usize].to_array();
-            GpuTriangle { a: p(i0), index_a: i0, b: p(i1), index_b: i1, c: p(i2), index_c: i2 }
+            GpuTriangle {
+                a: p(i0),
+                index_a: i0,
+                b: p(i1),
+                index_b: i1,
+                c: p(i2),
+                index_c: i2,
+            }
         })
         .collect();
     let vertices = geometry
         .normals
         .iter()
         .zip(&geometry.uvs)
-        .map(|(n, uv)| GpuVertex { uv: uv.to_array(), normal: encode_octahedral(*n), _pad: 0 })
+        .map(|(n, uv)| GpuVertex {
+            uv: uv.to_array(),
+            normal: encode_octahedral(*n),
+            _pad: 0,
+        })
         .collect();
     let (bounds_min, bounds_max) = geometry.bounds();
     Ok(Blas {
@@ -125,17 +148,33 @@ pub struct Tlas {
 /// no ray enters.
 pub fn build_tlas(bounds: &[(Vec3, Vec3)]) -> Result<Tlas, BvhError> {
     if bounds.is_empty() {
-        return Ok(Tlas { nodes: vec![empty_root()], order: Vec::new(), depth: 1 });
+        return Ok(Tlas {
+            nodes: vec![empty_root()],
+            order: Vec::new(),
+            depth: 1,
+        });
     }
-    let aabbs: Vec<Aabb> =
-        bounds.iter().map(|(lo, hi)| Aabb::new(vec3a(*lo), vec3a(*hi))).collect();
-    let params = BvhBuildParams { max_prims_per_leaf: 1, ..BvhBuildParams::fast_build() };
+    let aabbs: Vec<Aabb> = bounds
+        .iter()
+        .map(|(lo, hi)| Aabb::new(vec3a(*lo), vec3a(*hi)))
+        .collect();
+    let params = BvhBuildParams {
+        max_prims_per_leaf: 1,
+        ..BvhBuildParams::fast_build()
+    };
     let bvh = build_bvh2(&aabbs, params, &mut Duration::default());
     let (nodes, depth) = flatten(&bvh);
     if depth > TLAS_STACK_SIZE {
-        return Err(BvhError::TooDeep { depth, limit: TLAS_STACK_SIZE });
+        return Err(BvhError::TooDeep {
+            depth,
+            limit: TLAS_STACK_SIZE,
+        });
     }
-    Ok(Tlas { nodes, order: bvh.primitive_indices.clone(), depth })
+    Ok(Tlas {
+        nodes,
+        order: bvh.primitive_indices.clone(),
+        depth,
+    })
 }
 
 fn empty_child() -> ([f32; 3], [f32; 3], u32, u32) {
@@ -165,7 +204,12 @@ fn flatten(bvh: &Bvh2) -> (Vec<GpuBvhNode>, usize) {
     };
     let child = |index: u32| {
         let n = &bvh.nodes[index as usize];
-        (n.aabb.min.to_array(), n.aabb.max.to_array(), n.first_index, n.prim_count)
+        (
+            n.aabb.min.to_array(),
+            n.aabb.max.to_array(),
+            n.first_index,
+            n.prim_count,
+        )
     };
     if root.prim_count > 0 {
         let (lo, hi, first, count) = child(0);
@@ -255,14 +299,17 @@ mod tests {
     fn random_geometry(n: usize, seed: u64) -> MeshGeometry {
         let mut state = seed;
         let mut next = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 40) as f32) / (1u64 << 24) as f32
         };
         let mut g = MeshGeometry::default();
         for t in 0..n {
             let c = Vec3::new(next(), next(), next()) * 10.0;
             for _ in 0..3 {
-                g.positions.push(c + Vec3::new(next(), next(), next()) - 0.5);
+                g.positions
+                    .push(c + Vec3::new(next(), next(), next()) - 0.5);
                 g.normals.push(Vec3::Z);
                 g.uvs.push(Vec2::ZERO);
             }
@@ -296,8 +343,18 @@ mod tests {
                 while let Some(i) = stack.pop() {
                     let node = blas.nodes[i as usize];
                     for (lo, hi, index, count) in [
-                        (node.left_min, node.left_max, node.left_index, node.left_count),
-                        (node.right_min, node.right_max, node.right_index, node.right_count),
+                        (
+                            node.left_min,
+                            node.left_max,
+                            node.left_index,
+                            node.left_count,
+                        ),
+                        (
+                            node.right_min,
+                            node.right_max,
+                            node.right_index,
+                            node.right_count,
+                        ),
                     ] {
                         if lo[0] == EMPTY_CHILD_POSITION {
                             continue;
@@ -320,7 +377,10 @@ mod tests {
                         }
                     }
                 }
-                assert!(seen.iter().all(|&c| c >= 1), "preset {p}, n {n}: unreachable triangle");
+                assert!(
+                    seen.iter().all(|&c| c >= 1),
+                    "preset {p}, n {n}: unreachable triangle"
+                );
                 if !params.pre_split {
                     assert!(seen.iter().all(|&c| c == 1), "preset {p}, n {n}: duplicate");
                 }
@@ -337,7 +397,9 @@ mod tests {
             let blas = build_blas(&g, params).unwrap();
             let mut state = 99u64;
             let mut next = move || {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 ((state >> 40) as f32) / (1u64 << 24) as f32 * 2.0 - 1.0
             };
             for _ in 0..500 {
@@ -347,7 +409,11 @@ mod tests {
                     let [a, b, c] = t.map(|i| g.positions[i as usize]);
                     moller_trumbore(o, d, a, b, c)
                 };
-                let brute = g.triangles.iter().filter_map(tri_t).fold(f32::INFINITY, f32::min);
+                let brute = g
+                    .triangles
+                    .iter()
+                    .filter_map(tri_t)
+                    .fold(f32::INFINITY, f32::min);
                 let mut best = f32::INFINITY;
                 for_each_leaf_hit(&blas.nodes, o, d, f32::INFINITY, |first, count| {
                     for k in first..first + count {

@@ -7,8 +7,8 @@ use super::mesh::MeshGeometry;
 use crate::gpu_types::GpuMaterial;
 use bevy::asset::AssetEvent;
 use bevy::ecs::entity::EntityHashSet;
-use bevy::platform::collections::{HashMap, HashSet};
 use bevy::math::Affine3A;
+use bevy::platform::collections::{HashMap, HashSet};
 use bevy::prelude::*;
 use bevy::render::Extract;
 use std::sync::Arc;
@@ -120,12 +120,14 @@ pub fn extract_scene(
 
     let entities = instances.iter().len();
     let instances_changed = entities != scene.entities_seen
-        || instances.iter().any(|(_, mesh, material, transform, visibility)| {
-            mesh.is_changed()
-                || material.is_changed()
-                || transform.is_changed()
-                || visibility.is_changed()
-        });
+        || instances
+            .iter()
+            .any(|(_, mesh, material, transform, visibility)| {
+                mesh.is_changed()
+                    || material.is_changed()
+                    || transform.is_changed()
+                    || visibility.is_changed()
+            });
     if !instances_changed && !assets_changed {
         return;
     }
@@ -141,7 +143,10 @@ pub fn extract_scene(
         let (mesh_id, material_id) = (mesh.id(), material.id());
         let world_from_object = transform.affine();
         if !world_from_object.is_finite() || world_from_object.matrix3.determinant() == 0.0 {
-            scene.warn_once(entity, "its GlobalTransform is singular or not finite".into());
+            scene.warn_once(
+                entity,
+                "its GlobalTransform is singular or not finite".into(),
+            );
             continue;
         }
 

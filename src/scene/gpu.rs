@@ -105,7 +105,11 @@ fn storage_buffer<T: Pod + Default>(device: &RenderDevice, label: &str, data: &[
 
 fn rows(m: Mat4) -> [[f32; 4]; 3] {
     let t = m.transpose();
-    [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
+    [
+        t.x_axis.to_array(),
+        t.y_axis.to_array(),
+        t.z_axis.to_array(),
+    ]
 }
 
 /// Builds pending BLASes, then repacks whatever changed and recreates the bind group.
@@ -212,15 +216,29 @@ pub fn prepare_scene(
             }
         };
         let ordered: Vec<GpuInstance> = tlas.order.iter().map(|&i| placed[i as usize].2).collect();
-        gpu.instances =
-            tlas.order.iter().map(|&i| (placed[i as usize].0, placed[i as usize].1.clone())).collect();
-        gpu.triangle_count = gpu.instances.iter().map(|(_, b)| b.triangles.len() as u64).sum();
-        gpu.tlas_nodes = Some(storage_buffer(&device, "path_tracer_tlas_nodes", &tlas.nodes));
+        gpu.instances = tlas
+            .order
+            .iter()
+            .map(|&i| (placed[i as usize].0, placed[i as usize].1.clone()))
+            .collect();
+        gpu.triangle_count = gpu
+            .instances
+            .iter()
+            .map(|(_, b)| b.triangles.len() as u64)
+            .sum();
+        gpu.tlas_nodes = Some(storage_buffer(
+            &device,
+            "path_tracer_tlas_nodes",
+            &tlas.nodes,
+        ));
         gpu.instance_buffer = Some(storage_buffer(&device, "path_tracer_instances", &ordered));
         gpu.materials = Some(storage_buffer(&device, "path_tracer_materials", &materials));
 
         let (emitters, weights) = emissive_triangles(
-            ordered.iter().zip(&gpu.instances).map(|(i, (_, blas))| (i, &blas.triangles[..])),
+            ordered
+                .iter()
+                .zip(&gpu.instances)
+                .map(|(i, (_, blas))| (i, &blas.triangles[..])),
             &materials,
         );
         let lights = alias_table(&emitters, &weights);
@@ -241,8 +259,10 @@ pub fn prepare_scene(
     }
 
     if gpu.punctual_generation != Some(punctual.generation) {
-        let mut block = GpuPunctualLights::default();
-        block.count = punctual.lights.len() as u32;
+        let mut block = GpuPunctualLights {
+            count: punctual.lights.len() as u32,
+            ..Default::default()
+        };
         block.lights[..punctual.lights.len()].copy_from_slice(&punctual.lights);
         gpu.punctual_lights = Some(device.create_buffer_with_data(&BufferInitDescriptor {
             label: Some("path_tracer_punctual_lights"),

@@ -27,13 +27,17 @@ pub fn emissive_triangles<'a>(
     for (index, (instance, triangles)) in instances.into_iter().enumerate() {
         let emissive = Vec3::from_slice(&materials[instance.material as usize].emissive[..3]);
         let y = luminance(emissive);
-        if !(y > 0.0) {
+        if y.is_nan() || y <= 0.0 {
             continue;
         }
         let m = instance.world_from_object;
         let to_world = |p: [f32; 3]| {
             let p = Vec4::new(p[0], p[1], p[2], 1.0);
-            Vec3::new(Vec4::from(m[0]).dot(p), Vec4::from(m[1]).dot(p), Vec4::from(m[2]).dot(p))
+            Vec3::new(
+                Vec4::from(m[0]).dot(p),
+                Vec4::from(m[1]).dot(p),
+                Vec4::from(m[2]).dot(p),
+            )
         };
         for (local, t) in triangles.iter().enumerate() {
             let (a, b, c) = (to_world(t.a), to_world(t.b), to_world(t.c));
@@ -53,7 +57,7 @@ pub fn emissive_triangles<'a>(
 pub fn alias_table(entries: &[(u32, u32)], weights: &[f64]) -> Vec<GpuLightTriangle> {
     let n = weights.len();
     let total: f64 = weights.iter().sum();
-    if n == 0 || !(total > 0.0) {
+    if n == 0 || total.is_nan() || total <= 0.0 {
         return Vec::new();
     }
     let mut scaled: Vec<f64> = weights.iter().map(|w| w * n as f64 / total).collect();
@@ -94,7 +98,9 @@ pub struct SunDisc {
 
 impl Default for SunDisc {
     fn default() -> Self {
-        Self { angular_diameter: 0.0093 }
+        Self {
+            angular_diameter: 0.0093,
+        }
     }
 }
 
@@ -108,11 +114,19 @@ fn lumens_to_candela(lumens: f32) -> f32 {
 fn rgb(color: Color, scale: f32) -> [f32; 3] {
     let c = color.to_linear();
     let v = Vec3::new(c.red, c.green, c.blue) * scale;
-    if v.is_finite() { v.max(Vec3::ZERO).to_array() } else { [0.0; 3] }
+    if v.is_finite() {
+        v.max(Vec3::ZERO).to_array()
+    } else {
+        [0.0; 3]
+    }
 }
 
 fn inverse_range_squared(range: f32) -> f32 {
-    if range > 0.0 && range.is_finite() { 1.0 / (range * range) } else { 0.0 }
+    if range > 0.0 && range.is_finite() {
+        1.0 / (range * range)
+    } else {
+        0.0
+    }
 }
 
 /// The GPU form of a point light at `transform`.
@@ -153,7 +167,9 @@ pub fn directional_light(
     disc: Option<&SunDisc>,
 ) -> GpuPunctualLight {
     // 1 − cos(θ/2) = 2 sin²(θ/4), which keeps precision for discs of a fraction of a degree.
-    let half = disc.map_or(0.0, |d| d.angular_diameter.clamp(0.0, std::f32::consts::PI) / 2.0);
+    let half = disc.map_or(0.0, |d| {
+        d.angular_diameter.clamp(0.0, std::f32::consts::PI) / 2.0
+    });
     let one_minus_cos = 2.0 * (half / 2.0).sin().powi(2);
     GpuPunctualLight {
         kind: LIGHT_KIND_DIRECTIONAL,
@@ -168,7 +184,11 @@ pub fn directional_light(
 fn power(light: &GpuPunctualLight) -> f32 {
     let y = luminance(Vec3::from(light.intensity));
     // Directional lights light everything: keep them first.
-    if light.kind == LIGHT_KIND_DIRECTIONAL { f32::INFINITY } else { y }
+    if light.kind == LIGHT_KIND_DIRECTIONAL {
+        f32::INFINITY
+    } else {
+        y
+    }
 }
 
 /// Visible Bevy lights, in a stable order (by entity), with the brightest kept when there are
@@ -181,8 +201,17 @@ pub struct ExtractedLights {
     warned_overflow: bool,
 }
 
-type LightQuery<'w, 's, L, X = ()> =
-    Query<'w, 's, (Entity, &'static L, &'static GlobalTransform, Option<&'static InheritedVisibility>, X)>;
+type LightQuery<'w, 's, L, X = ()> = Query<
+    'w,
+    's,
+    (
+        Entity,
+        &'static L,
+        &'static GlobalTransform,
+        Option<&'static InheritedVisibility>,
+        X,
+    ),
+>;
 
 /// Copies Bevy's lights each frame; a few dozen at most, so comparing the whole list is cheaper
 /// than tracking each component's changes.
@@ -212,8 +241,10 @@ pub fn extract_punctual_lights(
     lights.sort_by_key(|(e, _)| *e);
     if lights.len() > MAX_PUNCTUAL_LIGHTS {
         lights.sort_by(|a, b| power(&b.1).total_cmp(&power(&a.1)));
-        let dropped: Vec<String> =
-            lights[MAX_PUNCTUAL_LIGHTS..].iter().map(|(e, _)| e.to_string()).collect();
+        let dropped: Vec<String> = lights[MAX_PUNCTUAL_LIGHTS..]
+            .iter()
+            .map(|(e, _)| e.to_string())
+            .collect();
         if !extracted.warned_overflow {
             warn!(
                 "path tracer: {} lights exceed the {MAX_PUNCTUAL_LIGHTS} it traces; dropping the \
@@ -263,38 +294,78 @@ mod tests {
 
     #[test]
     fn bevy_units_convert_as_raster_does() {
-        let t = GlobalTransform::from(Transform::from_xyz(1.0, 2.0, 3.0).looking_to(Vec3::NEG_Y, Vec3::X));
-        let p = point_light(&PointLight { intensity: 4.0 * std::f32::consts::PI, range: 2.0, ..default() }, &t);
+        let t = GlobalTransform::from(
+            Transform::from_xyz(1.0, 2.0, 3.0).looking_to(Vec3::NEG_Y, Vec3::X),
+        );
+        let p = point_light(
+            &PointLight {
+                intensity: 4.0 * std::f32::consts::PI,
+                range: 2.0,
+                ..default()
+            },
+            &t,
+        );
         assert_eq!(p.position, [1.0, 2.0, 3.0]);
         assert!((p.intensity[0] - 1.0).abs() < 1e-6, "4π lm is 1 cd");
         assert_eq!(p.inverse_range_squared, 0.25);
-        let s = spot_light(&SpotLight { inner_angle: 0.2, outer_angle: 0.5, ..default() }, &t);
+        let s = spot_light(
+            &SpotLight {
+                inner_angle: 0.2,
+                outer_angle: 0.5,
+                ..default()
+            },
+            &t,
+        );
         assert!((Vec3::from(s.direction) - Vec3::NEG_Y).length() < 1e-6);
         // Full intensity inside the inner cone, none outside the outer one.
         let falloff = |cos: f32| (cos * s.spot_scale + s.spot_offset).clamp(0.0, 1.0);
         assert_eq!(falloff(0.2f32.cos()), 1.0);
         assert_eq!(falloff(0.5f32.cos()), 0.0);
         let d = directional_light(
-            &DirectionalLight { illuminance: 1000.0, ..default() },
+            &DirectionalLight {
+                illuminance: 1000.0,
+                ..default()
+            },
             &t,
-            Some(&SunDisc { angular_diameter: 0.01 }),
+            Some(&SunDisc {
+                angular_diameter: 0.01,
+            }),
         );
-        assert!((Vec3::from(d.direction) - Vec3::Y).length() < 1e-6, "towards the light");
+        assert!(
+            (Vec3::from(d.direction) - Vec3::Y).length() < 1e-6,
+            "towards the light"
+        );
         let expected = 1.0 - (0.005f64).cos();
         assert!(((d.one_minus_cos_angular_radius as f64 - expected) / expected).abs() < 1e-4);
     }
 
     #[test]
     fn black_and_degenerate_emitters_are_left_out() {
-        let tri = |a: [f32; 3], b: [f32; 3], c: [f32; 3]| GpuTriangle { a, b, c, ..default() };
-        let identity = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
-        let scaled = [[2.0, 0.0, 0.0, 0.0], [0.0, 2.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let tri = |a: [f32; 3], b: [f32; 3], c: [f32; 3]| GpuTriangle {
+            a,
+            b,
+            c,
+            ..default()
+        };
+        let identity = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ];
+        let scaled = [
+            [2.0, 0.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ];
         let triangles = [
             tri([0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
             tri([0.0; 3], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]),
         ];
         let materials = [
-            GpuMaterial { emissive: [1.0, 1.0, 1.0, 0.0], ..default() },
+            GpuMaterial {
+                emissive: [1.0, 1.0, 1.0, 0.0],
+                ..default()
+            },
             GpuMaterial::default(),
         ];
         let instance = |m, material| GpuInstance {
@@ -302,7 +373,11 @@ mod tests {
             material,
             ..default()
         };
-        let instances = [instance(identity, 0), instance(scaled, 0), instance(identity, 1)];
+        let instances = [
+            instance(identity, 0),
+            instance(scaled, 0),
+            instance(identity, 1),
+        ];
         let (lights, weights) =
             emissive_triangles(instances.iter().map(|i| (i, &triangles[..])), &materials);
         // The collinear triangle and the black instance emit nothing.

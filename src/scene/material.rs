@@ -21,7 +21,12 @@ pub fn gpu_material(material: &StandardMaterial) -> GpuMaterial {
             finite(base.blue).min(1.0),
             finite(base.alpha).min(1.0),
         ],
-        emissive: [finite(emissive.red), finite(emissive.green), finite(emissive.blue), 0.0],
+        emissive: [
+            finite(emissive.red),
+            finite(emissive.green),
+            finite(emissive.blue),
+            0.0,
+        ],
     }
 }
 
@@ -38,14 +43,23 @@ pub fn ignored_fields(material: &StandardMaterial) -> Vec<&'static str> {
     check("base_color_texture", material.base_color_texture.is_some());
     check("emissive_texture", material.emissive_texture.is_some());
     check("normal_map_texture", material.normal_map_texture.is_some());
-    check("metallic_roughness_texture", material.metallic_roughness_texture.is_some());
+    check(
+        "metallic_roughness_texture",
+        material.metallic_roughness_texture.is_some(),
+    );
     check("metallic", material.metallic != 0.0);
-    check("specular_transmission", material.specular_transmission != 0.0);
+    check(
+        "specular_transmission",
+        material.specular_transmission != 0.0,
+    );
     check("diffuse_transmission", material.diffuse_transmission != 0.0);
     check("alpha_mode", material.alpha_mode != AlphaMode::Opaque);
     check("unlit", material.unlit);
     check("clearcoat", material.clearcoat != defaults.clearcoat);
-    check("anisotropy_strength", material.anisotropy_strength != defaults.anisotropy_strength);
+    check(
+        "anisotropy_strength",
+        material.anisotropy_strength != defaults.anisotropy_strength,
+    );
     out
 }
 
@@ -84,7 +98,11 @@ mod tests {
     #[test]
     fn names_what_it_ignores() {
         assert!(ignored_fields(&StandardMaterial::default()).is_empty());
-        let m = StandardMaterial { metallic: 1.0, unlit: true, ..default() };
+        let m = StandardMaterial {
+            metallic: 1.0,
+            unlit: true,
+            ..default()
+        };
         assert_eq!(ignored_fields(&m), vec!["metallic", "unlit"]);
     }
 }

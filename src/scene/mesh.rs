@@ -23,9 +23,16 @@ pub enum MeshError {
     /// `Mesh::ATTRIBUTE_POSITION` is missing.
     NoPositions,
     /// An attribute exists but not in a format the tracer reads.
-    AttributeFormat { attribute: &'static str, format: String },
+    AttributeFormat {
+        attribute: &'static str,
+        format: String,
+    },
     /// An attribute has a different number of values than there are positions.
-    AttributeLength { attribute: &'static str, len: usize, vertices: usize },
+    AttributeLength {
+        attribute: &'static str,
+        len: usize,
+        vertices: usize,
+    },
     /// The number of indices (or of vertices, when there are none) is not a multiple of 3.
     IndexCount(usize),
     /// An index points past the last vertex.
@@ -44,9 +51,16 @@ impl fmt::Display for MeshError {
             MeshError::Topology(t) => write!(f, "topology {t:?} is not TriangleList"),
             MeshError::NoPositions => write!(f, "it has no POSITION attribute"),
             MeshError::AttributeFormat { attribute, format } => {
-                write!(f, "attribute {attribute} has format {format}, which is not supported")
+                write!(
+                    f,
+                    "attribute {attribute} has format {format}, which is not supported"
+                )
             }
-            MeshError::AttributeLength { attribute, len, vertices } => write!(
+            MeshError::AttributeLength {
+                attribute,
+                len,
+                vertices,
+            } => write!(
                 f,
                 "attribute {attribute} has {len} values for {vertices} vertices"
             ),
@@ -93,25 +107,32 @@ impl MeshGeometry {
             return Err(MeshError::NonFinitePosition { vertex });
         }
 
-        let triangles = match mesh.try_indices_option().map_err(|_| MeshError::NotInMainWorld)? {
+        let triangles = match mesh
+            .try_indices_option()
+            .map_err(|_| MeshError::NotInMainWorld)?
+        {
             Some(indices) => {
                 let flat: Vec<u32> = match indices {
                     Indices::U16(i) => i.iter().map(|&x| x as u32).collect(),
                     Indices::U32(i) => i.clone(),
                 };
-                if flat.len() % 3 != 0 {
+                if !flat.len().is_multiple_of(3) {
                     return Err(MeshError::IndexCount(flat.len()));
                 }
                 if let Some(&index) = flat.iter().find(|&&i| i as usize >= vertices) {
                     return Err(MeshError::IndexOutOfRange { index, vertices });
                 }
-                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>()
+                flat.chunks_exact(3)
+                    .map(|c| [c[0], c[1], c[2]])
+                    .collect::<Vec<_>>()
             }
             None => {
-                if vertices % 3 != 0 {
+                if !vertices.is_multiple_of(3) {
                     return Err(MeshError::IndexCount(vertices));
                 }
-                (0..vertices as u32 / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect()
+                (0..vertices as u32 / 3)
+                    .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+                    .collect()
             }
         };
         if triangles.is_empty() {
@@ -121,7 +142,11 @@ impl MeshGeometry {
         let normals = match mesh.try_attribute_option(Mesh::ATTRIBUTE_NORMAL) {
             Ok(Some(VertexAttributeValues::Float32x3(n))) => {
                 if n.len() != vertices {
-                    return Err(MeshError::AttributeLength { attribute: "NORMAL", len: n.len(), vertices });
+                    return Err(MeshError::AttributeLength {
+                        attribute: "NORMAL",
+                        len: n.len(),
+                        vertices,
+                    });
                 }
                 n.iter().map(|&v| Vec3::from(v)).collect()
             }
@@ -136,7 +161,11 @@ impl MeshGeometry {
         let uvs = match mesh.try_attribute_option(Mesh::ATTRIBUTE_UV_0) {
             Ok(Some(VertexAttributeValues::Float32x2(uv))) => {
                 if uv.len() != vertices {
-                    return Err(MeshError::AttributeLength { attribute: "UV_0", len: uv.len(), vertices });
+                    return Err(MeshError::AttributeLength {
+                        attribute: "UV_0",
+                        len: uv.len(),
+                        vertices,
+                    });
                 }
                 uv.iter().map(|&v| Vec2::from(v)).collect()
             }
@@ -148,7 +177,12 @@ impl MeshGeometry {
             }
             _ => vec![Vec2::ZERO; vertices],
         };
-        Ok(Self { positions, normals, uvs, triangles })
+        Ok(Self {
+            positions,
+            normals,
+            uvs,
+            triangles,
+        })
     }
 
     /// Axis-aligned bounds of the positions that triangles use.
@@ -175,13 +209,20 @@ fn compute_vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec
             normals[i as usize] += n;
         }
     }
-    normals.into_iter().map(|n| n.try_normalize().unwrap_or(Vec3::Z)).collect()
+    normals
+        .into_iter()
+        .map(|n| n.try_normalize().unwrap_or(Vec3::Z))
+        .collect()
 }
 
 /// Octahedral encoding of a unit vector into two snorm16 values (Cigolle et al., JCGT 2014);
 /// decoded by `decode_octahedral` in `surface.wgsl`. Non-unit or non-finite input maps to +z.
 pub fn encode_octahedral(n: Vec3) -> u32 {
-    let n = if n.is_finite() { n.try_normalize().unwrap_or(Vec3::Z) } else { Vec3::Z };
+    let n = if n.is_finite() {
+        n.try_normalize().unwrap_or(Vec3::Z)
+    } else {
+        Vec3::Z
+    };
     let l1 = n.x.abs() + n.y.abs() + n.z.abs();
     let mut e = Vec2::new(n.x, n.y) / l1;
     if n.z < 0.0 {
@@ -217,7 +258,10 @@ mod tests {
     use bevy::asset::RenderAssetUsages;
 
     fn mesh_with(positions: Vec<[f32; 3]>, indices: Option<Indices>) -> Mesh {
-        let mut m = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default());
+        let mut m = Mesh::new(
+            PrimitiveTopology::TriangleList,
+            RenderAssetUsages::default(),
+        );
         m.insert_attribute(Mesh::ATTRIBUTE_POSITION, positions);
         if let Some(i) = indices {
             m.insert_indices(i);
@@ -236,7 +280,14 @@ mod tests {
             let n = Vec3::new(r * phi.cos(), r * phi.sin(), z);
             worst = worst.max((decode_octahedral(encode_octahedral(n)) - n).length());
         }
-        for n in [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z] {
+        for n in [
+            Vec3::X,
+            Vec3::NEG_X,
+            Vec3::Y,
+            Vec3::NEG_Y,
+            Vec3::Z,
+            Vec3::NEG_Z,
+        ] {
             worst = worst.max((decode_octahedral(encode_octahedral(n)) - n).length());
         }
         assert!(worst < 1e-4, "worst octahedral error {worst}");
@@ -246,7 +297,11 @@ mod tests {
     #[test]
     fn accepts_u16_u32_and_unindexed_triangles() {
         let p = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
-        for indices in [Some(Indices::U16(vec![0, 1, 2])), Some(Indices::U32(vec![0, 1, 2])), None] {
+        for indices in [
+            Some(Indices::U16(vec![0, 1, 2])),
+            Some(Indices::U32(vec![0, 1, 2])),
+            None,
+        ] {
             let g = MeshGeometry::from_mesh(&mesh_with(p.clone(), indices)).unwrap();
             assert_eq!(g.triangles, vec![[0, 1, 2]]);
             // Computed normal of a counter-clockwise triangle in the xy plane is +z.
@@ -264,12 +319,21 @@ mod tests {
             MeshGeometry::from_mesh(&lines).unwrap_err(),
             MeshError::Topology(PrimitiveTopology::LineList)
         );
-        let no_pos = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default());
-        assert_eq!(MeshGeometry::from_mesh(&no_pos).unwrap_err(), MeshError::NoPositions);
+        let no_pos = Mesh::new(
+            PrimitiveTopology::TriangleList,
+            RenderAssetUsages::default(),
+        );
+        assert_eq!(
+            MeshGeometry::from_mesh(&no_pos).unwrap_err(),
+            MeshError::NoPositions
+        );
         assert_eq!(
             MeshGeometry::from_mesh(&mesh_with(p.clone(), Some(Indices::U32(vec![0, 1, 3]))))
                 .unwrap_err(),
-            MeshError::IndexOutOfRange { index: 3, vertices: 3 }
+            MeshError::IndexOutOfRange {
+                index: 3,
+                vertices: 3
+            }
         );
         assert_eq!(
             MeshGeometry::from_mesh(&mesh_with(p.clone(), Some(Indices::U32(vec![0, 1]))))
@@ -294,7 +358,11 @@ mod tests {
             .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, vec![[0.0f32, 0.0, 1.0]]);
         assert!(matches!(
             MeshGeometry::from_mesh(&short_normals).unwrap_err(),
-            MeshError::AttributeLength { attribute: "NORMAL", len: 1, vertices: 3 }
+            MeshError::AttributeLength {
+                attribute: "NORMAL",
+                len: 1,
+                vertices: 3
+            }
         ));
         // Every error explains itself.
         assert!(MeshError::Empty.to_string().contains("no triangles"));

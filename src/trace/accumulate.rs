@@ -4,8 +4,7 @@
 use super::environment::EnvironmentMap;
 use super::pass::PathTracePipelines;
 use crate::gpu_types::{
-    GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS,
-    LIGHT_SAMPLING_MIS,
+    GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS,
 };
 use crate::scene::gpu::GpuScene;
 use crate::settings::{LightSampling, PathTracer};
@@ -13,17 +12,17 @@ use bevy::camera::{ClearColor, ClearColorConfig};
 use bevy::light::{AmbientLight, GlobalAmbientLight};
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureDataOrder;
-use std::sync::Arc;
 use bevy::render::{
     camera::ExtractedCamera,
     render_resource::{
         BindGroup, BindGroupEntries, Buffer, BufferDescriptor, BufferInitDescriptor, BufferUsages,
-        Extent3d, PipelineCache, TextureDescriptor, TextureDimension, TextureFormat,
-        TextureUsages, TextureView, TextureViewDescriptor,
+        Extent3d, PipelineCache, TextureDescriptor, TextureDimension, TextureFormat, TextureUsages,
+        TextureView, TextureViewDescriptor,
     },
     renderer::{RenderDevice, RenderQueue},
     view::{ExtractedView, ViewTarget},
 };
+use std::sync::Arc;
 
 /// Everything the converged image depends on besides the scene. Exposure is absent on purpose:
 /// it is applied after accumulation.
@@ -50,7 +49,10 @@ pub struct ExtractedEnvironment {
 /// Which environment a view's GPU objects hold.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum EnvironmentKey {
-    Image { version: u64, rotation: Quat },
+    Image {
+        version: u64,
+        rotation: Quat,
+    },
     /// The clear colour, as uniform radiance.
     Uniform(Vec3),
 }
@@ -76,7 +78,11 @@ fn float_texture(
             queue,
             &TextureDescriptor {
                 label: Some(label),
-                size: Extent3d { width: size.x, height: size.y, depth_or_array_layers: 1 },
+                size: Extent3d {
+                    width: size.x,
+                    height: size.y,
+                    depth_or_array_layers: 1,
+                },
                 mip_level_count: 1,
                 sample_count: 1,
                 dimension: TextureDimension::D2,
@@ -91,7 +97,13 @@ fn float_texture(
 }
 
 impl EnvironmentGpu {
-    fn new(device: &RenderDevice, queue: &RenderQueue, key: EnvironmentKey, map: &EnvironmentMap, rotation: Quat) -> Self {
+    fn new(
+        device: &RenderDevice,
+        queue: &RenderQueue,
+        key: EnvironmentKey,
+        map: &EnvironmentMap,
+        rotation: Quat,
+    ) -> Self {
         let uniform = device.create_buffer_with_data(&BufferInitDescriptor {
             label: Some("path_tracer_environment"),
             contents: bytemuck::bytes_of(&map.gpu(rotation)),
@@ -113,7 +125,12 @@ impl EnvironmentGpu {
             TextureFormat::R32Float,
             bytemuck::cast_slice(&map.cdf),
         );
-        Self { key, uniform, radiance, cdf }
+        Self {
+            key,
+            uniform,
+            radiance,
+            cdf,
+        }
     }
 }
 
@@ -149,7 +166,11 @@ fn ambient(camera: Option<&AmbientLight>, global: Option<&GlobalAmbientLight>) -
     };
     let c = color.to_linear();
     let v = Vec3::new(c.red, c.green, c.blue) * brightness;
-    if v.is_finite() { v.max(Vec3::ZERO) } else { Vec3::ZERO }
+    if v.is_finite() {
+        v.max(Vec3::ZERO)
+    } else {
+        Vec3::ZERO
+    }
 }
 
 fn background(camera: &ExtractedCamera, clear_color: &ClearColor) -> Vec3 {
@@ -195,7 +216,10 @@ pub fn prepare_accumulation(
         if size.x == 0 || size.y == 0 || scene.bind_group.is_none() {
             continue;
         }
-        let origin = camera.viewport.as_ref().map_or(UVec2::ZERO, |v| v.physical_position);
+        let origin = camera
+            .viewport
+            .as_ref()
+            .map_or(UVec2::ZERO, |v| v.physical_position);
         let world_from_clip = view.world_from_view.to_matrix() * view.clip_from_view.inverse();
         let environment = environment.filter(|e| {
             let fits = e.map.size.max_element() <= max_texture;
@@ -211,7 +235,10 @@ pub fn prepare_accumulation(
         });
         let background = background(camera, &clear_color);
         let environment_key = match environment {
-            Some(e) => EnvironmentKey::Image { version: e.version, rotation: e.rotation },
+            Some(e) => EnvironmentKey::Image {
+                version: e.version,
+                rotation: e.rotation,
+            },
             None => EnvironmentKey::Uniform(background),
         };
         let key = AccumulationKey {
@@ -277,13 +304,21 @@ pub fn prepare_accumulation(
         }
         state.target_format = target_format;
 
-        let ready = pipeline_cache.get_compute_pipeline(pipelines.trace).is_some()
-            && pipelines.resolve_pipeline(&pipeline_cache, target_format).is_some();
+        let ready = pipeline_cache
+            .get_compute_pipeline(pipelines.trace)
+            .is_some()
+            && pipelines
+                .resolve_pipeline(&pipeline_cache, target_format)
+                .is_some();
         let remaining = match settings.max_samples {
             0 => u32::MAX,
             max => max.saturating_sub(state.samples),
         };
-        let dispatch = if ready { settings.samples_per_frame.max(1).min(remaining) } else { 0 };
+        let dispatch = if ready {
+            settings.samples_per_frame.max(1).min(remaining)
+        } else {
+            0
+        };
         let gpu_view = GpuView {
             world_from_clip: world_from_clip.to_cols_array_2d(),
             origin: origin.to_array(),
@@ -355,8 +390,14 @@ fn create_accumulation(
         usage: BufferUsages::UNIFORM | BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let trace_bind_group =
-        trace_bind_group(device, pipeline_cache, pipelines, &uniform, &buffer, &environment);
+    let trace_bind_group = trace_bind_group(
+        device,
+        pipeline_cache,
+        pipelines,
+        &uniform,
+        &buffer,
+        &environment,
+    );
     let resolve_bind_group = device.create_bind_group(
         "path_tracer_resolve_bind_group",
         &pipeline_cache.get_bind_group_layout(&pipelines.resolve_layout),

@@ -25,7 +25,11 @@ pub struct PathTracedEnvironment {
 
 impl Default for PathTracedEnvironment {
     fn default() -> Self {
-        Self { image: Handle::default(), intensity: 1.0, rotation: Quat::IDENTITY }
+        Self {
+            image: Handle::default(),
+            intensity: 1.0,
+            rotation: Quat::IDENTITY,
+        }
     }
 }
 
@@ -67,10 +71,19 @@ impl EnvironmentMap {
             for x in 0..w {
                 let c = image
                     .get_color_at(x, y)
-                    .map_err(|e| format!("its format {:?} cannot be read: {e}", image.texture_descriptor.format))?
+                    .map_err(|e| {
+                        format!(
+                            "its format {:?} cannot be read: {e}",
+                            image.texture_descriptor.format
+                        )
+                    })?
                     .to_linear();
                 let v = Vec3::new(c.red, c.green, c.blue) * intensity;
-                let v = if v.is_finite() { v.max(Vec3::ZERO) } else { Vec3::ZERO };
+                let v = if v.is_finite() {
+                    v.max(Vec3::ZERO)
+                } else {
+                    Vec3::ZERO
+                };
                 texels.push(v.extend(1.0).to_array());
             }
         }
@@ -93,7 +106,11 @@ impl EnvironmentMap {
                 running.push(acc);
             }
             for i in 0..w {
-                row[i] = if acc > 0.0 { (running[i] / acc) as f32 } else { (i + 1) as f32 / w as f32 };
+                row[i] = if acc > 0.0 {
+                    (running[i] / acc) as f32
+                } else {
+                    (i + 1) as f32 / w as f32
+                };
             }
             row[w - 1] = 1.0;
             row_sums.push(acc);
@@ -103,10 +120,20 @@ impl EnvironmentMap {
         let mut acc = 0.0f64;
         for j in 0..h {
             acc += row_sums[j];
-            marginal[j] = if total > 0.0 { (acc / total) as f32 } else { (j + 1) as f32 / h as f32 };
+            marginal[j] = if total > 0.0 {
+                (acc / total) as f32
+            } else {
+                (j + 1) as f32 / h as f32
+            };
         }
         marginal[h - 1] = 1.0;
-        Self { size, radiance, cdf, cdf_width, total: total as f32 }
+        Self {
+            size,
+            radiance,
+            cdf,
+            cdf_width,
+            total: total as f32,
+        }
     }
 
     /// The uniform block the shader reads alongside the two textures.
@@ -131,7 +158,11 @@ impl EnvironmentMap {
         let j = ((uv.y * h) as u32).min(self.size.y - 1);
         let row_sin = (PI * (j as f32 + 0.5) / h).sin();
         let p = luminance(self.radiance[(j * self.size.x + i) as usize]) * row_sin / self.total;
-        if sin_theta <= 0.0 { 0.0 } else { p * w * h / (2.0 * PI * PI * sin_theta) }
+        if sin_theta <= 0.0 {
+            0.0
+        } else {
+            p * w * h / (2.0 * PI * PI * sin_theta)
+        }
     }
 }
 
@@ -141,14 +172,21 @@ pub fn direction_to_uv(d: Vec3) -> (Vec2, f32) {
     let d = d.normalize();
     let u = 0.5 + d.x.atan2(-d.z) / (2.0 * PI);
     let v = d.y.clamp(-1.0, 1.0).acos() / PI;
-    (Vec2::new(u.rem_euclid(1.0), v), (1.0 - d.y * d.y).max(0.0).sqrt())
+    (
+        Vec2::new(u.rem_euclid(1.0), v),
+        (1.0 - d.y * d.y).max(0.0).sqrt(),
+    )
 }
 
 /// The inverse of [`direction_to_uv`].
 pub fn uv_to_direction(uv: Vec2) -> Vec3 {
     let phi = (uv.x - 0.5) * 2.0 * PI;
     let theta = uv.y * PI;
-    Vec3::new(theta.sin() * phi.sin(), theta.cos(), -theta.sin() * phi.cos())
+    Vec3::new(
+        theta.sin() * phi.sin(),
+        theta.cos(),
+        -theta.sin() * phi.cos(),
+    )
 }
 
 #[cfg(test)]
@@ -160,7 +198,10 @@ mod tests {
         assert!((uv_to_direction(Vec2::new(0.5, 0.5)) - Vec3::NEG_Z).length() < 1e-6);
         assert!((uv_to_direction(Vec2::new(0.3, 0.0)) - Vec3::Y).length() < 1e-6);
         for k in 0..100 {
-            let uv = Vec2::new((k as f32 * 0.137 + 0.01) % 1.0, (k as f32 * 0.071 + 0.02) % 0.98 + 0.01);
+            let uv = Vec2::new(
+                (k as f32 * 0.137 + 0.01) % 1.0,
+                (k as f32 * 0.071 + 0.02) % 0.98 + 0.01,
+            );
             let (back, _) = direction_to_uv(uv_to_direction(uv));
             assert!((back - uv).length() < 1e-4, "{uv} → {back}");
         }
@@ -171,8 +212,9 @@ mod tests {
     #[test]
     fn pdf_integrates_to_one_over_the_sphere() {
         let (w, h) = (16u32, 8u32);
-        let texels: Vec<[f32; 4]> =
-            (0..w * h).map(|i| [1.0 + (i % 7) as f32, 0.5, (i % 3) as f32, 1.0]).collect();
+        let texels: Vec<[f32; 4]> = (0..w * h)
+            .map(|i| [1.0 + (i % 7) as f32, 0.5, (i % 3) as f32, 1.0])
+            .collect();
         let env = EnvironmentMap::from_texels(UVec2::new(w, h), texels);
         let n = 400;
         let mut integral = 0.0f64;

@@ -111,7 +111,10 @@ pub fn init_path_trace_pipelines(
         "path_tracer_cast_bind_group_layout",
         &BindGroupLayoutEntries::sequential(
             ShaderStages::COMPUTE,
-            (read_only_storage::<GpuCastRay>(), read_write_storage::<GpuCastHit>()),
+            (
+                read_only_storage::<GpuCastRay>(),
+                read_write_storage::<GpuCastHit>(),
+            ),
         ),
     );
     let trace = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
@@ -184,7 +187,10 @@ pub fn path_trace(
             view: attachment.view,
             depth_slice: None,
             resolve_target: None,
-            ops: Operations { load: LoadOp::Load, store: StoreOp::Store },
+            ops: Operations {
+                load: LoadOp::Load,
+                store: StoreOp::Store,
+            },
         })],
         depth_stencil_attachment: None,
         timestamp_writes: None,
