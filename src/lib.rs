@@ -302,6 +302,8 @@ fn sync_main_world(
                 resets: a.resets,
                 triangles: gpu_scene.triangle_count,
                 instances: gpu_scene.instances.len() as u32,
+                emissive_triangles: gpu_scene.light_count,
+                blas_build_seconds: gpu_scene.blas_build_time.as_secs_f32(),
                 converged: a.converged,
             })
             .unwrap_or_default();

@@ -87,6 +87,10 @@ pub struct PathTracerStats {
     pub triangles: u64,
     /// Mesh instances in the traced scene.
     pub instances: u32,
+    /// Emissive triangles in the light list, counting each instance.
+    pub emissive_triangles: u32,
+    /// Seconds spent building bottom-level BVHs the last time meshes changed.
+    pub blas_build_seconds: f32,
     /// `true` once `samples` has reached [`PathTracer::max_samples`].
     pub converged: bool,
 }

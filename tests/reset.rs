@@ -111,6 +111,8 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
     assert_eq!(later.samples, s.samples + 5);
     assert_eq!(later.instances, 2);
     assert_eq!(later.triangles, 12 + 2);
+    // The emissive plane's two triangles make the light list.
+    assert_eq!(later.emissive_triangles, 2);
 
     assert_restarts(&mut t, "material colour", |app| {
         let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();

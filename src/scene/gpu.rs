@@ -74,7 +74,7 @@ pub struct GpuScene {
     pub instances: Vec<(Entity, Arc<Blas>)>,
     /// Triangles over all instances.
     pub triangle_count: u64,
-    /// Time spent building BLASes in the last rebuild.
+    /// Time spent building BLASes the last time any were built.
     pub blas_build_time: Duration,
     /// Emissive triangles in the light list.
     pub light_count: u32,
@@ -169,7 +169,9 @@ pub fn prepare_scene(
         gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
         gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
         gpu.vertices = Some(storage_buffer(&device, "path_tracer_vertices", &vertices));
-        gpu.blas_build_time = build_time;
+        if !build_time.is_zero() {
+            gpu.blas_build_time = build_time;
+        }
         scene.geometry_dirty = false;
         scene.instances_dirty = true;
         rebuilt = true;
