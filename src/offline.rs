@@ -85,6 +85,17 @@ pub struct RenderedImage {
 }
 
 impl RenderedImage {
+    /// The mean luminance over all pixels and its standard error, from each pixel's sample
+    /// variance (pixels are independent: each draws its own random numbers).
+    pub fn mean_luminance(&self) -> (f32, f32) {
+        let n = self.radiance.len() as f32;
+        let mean = self.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
+        let variance: f32 = (0..self.radiance.len())
+            .map(|p| self.luminance_variance(p))
+            .sum();
+        (mean, (variance / self.samples.max(1) as f32).sqrt() / n)
+    }
+
     /// The unbiased sample variance of one pixel's luminance.
     pub fn luminance_variance(&self, pixel: usize) -> f32 {
         let n = self.samples as f32;

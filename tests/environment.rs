@@ -4,17 +4,8 @@ use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
 use bevy::asset::RenderAssetUsages;
 use bevy::image::{CompressedImageFormats, ImageSampler, ImageType};
 use bevy::prelude::*;
-use bevy_path_tracer::offline::{RenderedImage, luminance, render};
+use bevy_path_tracer::offline::render;
 use bevy_path_tracer::prelude::*;
-
-fn mean_and_sigma(image: &RenderedImage) -> (f32, f32) {
-    let n = image.radiance.len() as f32;
-    let mean = image.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
-    let variance: f32 = (0..image.radiance.len())
-        .map(|p| image.luminance_variance(p))
-        .sum();
-    (mean, (variance / image.samples as f32).sqrt() / n)
-}
 
 /// White furnace: a white Lambert sphere under uniform radiance 1 reflects exactly 1 wherever
 /// it is seen, with the environment sampled by next-event estimation, MIS and Russian roulette
@@ -55,7 +46,7 @@ fn white_furnace_is_exactly_one_with_mis() {
             .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, 32).unwrap();
         assert_finite(image.radiance.iter().copied(), "furnace");
-        let (mean, sigma) = mean_and_sigma(&image);
+        let (mean, sigma) = image.mean_luminance();
         assert!(
             (mean - 1.0).abs() <= 4.0 * sigma + 1e-5,
             "{strategy:?}: {mean} (σ = {sigma})"
@@ -130,7 +121,7 @@ fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
             .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, 128).unwrap();
         assert_finite(image.radiance.iter().copied(), "environment");
-        let (mean, sigma) = mean_and_sigma(&image);
+        let (mean, sigma) = image.mean_luminance();
         assert!(mean > 0.0);
         results.push((strategy, mean, sigma));
     }

@@ -3,18 +3,8 @@
 
 use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
 use bevy::prelude::*;
-use bevy_path_tracer::offline::{RenderedImage, luminance, render};
+use bevy_path_tracer::offline::{luminance, render};
 use bevy_path_tracer::prelude::*;
-
-/// Mean luminance over the image and its standard error, from per-pixel sample variances.
-fn mean_and_sigma(image: &RenderedImage) -> (f32, f32) {
-    let n = image.radiance.len() as f32;
-    let mean = image.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
-    let variance_sum: f32 = (0..image.radiance.len())
-        .map(|p| image.luminance_variance(p))
-        .sum();
-    (mean, (variance_sum / image.samples as f32).sqrt() / n)
-}
 
 /// A unit square emitter (Le = 1) at height 1 over a Lambert plane of albedo ρ: the point
 /// below its centre sees it with view factor 0.239456 (the rectangle formula over four
@@ -78,7 +68,7 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
             .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, samples).unwrap();
         assert_finite(image.radiance.iter().copied(), "square light");
-        let (mean, sigma) = mean_and_sigma(&image);
+        let (mean, sigma) = image.mean_luminance();
         assert!(
             sigma > 0.0,
             "{strategy:?}: no noise at all is suspicious here"
@@ -144,7 +134,7 @@ fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
             .light_sampling = strategy;
         let image = render(&mut t.app, t.camera, 64).unwrap();
         assert_finite(image.radiance.iter().copied(), "box");
-        let (mean, sigma) = mean_and_sigma(&image);
+        let (mean, sigma) = image.mean_luminance();
         assert!(sigma > 0.0);
         assert!(
             (mean - expected).abs() <= 4.0 * sigma,

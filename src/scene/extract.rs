@@ -72,6 +72,20 @@ type InstanceQuery<'w, 's> = Query<
     ),
 >;
 
+/// The assets an event says were added, changed or dropped.
+fn changed_assets<A: Asset>(events: &mut MessageReader<AssetEvent<A>>) -> Vec<AssetId<A>> {
+    events
+        .read()
+        .filter_map(|event| match *event {
+            AssetEvent::Added { id }
+            | AssetEvent::Modified { id }
+            | AssetEvent::Removed { id }
+            | AssetEvent::Unused { id } => Some(id),
+            AssetEvent::LoadedWithDependencies { .. } => None,
+        })
+        .collect()
+}
+
 /// Copies what changed in the main world's meshes, materials and instances.
 pub fn extract_scene(
     mut scene: ResMut<ExtractedScene>,
@@ -86,28 +100,16 @@ pub fn extract_scene(
     // Asset events invalidate cached conversions; the instance pass below converts again
     // whatever is still referenced.
     let mut assets_changed = false;
-    for event in mesh_events.read() {
-        if let AssetEvent::Added { id }
-        | AssetEvent::Modified { id }
-        | AssetEvent::Removed { id }
-        | AssetEvent::Unused { id } = *event
-        {
-            assets_changed = true;
-            if scene.meshes.remove(&id).is_some() {
-                scene.geometry_dirty = true;
-            }
+    for id in changed_assets(&mut mesh_events) {
+        assets_changed = true;
+        if scene.meshes.remove(&id).is_some() {
+            scene.geometry_dirty = true;
         }
     }
-    for event in material_events.read() {
-        if let AssetEvent::Added { id }
-        | AssetEvent::Modified { id }
-        | AssetEvent::Removed { id }
-        | AssetEvent::Unused { id } = *event
-        {
-            assets_changed = true;
-            if scene.materials.remove(&id).is_some() {
-                scene.instances_dirty = true;
-            }
+    for id in changed_assets(&mut material_events) {
+        assets_changed = true;
+        if scene.materials.remove(&id).is_some() {
+            scene.instances_dirty = true;
         }
     }
     for event in image_events.read() {
