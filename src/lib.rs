@@ -53,7 +53,7 @@ use bevy::render::{
 };
 use bevy::shader::load_shader_library;
 use scene::{
-    extract::{ExtractedScene, extract_scene, warn_untraced_lights},
+    extract::{ExtractedScene, extract_scene},
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
     lights::{ExtractedLights, extract_punctual_lights},
 };
@@ -132,7 +132,6 @@ impl Plugin for PathTracerPlugin {
                 (
                     extract_scene,
                     extract_punctual_lights,
-                    warn_untraced_lights,
                     extract_path_tracer_views,
                     sync_main_world,
                 )
@@ -178,7 +177,26 @@ fn missing_gpu_support(world: &World) -> Option<String> {
 struct CachedEnvironment {
     image: AssetId<Image>,
     intensity: f32,
+    cubemap: bool,
     extracted: ExtractedEnvironment,
+}
+
+/// Where a camera's environment comes from, in order of precedence: the path tracer's own
+/// equirectangular [`PathTracedEnvironment`], then Bevy's `EnvironmentMapLight` (what lights the
+/// raster image), then its `Skybox` (what raster shows behind everything). Returns the image,
+/// its radiance scale, its rotation and whether it is a cubemap.
+fn environment_source(
+    traced: Option<&PathTracedEnvironment>,
+    light: Option<&bevy::light::EnvironmentMapLight>,
+    skybox: Option<&bevy::light::Skybox>,
+) -> Option<(AssetId<Image>, f32, Quat, bool)> {
+    if let Some(e) = traced {
+        return Some((e.image.id(), e.intensity, e.rotation, false));
+    }
+    if let Some(l) = light {
+        return Some((l.specular_map.id(), l.intensity, l.rotation, true));
+    }
+    skybox.and_then(|s| Some((s.image.as_ref()?.id(), s.brightness, s.rotation, true)))
 }
 
 /// Mirrors each camera's [`PathTracer`] (and environment) into the render world while it is
@@ -193,6 +211,8 @@ fn extract_path_tracer_views(
             &Camera,
             Option<&PathTracer>,
             Option<&PathTracedEnvironment>,
+            Option<&bevy::light::EnvironmentMapLight>,
+            Option<&bevy::light::Skybox>,
         )>,
     >,
     images: Extract<Res<Assets<Image>>>,
@@ -210,7 +230,7 @@ fn extract_path_tracer_views(
             _ => None,
         })
         .collect();
-    for (main_entity, entity, camera, tracer, environment) in &cameras {
+    for (main_entity, entity, camera, tracer, traced, light, skybox) in &cameras {
         let Ok(mut render_entity) = commands.get_entity(entity) else {
             continue;
         };
@@ -219,26 +239,34 @@ fn extract_path_tracer_views(
             continue;
         };
         render_entity.insert(tracer.clone());
-        let Some(environment) = environment else {
+        let Some((id, intensity, rotation, cubemap)) = environment_source(traced, light, skybox)
+        else {
             cache.remove(&main_entity);
             render_entity.remove::<ExtractedEnvironment>();
             continue;
         };
-        let id = environment.image.id();
         let stale = cache.get(&main_entity).is_none_or(|c| {
-            c.image != id || c.intensity != environment.intensity || changed_images.contains(&id)
+            c.image != id
+                || c.intensity != intensity
+                || c.cubemap != cubemap
+                || changed_images.contains(&id)
         });
         if stale {
             cache.remove(&main_entity);
-            match images
-                .get(id)
-                .map(|image| EnvironmentMap::from_image(image, environment.intensity))
-            {
+            let decoded = images.get(id).map(|image| {
+                if cubemap {
+                    EnvironmentMap::from_cubemap(image, intensity)
+                } else {
+                    EnvironmentMap::from_image(image, intensity)
+                }
+            });
+            match decoded {
                 // Still loading: the clear colour stands in until it arrives.
                 None => {}
                 Some(Err(reason)) if warned.insert(main_entity) => {
                     warn!(
-                        "path tracer: camera {main_entity}'s environment image {id} is unusable: {reason}"
+                        "path tracer: camera {main_entity}'s environment image {id} is unusable \
+                         ({reason}); escaping rays see the clear colour"
                     );
                 }
                 Some(Err(_)) => {}
@@ -246,14 +274,15 @@ fn extract_path_tracer_views(
                     *versions += 1;
                     let extracted = ExtractedEnvironment {
                         map: std::sync::Arc::new(map),
-                        rotation: environment.rotation,
+                        rotation,
                         version: *versions,
                     };
                     cache.insert(
                         main_entity,
                         CachedEnvironment {
                             image: id,
-                            intensity: environment.intensity,
+                            intensity,
+                            cubemap,
                             extracted,
                         },
                     );
@@ -262,7 +291,7 @@ fn extract_path_tracer_views(
         }
         match cache.get_mut(&main_entity) {
             Some(cached) => {
-                cached.extracted.rotation = environment.rotation;
+                cached.extracted.rotation = rotation;
                 render_entity.insert(cached.extracted.clone());
             }
             None => {

@@ -146,3 +146,125 @@ fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
         results[0].2
     );
 }
+
+/// A Bevy `Skybox` cubemap is traced as raster shows it: a cube with a different colour on each
+/// face, rotated, looks the same through both renderers, face for face (the cube's left-handed
+/// convention and the rotation both included). Only pixels on the seams may differ: raster blends
+/// them bilinearly, the tracer averages its jittered samples across them.
+#[test]
+fn skybox_cubemap_matches_raster_face_for_face() {
+    use bevy::render::render_resource::{
+        Extent3d, TextureDimension, TextureFormat, TextureViewDescriptor, TextureViewDimension,
+    };
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let faces: [[u8; 3]; 6] = [
+        [255, 0, 0],
+        [0, 255, 255],
+        [0, 255, 0],
+        [255, 0, 255],
+        [0, 0, 255],
+        [255, 255, 0],
+    ];
+    let n = 64u32;
+    let mut data = Vec::new();
+    for face in faces {
+        for _ in 0..n * n {
+            data.extend_from_slice(&[face[0], face[1], face[2], 255]);
+        }
+    }
+    let mut cube = Image::new(
+        Extent3d {
+            width: n,
+            height: n,
+            depth_or_array_layers: 6,
+        },
+        TextureDimension::D2,
+        data,
+        TextureFormat::Rgba8UnormSrgb,
+        RenderAssetUsages::default(),
+    );
+    cube.texture_view_descriptor = Some(TextureViewDescriptor {
+        dimension: Some(TextureViewDimension::Cube),
+        ..default()
+    });
+    let size = UVec2::new(48, 32);
+    let tracer = PathTracer {
+        max_bounces: 0,
+        ..default()
+    };
+    let mut t = test_app(size, Vec3::ZERO, Vec3::new(0.3, 0.4, -1.0), tracer);
+    let handle = t.app.world_mut().resource_mut::<Assets<Image>>().add(cube);
+    t.app.world_mut().entity_mut(t.camera).insert((
+        bevy::light::Skybox {
+            image: Some(handle),
+            brightness: 1.0,
+            rotation: Quat::from_rotation_y(0.6) * Quat::from_rotation_x(0.2),
+        },
+        Projection::Perspective(PerspectiveProjection {
+            fov: 1.9,
+            ..default()
+        }),
+        bevy::camera::Exposure {
+            ev100: (1.0f32 / 1.2).log2(),
+        },
+    ));
+
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .enabled = false;
+    let mut raster = Vec::new();
+    for _ in 0..2000 {
+        t.app.update();
+        raster = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
+            .unwrap()
+            .1;
+        if raster
+            .chunks_exact(4)
+            .filter(|p| p[0] > 200 || p[1] > 200 || p[2] > 200)
+            .count()
+            > 100
+        {
+            break;
+        }
+    }
+    let image = render(&mut t.app, t.camera, 4).unwrap();
+    let nearest_face = |rgb: [f32; 3]| {
+        let mut best = (f32::INFINITY, 0);
+        for (i, f) in faces.iter().enumerate() {
+            let d: f32 = (0..3).map(|c| (rgb[c] - f[c] as f32 / 255.0).powi(2)).sum();
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        best
+    };
+    let (mut seams, mut seen) = (0, std::collections::HashSet::new());
+    for i in 0..(size.x * size.y) as usize {
+        let shown = [raster[4 * i], raster[4 * i + 1], raster[4 * i + 2]].map(|v| v as f32 / 255.0);
+        // The traced radiance is linear; raster stored sRGB.
+        let traced = image.radiance[i]
+            .to_array()
+            .map(|v| Color::linear_rgb(v, v, v).to_srgba().red);
+        let (traced_distance, traced_face) = nearest_face(traced);
+        let (raster_distance, raster_face) = nearest_face(shown);
+        if raster_distance > 0.01 || traced_distance > 1e-3 {
+            seams += 1;
+            continue;
+        }
+        assert_eq!(
+            raster_face, traced_face,
+            "pixel {i}: raster face {raster_face}, traced {traced_face}"
+        );
+        seen.insert(traced_face);
+    }
+    assert!(
+        seen.len() >= 3,
+        "the view should span several faces: {seen:?}"
+    );
+    assert!(
+        seams < (size.x * size.y) as usize / 8,
+        "{seams} seam pixels"
+    );
+}

@@ -212,28 +212,3 @@ pub fn extract_scene(
         scene.generation += 1;
     }
 }
-
-/// Environment lights are not traced yet: name each kind once when it appears, so the difference
-/// from the raster image is never a mystery.
-pub fn warn_untraced_lights(
-    environment: Extract<Query<Entity, Added<bevy::light::EnvironmentMapLight>>>,
-    skybox: Extract<Query<Entity, Added<bevy::core_pipeline::Skybox>>>,
-    mut warned: Local<[bool; 2]>,
-) {
-    let found = [
-        ("EnvironmentMapLight", environment.iter().next()),
-        ("Skybox", skybox.iter().next()),
-    ];
-    for (i, (kind, entity)) in found.into_iter().enumerate() {
-        if let Some(entity) = entity
-            && !warned[i]
-        {
-            warned[i] = true;
-            warn!(
-                "path tracer: {kind} (entity {entity}) is not traced yet; escaping rays see the \
-                 clear colour, or a PathTracedEnvironment (an equirectangular image) if the \
-                 camera has one"
-            );
-        }
-    }
-}

@@ -1,17 +1,20 @@
 //! What escaping rays see: an equirectangular HDR image given with [`PathTracedEnvironment`],
-//! or, without one, the camera's clear colour. Either way it is importance sampled by
+//! Bevy's `EnvironmentMapLight` or `Skybox` cubemap converted to one, or else the camera's clear
+//! colour. Either way it is importance sampled by
 //! luminance through a piecewise-constant 2D distribution (pbrt-v4's `PiecewiseConstant2D`
 //! idea: a marginal CDF over rows and a conditional CDF per row), so that next-event estimation
 //! finds a small bright sun in an environment as readily as an area light.
 
 use crate::gpu_types::GpuEnvironment;
 use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
 use std::f32::consts::PI;
 
 /// Lights a path-traced camera's scene with an equirectangular (latitude-longitude) HDR image,
 /// such as a `.hdr` file loaded as an `Image`. The image's centre column looks along −Z, its
 /// top row straight up (+Y). Escaping rays see its radiance times `intensity`, camera rays
-/// included. Without this component, escaping rays see the camera's clear colour.
+/// included. It takes precedence over the camera's `EnvironmentMapLight` and `Skybox`, which
+/// are traced when it is absent; with none of them, escaping rays see the clear colour.
 #[derive(Component, Reflect, Clone, Debug)]
 #[reflect(Component, Default, Clone)]
 pub struct PathTracedEnvironment {
@@ -90,6 +93,67 @@ impl EnvironmentMap {
         Ok(Self::from_texels(UVec2::new(w, h), texels))
     }
 
+    /// Reads a cubemap (Bevy's `Skybox` or `EnvironmentMapLight` image: six layers, mip 0 used)
+    /// into an equirectangular map of four texels per face texel of width, looking the cube
+    /// up as Bevy's raster does: cubemaps are left-handed, so z is negated.
+    pub fn from_cubemap(image: &Image, intensity: f32) -> Result<Self, String> {
+        let desc = &image.texture_descriptor;
+        let face = UVec2::new(desc.size.width, desc.size.height);
+        if desc.size.depth_or_array_layers != 6 || face.x == 0 || face.x != face.y {
+            return Err(format!(
+                "it is not a cubemap of six square layers ({}×{}×{})",
+                face.x, face.y, desc.size.depth_or_array_layers
+            ));
+        }
+        let data = image
+            .data
+            .as_deref()
+            .ok_or("its pixels are not on the CPU")?;
+        let format = desc.format;
+        let texel_bytes = format
+            .block_copy_size(None)
+            .filter(|_| format.block_dimensions() == (1, 1))
+            .ok_or_else(|| format!("its format {format:?} is compressed"))?
+            as usize;
+        let face_bytes = (face.x * face.y) as usize * texel_bytes;
+        // Layer-major data holds every mip of a layer before the next layer.
+        let layer_stride = match image.data_order {
+            bevy::render::render_resource::TextureDataOrder::MipMajor => face_bytes,
+            _ => (0..desc.mip_level_count)
+                .map(|m| ((face.x >> m).max(1) * (face.y >> m).max(1)) as usize * texel_bytes)
+                .sum(),
+        };
+        if data.len() < 5 * layer_stride + face_bytes {
+            return Err("its data is shorter than six faces".into());
+        }
+        let decode = |bytes: &[u8]| -> Result<Vec3, String> { decode_texel(format, bytes) };
+        // About as many texels as the cube has, capped to keep the tables small.
+        let width = (4 * face.x).clamp(16, 2048);
+        let size = UVec2::new(width, width / 2);
+        let mut texels = Vec::with_capacity((size.x * size.y) as usize);
+        for y in 0..size.y {
+            for x in 0..size.x {
+                let uv = Vec2::new(
+                    (x as f32 + 0.5) / size.x as f32,
+                    (y as f32 + 0.5) / size.y as f32,
+                );
+                let d = uv_to_direction(uv);
+                let (layer, st) = cube_face(Vec3::new(d.x, d.y, -d.z));
+                let tx = ((st.x * face.x as f32) as u32).min(face.x - 1);
+                let ty = ((st.y * face.y as f32) as u32).min(face.y - 1);
+                let offset = layer * layer_stride + (ty * face.x + tx) as usize * texel_bytes;
+                let v = decode(&data[offset..offset + texel_bytes])? * intensity;
+                let v = if v.is_finite() {
+                    v.max(Vec3::ZERO)
+                } else {
+                    Vec3::ZERO
+                };
+                texels.push(v.extend(1.0).to_array());
+            }
+        }
+        Ok(Self::from_texels(size, texels))
+    }
+
     fn from_texels(size: UVec2, radiance: Vec<[f32; 4]>) -> Self {
         let (w, h) = (size.x as usize, size.y as usize);
         let cdf_width = w.max(h) as u32;
@@ -166,6 +230,79 @@ impl EnvironmentMap {
     }
 }
 
+/// The cube face and (s, t) a direction looks up, per the Vulkan specification's cube map face
+/// selection (layers +x, −x, +y, −y, +z, −z).
+fn cube_face(c: Vec3) -> (usize, Vec2) {
+    let a = c.abs();
+    let (layer, sc, tc, ma) = if a.x >= a.y && a.x >= a.z {
+        if c.x > 0.0 {
+            (0, -c.z, -c.y, a.x)
+        } else {
+            (1, c.z, -c.y, a.x)
+        }
+    } else if a.y >= a.z {
+        if c.y > 0.0 {
+            (2, c.x, c.z, a.y)
+        } else {
+            (3, c.x, -c.z, a.y)
+        }
+    } else if c.z > 0.0 {
+        (4, c.x, -c.y, a.z)
+    } else {
+        (5, -c.x, -c.y, a.z)
+    };
+    (
+        layer,
+        Vec2::new(0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0)),
+    )
+}
+
+fn half_to_f32(h: u16) -> f32 {
+    let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
+    let exponent = ((h >> 10) & 0x1f) as i32;
+    let mantissa = (h & 0x3ff) as f32;
+    match exponent {
+        0 => sign * mantissa * 2f32.powi(-24),
+        31 => {
+            if mantissa == 0.0 {
+                sign * f32::INFINITY
+            } else {
+                f32::NAN
+            }
+        }
+        e => sign * (1.0 + mantissa / 1024.0) * 2f32.powi(e - 15),
+    }
+}
+
+/// One texel of the uncompressed formats Bevy's environment maps come in, as linear RGB.
+fn decode_texel(format: TextureFormat, b: &[u8]) -> Result<Vec3, String> {
+    let f32_at =
+        |i: usize| f32::from_le_bytes([b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]]);
+    let f16_at = |i: usize| half_to_f32(u16::from_le_bytes([b[2 * i], b[2 * i + 1]]));
+    let srgb = |v: u8| Color::srgb_u8(v, v, v).to_linear().red;
+    Ok(match format {
+        TextureFormat::Rgba32Float => Vec3::new(f32_at(0), f32_at(1), f32_at(2)),
+        TextureFormat::Rgba16Float => Vec3::new(f16_at(0), f16_at(1), f16_at(2)),
+        TextureFormat::Rgb9e5Ufloat => {
+            // Shared-exponent RGB: three 9-bit mantissas, a 5-bit exponent biased by 15.
+            let v = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            let scale = 2f32.powi((v >> 27) as i32 - 15 - 9);
+            Vec3::new(
+                (v & 0x1ff) as f32,
+                ((v >> 9) & 0x1ff) as f32,
+                ((v >> 18) & 0x1ff) as f32,
+            ) * scale
+        }
+        TextureFormat::Rgba8UnormSrgb => Vec3::new(srgb(b[0]), srgb(b[1]), srgb(b[2])),
+        TextureFormat::Rgba8Unorm => Vec3::new(b[0] as f32, b[1] as f32, b[2] as f32) / 255.0,
+        other => {
+            return Err(format!(
+                "its format {other:?} is not read by the path tracer"
+            ));
+        }
+    })
+}
+
 /// The equirectangular mapping shared with `environment.wgsl`: u = ½ + atan2(x, −z) / 2π,
 /// v = acos(y) / π. Returns (u, v) and sin θ.
 pub fn direction_to_uv(d: Vec3) -> (Vec2, f32) {
@@ -192,6 +329,28 @@ pub fn uv_to_direction(uv: Vec2) -> Vec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn texel_formats_decode() {
+        assert_eq!(half_to_f32(0x3c00), 1.0);
+        assert_eq!(half_to_f32(0xc000), -2.0);
+        // 9e5: mantissa 256 with exponent 15 + 9 − 8 is 1.0.
+        let one = 256u32 | (256 << 9) | (256 << 18) | (16 << 27);
+        assert_eq!(
+            decode_texel(TextureFormat::Rgb9e5Ufloat, &one.to_le_bytes()).unwrap(),
+            Vec3::ONE
+        );
+        assert!(decode_texel(TextureFormat::Bc6hRgbUfloat, &[0; 16]).is_err());
+    }
+
+    #[test]
+    fn cube_faces_follow_the_vulkan_table() {
+        assert_eq!(cube_face(Vec3::X).0, 0);
+        assert_eq!(cube_face(Vec3::NEG_Y).0, 3);
+        let (layer, st) = cube_face(Vec3::new(0.5, 0.2, 1.0));
+        assert_eq!(layer, 4);
+        assert!((st - Vec2::new(0.75, 0.4)).length() < 1e-6);
+    }
 
     #[test]
     fn mapping_round_trips_and_faces_minus_z_at_the_centre() {
