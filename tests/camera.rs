@@ -1,10 +1,10 @@
 //! Camera rays follow the raster projection exactly: the path-traced coverage of a polygon's
 //! edges agrees with Bevy's rasteriser pixel for pixel.
 
-use crate::common::{GPU, spawn_mesh, test_app};
+use crate::common::{GPU, settled_raster, spawn_mesh, test_app};
 use bevy::camera::Exposure;
 use bevy::prelude::*;
-use bevy_path_tracer::offline::{read_image_target, render};
+use bevy_path_tracer::offline::render;
 use bevy_path_tracer::prelude::*;
 
 /// For a straight edge through a pixel, the pixel centre is covered exactly when more than half
@@ -44,44 +44,13 @@ fn path_traced_edges_land_on_raster_pixels() {
         Transform::from_xyz(0.3, -0.15, -2.0).with_rotation(Quat::from_rotation_z(0.35)),
     );
 
-    // Raster first: the same camera with the path tracer off.
-    t.app
-        .world_mut()
-        .get_mut::<PathTracer>(t.camera)
-        .unwrap()
-        .enabled = false;
-    // Raster pipelines compile in the background: wait until the quad shows.
-    let mut raster = (UVec2::ZERO, Vec::new());
-    for _ in 0..2000 {
-        t.app.update();
-        raster = read_image_target(&mut t.app, &t.target).unwrap();
-        if raster.1.chunks_exact(4).any(|p| p[0] > 127) {
-            break;
-        }
-    }
-    let (raster_size, raster) = raster;
-    assert_eq!(raster_size, size);
+    // Raster first: the same camera with the path tracer off, once the quad shows.
+    let raster = settled_raster(&mut t, |p| p.chunks_exact(4).any(|p| p[0] > 127));
+    assert_eq!(raster.len(), (4 * size.x * size.y) as usize);
     let samples = 256;
     let image = render(&mut t.app, t.camera, samples).unwrap();
 
     let sigma_max = (0.25f32 / samples as f32).sqrt();
-    if std::env::var("CAMERA_TEST_DUMP").is_ok() {
-        for y in 0..size.y {
-            let row: String = (0..size.x)
-                .map(|x| {
-                    let i = (y * size.x + x) as usize;
-                    let c = image.radiance[i].x / emission;
-                    match (raster[4 * i] > 127, c) {
-                        (true, c) if c > 0.5 => '#',
-                        (false, c) if c < 0.5 => '.',
-                        (true, _) => 'R',
-                        (false, _) => 'P',
-                    }
-                })
-                .collect();
-            eprintln!("{row}");
-        }
-    }
     let (mut inside, mut outside, mut edge) = (0, 0, 0);
     for y in 0..size.y {
         for x in 0..size.x {

@@ -96,3 +96,28 @@ pub fn assert_finite(values: impl IntoIterator<Item = Vec3>, what: &str) {
         assert!(v.is_finite(), "{what}: pixel {i} is {v}");
     }
 }
+
+/// Turns the path tracer off and runs frames until the raster image satisfies `shows` (raster
+/// pipelines compile in the background), then a few more so it has settled. Returns its RGBA8
+/// pixels. Panics if it never does, rather than comparing against a blank image.
+pub fn settled_raster(t: &mut TestApp, shows: impl Fn(&[u8]) -> bool) -> Vec<u8> {
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .enabled = false;
+    for _ in 0..2000 {
+        t.app.update();
+        let (_, pixels) =
+            bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target).unwrap();
+        if shows(&pixels) {
+            for _ in 0..3 {
+                t.app.update();
+            }
+            return bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
+                .unwrap()
+                .1;
+        }
+    }
+    panic!("the raster image never showed the scene");
+}

@@ -1,6 +1,6 @@
 //! Environments: importance sampled by luminance, and unbiased whichever strategy finds them.
 
-use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, settled_raster, spawn_mesh, test_app};
 use bevy::asset::RenderAssetUsages;
 use bevy::image::{CompressedImageFormats, ImageSampler, ImageType};
 use bevy::prelude::*;
@@ -209,26 +209,12 @@ fn skybox_cubemap_matches_raster_face_for_face() {
         },
     ));
 
-    t.app
-        .world_mut()
-        .get_mut::<PathTracer>(t.camera)
-        .unwrap()
-        .enabled = false;
-    let mut raster = Vec::new();
-    for _ in 0..2000 {
-        t.app.update();
-        raster = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
-            .unwrap()
-            .1;
-        if raster
-            .chunks_exact(4)
+    let raster = settled_raster(&mut t, |p| {
+        p.chunks_exact(4)
             .filter(|p| p[0] > 200 || p[1] > 200 || p[2] > 200)
             .count()
             > 100
-        {
-            break;
-        }
-    }
+    });
     let image = render(&mut t.app, t.camera, 4).unwrap();
     let nearest_face = |rgb: [f32; 3]| {
         let mut best = (f32::INFINITY, 0);

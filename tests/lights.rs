@@ -1,7 +1,7 @@
 //! Next-event estimation and MIS against closed forms: every strategy must converge to the same,
 //! known answer, within the Monte Carlo error measured from its own samples.
 
-use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, settled_raster, spawn_mesh, test_app};
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{luminance, render};
 use bevy_path_tracer::prelude::*;
@@ -265,27 +265,7 @@ fn point_light_matches_the_inverse_square_law_and_raster() {
     let reference = reference_image(&mut t.app, t.camera, size, analytic);
 
     // Raster first, then the path tracer on the same camera.
-    t.app
-        .world_mut()
-        .get_mut::<PathTracer>(t.camera)
-        .unwrap()
-        .enabled = false;
-    for _ in 0..2000 {
-        t.app.update();
-        let shown = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
-            .unwrap()
-            .1;
-        if shown.chunks_exact(4).any(|p| p[0] > 20) {
-            break;
-        }
-    }
-    // A few more frames so the raster image is the settled one.
-    for _ in 0..3 {
-        t.app.update();
-    }
-    let raster = bevy_path_tracer::offline::read_image_target(&mut t.app, &t.target)
-        .unwrap()
-        .1;
+    let raster = settled_raster(&mut t, |p| p.chunks_exact(4).any(|p| p[0] > 20));
     let image = render(&mut t.app, t.camera, 64).unwrap();
     assert_finite(image.radiance.iter().copied(), "point light");
 
