@@ -33,13 +33,13 @@ pub struct GpuTriangle {
     pub index_c: u32,
 }
 
-/// See `Vertex` in `types.wgsl`. 16 bytes.
+/// See `Vertex` in `scene_bindings.wgsl`. 16 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuVertex {
     pub uv: [f32; 2],
     pub normal: u32,
-    pub _pad: u32,
+    pub tangent: u32,
 }
 
 /// See `Instance` in `types.wgsl`. 112 bytes.
@@ -54,12 +54,81 @@ pub struct GpuInstance {
     pub material: u32,
 }
 
-/// See `Material` in `types.wgsl`. 32 bytes.
+/// See `TextureRef` in `scene_bindings.wgsl`. 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Pod, Zeroable)]
+pub struct GpuTextureRef {
+    pub offset: u32,
+    pub size: u32,
+    pub layer: u32,
+    pub flags: u32,
+}
+
+/// `TextureRef::flags`: a texture is bound.
+pub const TEXTURE_PRESENT: u32 = 1;
+/// Shift of u's address mode in `TextureRef::flags`.
+pub const TEXTURE_ADDRESS_U_SHIFT: u32 = 1;
+/// Shift of v's address mode in `TextureRef::flags`.
+pub const TEXTURE_ADDRESS_V_SHIFT: u32 = 3;
+/// Address mode: clamp to edge (also used for clamp-to-border).
+pub const ADDRESS_CLAMP: u32 = 0;
+/// Address mode: repeat.
+pub const ADDRESS_REPEAT: u32 = 1;
+/// Address mode: mirrored repeat.
+pub const ADDRESS_MIRROR: u32 = 2;
+/// `TextureRef::flags`: nearest-texel filtering instead of bilinear.
+pub const TEXTURE_NEAREST: u32 = 32;
+/// `TextureRef::flags`: texels are sRGB-encoded.
+pub const TEXTURE_SRGB: u32 = 64;
+/// `TextureRef::flags`: a two-channel normal map (z reconstructed).
+pub const TEXTURE_TWO_CHANNEL: u32 = 128;
+
+/// See `Material` in `scene_bindings.wgsl`. 176 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuMaterial {
     pub base_color: [f32; 4],
-    pub emissive: [f32; 4],
+    pub emissive: [f32; 3],
+    pub flags: u32,
+    pub f0_dielectric: [f32; 3],
+    pub perceptual_roughness: f32,
+    pub absorption: [f32; 3],
+    pub metallic: f32,
+    pub specular_transmission: f32,
+    pub diffuse_transmission: f32,
+    pub ior: f32,
+    pub alpha_cutoff: f32,
+    pub uv_transform: [f32; 4],
+    pub uv_offset: [f32; 2],
+    pub thickness: f32,
+    pub _pad: u32,
+    pub base_color_texture: GpuTextureRef,
+    pub emissive_texture: GpuTextureRef,
+    pub metallic_roughness_texture: GpuTextureRef,
+    pub normal_map_texture: GpuTextureRef,
+}
+
+/// `Material::flags`: emits its base colour and scatters nothing.
+pub const MATERIAL_UNLIT: u32 = 1;
+/// `Material::flags`: `AlphaMode::Mask`, hits below `alpha_cutoff` pass.
+pub const MATERIAL_ALPHA_MASK: u32 = 2;
+/// `Material::flags`: stochastic opacity, a hit counts with probability alpha.
+pub const MATERIAL_ALPHA_BLEND: u32 = 4;
+/// `Material::flags`: camera rays pass through back faces.
+pub const MATERIAL_CULL_BACK: u32 = 8;
+/// `Material::flags`: camera rays pass through front faces.
+pub const MATERIAL_CULL_FRONT: u32 = 16;
+/// `Material::flags`: the normal map's green channel points down (`flip_normal_map_y`).
+pub const MATERIAL_FLIP_NORMAL_Y: u32 = 32;
+
+/// Side of the specular albedo table; `SPECULAR_ALBEDO_SIZE` in WGSL.
+pub const SPECULAR_ALBEDO_SIZE: usize = 32;
+
+/// See `SpecularAlbedo` in `scene_bindings.wgsl`. 4096 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuSpecularAlbedo {
+    pub values: [f32; SPECULAR_ALBEDO_SIZE * SPECULAR_ALBEDO_SIZE],
 }
 
 /// See `LightTriangle` in `scene_bindings.wgsl`. 16 bytes.
@@ -191,7 +260,9 @@ const _: () = assert!(size_of::<GpuBvhNode>() == 64);
 const _: () = assert!(size_of::<GpuTriangle>() == 48);
 const _: () = assert!(size_of::<GpuVertex>() == 16);
 const _: () = assert!(size_of::<GpuInstance>() == 112);
-const _: () = assert!(size_of::<GpuMaterial>() == 32);
+const _: () = assert!(size_of::<GpuMaterial>() == 176);
+const _: () = assert!(size_of::<GpuTextureRef>() == 16);
+const _: () = assert!(size_of::<GpuSpecularAlbedo>() == 4096);
 const _: () = assert!(size_of::<GpuView>() == 128);
 const _: () = assert!(size_of::<GpuEnvironment>() == 80);
 const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
@@ -209,6 +280,8 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("Vertex", size_of::<GpuVertex>()),
     ("Instance", size_of::<GpuInstance>()),
     ("Material", size_of::<GpuMaterial>()),
+    ("TextureRef", size_of::<GpuTextureRef>()),
+    ("SpecularAlbedo", size_of::<GpuSpecularAlbedo>()),
     ("LightTriangle", size_of::<GpuLightTriangle>()),
     ("SceneInfo", size_of::<GpuSceneInfo>()),
     ("PunctualLight", size_of::<GpuPunctualLight>()),

@@ -91,6 +91,7 @@ impl Plugin for PathTracerPlugin {
         load_shader_library!(app, "shaders/sampling.wgsl");
         load_shader_library!(app, "shaders/bsdf.wgsl");
         load_shader_library!(app, "shaders/scene_bindings.wgsl");
+        load_shader_library!(app, "shaders/textures.wgsl");
         load_shader_library!(app, "shaders/bvh.wgsl");
         load_shader_library!(app, "shaders/surface.wgsl");
         load_shader_library!(app, "shaders/lights.wgsl");

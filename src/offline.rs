@@ -199,7 +199,7 @@ fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
     ) else {
         return Ok(());
     };
-    for id in [pipelines.trace, pipelines.cast] {
+    for id in pipelines.all_scene_pipelines() {
         match cache.get_compute_pipeline_state(id) {
             // Shaders still loading: the cache retries these.
             CachedPipelineState::Err(
@@ -346,17 +346,26 @@ pub fn cast_rays(
         return Ok(Vec::new());
     }
     let started = Instant::now();
-    loop {
+    let cast = loop {
         app.update();
+        let world = app.sub_app_mut(RenderApp).world_mut();
+        let pipelines = world.contains_resource::<PathTracePipelines>().then(|| {
+            world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
+                p.queue_scene(
+                    world.resource::<PipelineCache>(),
+                    world.resource::<GpuScene>().features,
+                )
+            })
+        });
         let world = app.sub_app(RenderApp).world();
-        let ready = world.get_resource::<PathTracePipelines>().is_some_and(|p| {
-            world
+        if let Some(p) = pipelines
+            && world
                 .resource::<PipelineCache>()
                 .get_compute_pipeline(p.cast)
                 .is_some()
-        }) && world.resource::<GpuScene>().bind_group.is_some();
-        if ready {
-            break;
+            && world.resource::<GpuScene>().bind_group.is_some()
+        {
+            break p.cast;
         }
         pipeline_errors(app)?;
         if started.elapsed() > STALL_TIMEOUT {
@@ -365,7 +374,7 @@ pub fn cast_rays(
                 wanted: 0,
             });
         }
-    }
+    };
     let world = app.sub_app(RenderApp).world();
     let (device, queue) = (
         world.resource::<RenderDevice>(),
@@ -409,11 +418,7 @@ pub fn cast_rays(
             label: Some("path_tracer_cast"),
             timestamp_writes: None,
         });
-        pass.set_pipeline(
-            cache
-                .get_compute_pipeline(pipelines.cast)
-                .expect("checked above"),
-        );
+        pass.set_pipeline(cache.get_compute_pipeline(cast).expect("checked above"));
         pass.set_bind_group(0, scene.bind_group.as_ref().expect("checked above"), &[]);
         pass.set_bind_group(1, &bind_group, &[]);
         let groups = (rays.len() as u32).div_ceil(CAST_WORKGROUP);

@@ -1,6 +1,6 @@
 //! Images whose pixel values are known in closed form.
 
-use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, lambert, spawn_mesh, test_app};
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{luminance, render};
 use bevy_path_tracer::prelude::*;
@@ -36,7 +36,7 @@ fn closed_emissive_box_matches_the_geometric_series() {
         StandardMaterial {
             base_color: Color::linear_rgb(rho.x, rho.y, rho.z),
             emissive: LinearRgba::rgb(le.x, le.y, le.z),
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );
@@ -107,7 +107,7 @@ fn lambert_plane_under_uniform_sky_reflects_albedo() {
         Plane3d::new(Vec3::Y, Vec2::splat(50.0)).mesh().build(),
         StandardMaterial {
             base_color: Color::linear_rgb(0.5, 0.5, 0.5),
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );

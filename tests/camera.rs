@@ -1,7 +1,7 @@
 //! Camera rays follow the raster projection exactly: the path-traced coverage of a polygon's
 //! edges agrees with Bevy's rasteriser pixel for pixel.
 
-use crate::common::{GPU, settled_raster, spawn_mesh, test_app};
+use crate::common::{GPU, lambert, settled_raster, spawn_mesh, test_app};
 use bevy::camera::Exposure;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::render;
@@ -39,7 +39,7 @@ fn path_traced_edges_land_on_raster_pixels() {
             emissive: LinearRgba::rgb(emission, emission, emission),
             reflectance: 0.0,
             unlit: false,
-            ..default()
+            ..lambert()
         },
         Transform::from_xyz(0.3, -0.15, -2.0).with_rotation(Quat::from_rotation_z(0.35)),
     );

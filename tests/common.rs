@@ -121,3 +121,14 @@ pub fn settled_raster(t: &mut TestApp, shows: impl Fn(&[u8]) -> bool) -> Vec<u8>
     }
     panic!("the raster image never showed the scene");
 }
+
+/// The base of a pure Lambert material: reflectance 0 removes the specular lobe (in raster as
+/// well), and both faces are seen, as analytic scenes viewed from inside need.
+pub fn lambert() -> StandardMaterial {
+    StandardMaterial {
+        reflectance: 0.0,
+        cull_mode: None,
+        double_sided: true,
+        ..default()
+    }
+}

@@ -1,6 +1,6 @@
 //! Environments: importance sampled by luminance, and unbiased whichever strategy finds them.
 
-use crate::common::{GPU, assert_finite, settled_raster, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, lambert, settled_raster, spawn_mesh, test_app};
 use bevy::asset::RenderAssetUsages;
 use bevy::image::{CompressedImageFormats, ImageSampler, ImageType};
 use bevy::prelude::*;
@@ -30,7 +30,7 @@ fn white_furnace_is_exactly_one_with_mis() {
         Sphere::new(1.0).mesh().ico(8).unwrap(),
         StandardMaterial {
             base_color: Color::WHITE,
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );
@@ -104,7 +104,7 @@ fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
         Plane3d::new(Vec3::Y, Vec2::splat(100.0)).mesh().build(),
         StandardMaterial {
             base_color: Color::linear_rgb(0.5, 0.5, 0.5),
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );

@@ -1,7 +1,7 @@
 //! Next-event estimation and MIS against closed forms: every strategy must converge to the same,
 //! known answer, within the Monte Carlo error measured from its own samples.
 
-use crate::common::{GPU, assert_finite, settled_raster, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, lambert, settled_raster, spawn_mesh, test_app};
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{luminance, render};
 use bevy_path_tracer::prelude::*;
@@ -40,7 +40,7 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
         Plane3d::new(Vec3::Y, Vec2::splat(10.0)).mesh().build(),
         StandardMaterial {
             base_color: Color::linear_rgb(rho, rho, rho),
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );
@@ -50,7 +50,7 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
         StandardMaterial {
             base_color: Color::BLACK,
             emissive: LinearRgba::rgb(1.0, 1.0, 1.0),
-            ..default()
+            ..lambert()
         },
         Transform::from_xyz(0.0, 1.0, 0.0)
             .with_rotation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2)),
@@ -121,7 +121,7 @@ fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
         StandardMaterial {
             base_color: Color::linear_rgb(rho, rho, rho),
             emissive: LinearRgba::rgb(le, le, le),
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );
@@ -174,7 +174,7 @@ fn plane_scene(
             base_color: Color::linear_rgb(rho, rho, rho),
             perceptual_roughness: 1.0,
             reflectance: 0.0,
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );
@@ -390,7 +390,7 @@ fn sun_disc_penumbra_matches_the_occluded_disc() {
         Cuboid::new(4.0, 0.02, 4.0).mesh().build(),
         StandardMaterial {
             base_color: Color::BLACK,
-            ..default()
+            ..lambert()
         },
         Transform::from_xyz(-2.0, height, 0.0),
     );
@@ -502,7 +502,7 @@ fn firefly_clamp_caps_every_sample() {
         StandardMaterial {
             base_color: Color::WHITE,
             emissive: LinearRgba::rgb(2.0, 1.0, 0.5),
-            ..default()
+            ..lambert()
         },
         Transform::default(),
     );

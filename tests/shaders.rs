@@ -2,15 +2,20 @@
 //! naga: a broken import or a type error fails here in milliseconds, with the compiler's message,
 //! before any GPU test runs.
 
-use naga_oil::compose::{ComposableModuleDescriptor, Composer, NagaModuleDescriptor};
+use bevy_path_tracer::scene::gpu::SceneFeatures;
+use naga_oil::compose::{
+    ComposableModuleDescriptor, Composer, NagaModuleDescriptor, ShaderDefValue,
+};
+use std::collections::HashMap;
 
 /// Libraries in dependency order (a library must be added after those it imports).
 const LIBRARIES: &[&str] = &[
     "types",
     "rng",
     "sampling",
-    "bsdf",
     "scene_bindings",
+    "bsdf",
+    "textures",
     "bvh",
     "surface",
     "lights",
@@ -24,8 +29,16 @@ fn source(name: &str) -> (String, String) {
     (path, text)
 }
 
-#[test]
-fn every_shader_composes_and_validates() {
+/// Composes and validates every entry point with the shader defs of `features`.
+fn compose_all(features: SceneFeatures) {
+    let shader_defs: HashMap<String, ShaderDefValue> = features
+        .shader_defs()
+        .into_iter()
+        .map(|d| match d {
+            bevy::shader::ShaderDefVal::Bool(name, v) => (name, ShaderDefValue::Bool(v)),
+            other => panic!("unexpected shader def {other:?}"),
+        })
+        .collect();
     let mut composer = Composer::default();
     for name in LIBRARIES {
         let (path, text) = source(name);
@@ -45,15 +58,30 @@ fn every_shader_composes_and_validates() {
             .make_naga_module(NagaModuleDescriptor {
                 source: &text,
                 file_path: &path,
+                shader_defs: shader_defs.clone(),
                 ..Default::default()
             })
-            .unwrap_or_else(|e| panic!("{}", e.emit_to_string(&composer)));
+            .unwrap_or_else(|e| panic!("{features:?}: {}", e.emit_to_string(&composer)));
         naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
             naga::valid::Capabilities::default(),
         )
         .validate(&module)
-        .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+        .unwrap_or_else(|e| panic!("{name} with {features:?}: {e:?}"));
+    }
+}
+
+#[test]
+fn every_shader_composes_and_validates_with_every_feature_set() {
+    for bits in 0..32u32 {
+        let on = |b: u32| bits & (1 << b) != 0;
+        compose_all(SceneFeatures {
+            alpha: on(0),
+            culling: on(1),
+            textures: on(2),
+            normal_maps: on(3),
+            transmission: on(4),
+        });
     }
 }
 

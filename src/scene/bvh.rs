@@ -3,7 +3,7 @@
 //! obvhs 0.4 uses glam 0.34 while Bevy 0.19 uses glam 0.32; positions cross that boundary as
 //! plain arrays here, so no other module sees obvhs's types.
 
-use super::mesh::{MeshGeometry, encode_octahedral};
+use super::mesh::{MeshGeometry, encode_octahedral, encode_tangent};
 use crate::gpu_types::{GpuBvhNode, GpuTriangle, GpuVertex};
 use bevy::prelude::*;
 use obvhs::{
@@ -116,10 +116,17 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
         .normals
         .iter()
         .zip(&geometry.uvs)
-        .map(|(n, uv)| GpuVertex {
-            uv: uv.to_array(),
-            normal: encode_octahedral(*n),
-            _pad: 0,
+        .enumerate()
+        .map(|(i, (n, uv))| {
+            let normal = encode_octahedral(*n);
+            GpuVertex {
+                uv: uv.to_array(),
+                normal,
+                tangent: geometry
+                    .tangents
+                    .get(i)
+                    .map_or(0, |t| encode_tangent(normal, *t)),
+            }
         })
         .collect();
     let (bounds_min, bounds_max) = geometry.bounds();

@@ -2,15 +2,18 @@
 //! and the instance list is rebuilt only when an instance, its transform or its visibility
 //! changed. A frame where nothing changed costs one pass over the instances' change ticks.
 
-use super::material::{gpu_material, ignored_fields, material_images};
+use super::material::{ExtractedMaterial, extract_material, ignored_fields, material_images};
 use super::mesh::MeshGeometry;
-use crate::gpu_types::GpuMaterial;
+use super::textures::{DecodedTexture, decode_texture};
 use bevy::asset::AssetEvent;
 use bevy::ecs::entity::EntityHashSet;
+use bevy::ecs::system::SystemParam;
+use bevy::image::ImageSamplerDescriptor;
 use bevy::math::Affine3A;
 use bevy::platform::collections::{HashMap, HashSet};
 use bevy::prelude::*;
 use bevy::render::Extract;
+use bevy::render::render_resource::DefaultImageSamplerDescriptor;
 use std::sync::Arc;
 
 /// A mesh as the render world holds it.
@@ -37,17 +40,22 @@ pub struct ExtractedInstance {
 #[derive(Resource, Default)]
 pub struct ExtractedScene {
     pub meshes: HashMap<AssetId<Mesh>, MeshState>,
-    pub materials: HashMap<AssetId<StandardMaterial>, GpuMaterial>,
+    pub materials: HashMap<AssetId<StandardMaterial>, ExtractedMaterial>,
     pub instances: Vec<ExtractedInstance>,
-    /// Images that the scene's materials reference.
-    pub images: HashSet<AssetId<Image>>,
+    /// Images that the scene's materials reference, decoded; an image that cannot be used maps
+    /// to `None` (and was warned about).
+    pub textures: HashMap<AssetId<Image>, Option<Arc<DecodedTexture>>>,
     /// Increments whenever anything that changes the traced image changes.
     pub generation: u64,
     /// Set when meshes were converted or dropped: the BLAS buffers must be repacked.
     pub geometry_dirty: bool,
     /// Set when the instance list or materials changed: TLAS and instance buffers must rebuild.
     pub instances_dirty: bool,
+    /// Set when a texture was decoded, changed or dropped: the atlas must be rebuilt.
+    pub textures_dirty: bool,
     entities_seen: usize,
+    /// Images materials use that have not loaded yet.
+    waiting_images: HashSet<AssetId<Image>>,
     warned: HashSet<(Entity, String)>,
     warned_materials: HashSet<AssetId<StandardMaterial>>,
 }
@@ -86,37 +94,52 @@ fn changed_assets<A: Asset>(events: &mut MessageReader<AssetEvent<A>>) -> Vec<As
         .collect()
 }
 
+/// The main world's asset events the scene follows.
+#[derive(SystemParam)]
+pub struct SceneAssetEvents<'w, 's> {
+    meshes: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<Mesh>>>,
+    materials: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<StandardMaterial>>>,
+    images: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<Image>>>,
+}
+
 /// Copies what changed in the main world's meshes, materials and instances.
 pub fn extract_scene(
     mut scene: ResMut<ExtractedScene>,
     instances: Extract<InstanceQuery>,
     meshes: Extract<Res<Assets<Mesh>>>,
     materials: Extract<Res<Assets<StandardMaterial>>>,
-    mut mesh_events: Extract<MessageReader<AssetEvent<Mesh>>>,
-    mut material_events: Extract<MessageReader<AssetEvent<StandardMaterial>>>,
-    mut image_events: Extract<MessageReader<AssetEvent<Image>>>,
+    images: Extract<Res<Assets<Image>>>,
+    mut events: SceneAssetEvents,
+    default_sampler: Option<Res<DefaultImageSamplerDescriptor>>,
 ) {
     let scene = &mut *scene;
+    let (mesh_events, material_events, image_events) = (
+        &mut events.meshes,
+        &mut events.materials,
+        &mut events.images,
+    );
     // Asset events invalidate cached conversions; the instance pass below converts again
     // whatever is still referenced.
     let mut assets_changed = false;
-    for id in changed_assets(&mut mesh_events) {
+    for id in changed_assets(mesh_events) {
         assets_changed = true;
         if scene.meshes.remove(&id).is_some() {
             scene.geometry_dirty = true;
         }
     }
-    for id in changed_assets(&mut material_events) {
+    for id in changed_assets(material_events) {
         assets_changed = true;
         if scene.materials.remove(&id).is_some() {
             scene.instances_dirty = true;
         }
     }
-    for event in image_events.read() {
-        if let AssetEvent::Modified { id } | AssetEvent::Removed { id } = *event
-            && scene.images.contains(&id)
-        {
-            scene.generation += 1;
+    for id in changed_assets(image_events) {
+        // A texture that finished loading, changed or went away: decode again what is still used.
+        if scene.textures.remove(&id).is_some() {
+            scene.textures_dirty = true;
+            assets_changed = true;
+        } else if scene.waiting_images.contains(&id) {
+            assets_changed = true;
         }
     }
 
@@ -137,6 +160,7 @@ pub fn extract_scene(
 
     let mut list = Vec::with_capacity(entities);
     let mut used_materials = HashSet::new();
+    let mut used_images = HashSet::new();
     let mut visible = EntityHashSet::default();
     for (entity, mesh, material, transform, visibility) in &instances {
         if !visibility.get() {
@@ -184,9 +208,15 @@ pub fn extract_scene(
                     ignored.join(", ")
                 );
             }
-            scene.images.extend(material_images(material));
-            scene.materials.insert(material_id, gpu_material(material));
+            scene
+                .materials
+                .insert(material_id, extract_material(material));
             scene.instances_dirty = true;
+        }
+        if let Some(material) = materials.get(material_id) {
+            for image in material_images(material) {
+                used_images.insert(image);
+            }
         }
 
         used_materials.insert(material_id);
@@ -202,13 +232,52 @@ pub fn extract_scene(
     // Meshes stay cached while their asset lives (a hidden instance shown again costs no BLAS
     // build); materials are cheap and are dropped once unused.
     scene.materials.retain(|id, _| used_materials.contains(id));
+    let default_sampler =
+        default_sampler.map_or_else(ImageSamplerDescriptor::linear, |d| d.0.clone());
+    scene.update_textures(&used_images, &images, &default_sampler);
     scene.warned.retain(|(entity, _)| !visible.contains(entity));
 
     if list != scene.instances {
         scene.instances = list;
         scene.instances_dirty = true;
     }
-    if scene.instances_dirty || scene.geometry_dirty {
+    if scene.instances_dirty || scene.geometry_dirty || scene.textures_dirty {
         scene.generation += 1;
+    }
+}
+
+impl ExtractedScene {
+    /// Decodes the used images not decoded yet and drops the unused ones. Images still loading
+    /// are remembered, so that their arrival brings the scene up to date.
+    fn update_textures(
+        &mut self,
+        used: &HashSet<AssetId<Image>>,
+        images: &Assets<Image>,
+        default_sampler: &ImageSamplerDescriptor,
+    ) {
+        let before = self.textures.len();
+        self.textures.retain(|id, _| used.contains(id));
+        if self.textures.len() != before {
+            self.textures_dirty = true;
+        }
+        self.waiting_images.clear();
+        for &id in used {
+            if self.textures.contains_key(&id) {
+                continue;
+            }
+            let Some(image) = images.get(id) else {
+                self.waiting_images.insert(id);
+                continue;
+            };
+            let decoded = match decode_texture(image, default_sampler) {
+                Ok(t) => Some(Arc::new(t)),
+                Err(error) => {
+                    warn!("path tracer: image {id} is traced as white: {error}");
+                    None
+                }
+            };
+            self.textures.insert(id, decoded);
+            self.textures_dirty = true;
+        }
     }
 }

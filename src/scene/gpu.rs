@@ -2,22 +2,27 @@
 //! that traces rays). Buffers are rebuilt only when what they hold changed.
 
 use super::bvh::{Blas, build_blas, build_tlas};
+use super::energy::specular_albedo_table;
 use super::extract::{ExtractedScene, MeshState};
 use super::lights::{ExtractedLights, alias_table, emissive_triangles};
+use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
     GpuBvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights, GpuSceneInfo,
-    GpuTriangle, GpuVertex,
+    GpuSpecularAlbedo, GpuTriangle, GpuVertex, MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK,
+    MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, TEXTURE_PRESENT,
 };
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
     render_resource::{
         BindGroup, BindGroupEntries, BindGroupLayoutDescriptor, BindGroupLayoutEntries, Buffer,
-        BufferInitDescriptor, BufferUsages, PipelineCache, ShaderStages,
+        BufferInitDescriptor, BufferUsages, PipelineCache, ShaderStages, TextureSampleType,
+        binding_types::texture_2d_array,
     },
-    renderer::RenderDevice,
+    renderer::{RenderDevice, RenderQueue},
 };
+use bevy::shader::ShaderDefVal;
 use bytemuck::Pod;
 use obvhs::BvhBuildParams;
 use std::sync::Arc;
@@ -43,6 +48,8 @@ impl SceneBindGroupLayout {
                     read_only_storage::<GpuLightTriangle>(),
                     uniform::<GpuSceneInfo>(),
                     uniform::<GpuPunctualLights>(),
+                    uniform::<GpuSpecularAlbedo>(),
+                    texture_2d_array(TextureSampleType::Float { filterable: false }),
                 ),
             ),
         ))
@@ -52,6 +59,72 @@ impl SceneBindGroupLayout {
 impl Default for SceneBindGroupLayout {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// The optional parts of the shader a scene needs, compiled in only where some material uses
+/// them (`PathTracePipelines` keeps one pipeline per combination).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct SceneFeatures {
+    /// Some material is alpha-masked or blended: traversal evaluates alpha at every candidate hit.
+    pub alpha: bool,
+    /// Some material culls faces: camera rays test facing at every candidate hit.
+    pub culling: bool,
+    /// Some material has a texture.
+    pub textures: bool,
+    /// Some material has a normal map.
+    pub normal_maps: bool,
+    /// Some material transmits: absorption inside solids is tracked along paths.
+    pub transmission: bool,
+}
+
+impl SceneFeatures {
+    /// Everything on: a pipeline that renders any scene.
+    pub const ALL: Self = Self {
+        alpha: true,
+        culling: true,
+        textures: true,
+        normal_maps: true,
+        transmission: true,
+    };
+
+    /// What `materials` use.
+    pub fn of(materials: &[GpuMaterial]) -> Self {
+        let any = |f: &dyn Fn(&GpuMaterial) -> bool| materials.iter().any(f);
+        let textured = |m: &GpuMaterial| {
+            [
+                m.base_color_texture,
+                m.emissive_texture,
+                m.metallic_roughness_texture,
+                m.normal_map_texture,
+            ]
+            .iter()
+            .any(|t| t.flags & TEXTURE_PRESENT != 0)
+        };
+        Self {
+            alpha: any(&|m| m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND) != 0),
+            culling: any(&|m| m.flags & (MATERIAL_CULL_BACK | MATERIAL_CULL_FRONT) != 0),
+            textures: any(&textured),
+            normal_maps: any(&|m| m.normal_map_texture.flags & TEXTURE_PRESENT != 0),
+            transmission: any(&|m| m.specular_transmission > 0.0 || m.diffuse_transmission > 0.0),
+        }
+    }
+
+    /// The shader defs that compile these features in.
+    pub fn shader_defs(&self) -> Vec<ShaderDefVal> {
+        let mut defs = Vec::new();
+        let mut add = |on: bool, name: &str| {
+            if on {
+                defs.push(name.into());
+            }
+        };
+        add(self.alpha, "ALPHA");
+        add(self.culling, "CULLING");
+        add(self.alpha || self.culling, "HIT_FILTER");
+        add(self.textures, "TEXTURES");
+        add(self.normal_maps, "NORMAL_MAPS");
+        add(self.transmission, "TRANSMISSION");
+        defs
     }
 }
 
@@ -78,6 +151,11 @@ pub struct GpuScene {
     pub blas_build_time: Duration,
     /// Emissive triangles in the light list.
     pub light_count: u32,
+    /// What the scene's materials need from the shader.
+    pub features: SceneFeatures,
+    /// Every material texture, packed.
+    pub atlas: Option<TextureAtlas>,
+    specular_albedo: Option<Buffer>,
     blas_nodes: Option<Buffer>,
     triangles: Option<Buffer>,
     vertices: Option<Buffer>,
@@ -118,10 +196,31 @@ pub fn prepare_scene(
     punctual: Res<ExtractedLights>,
     mut gpu: ResMut<GpuScene>,
     device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
     layout: Res<SceneBindGroupLayout>,
     pipeline_cache: Res<PipelineCache>,
 ) {
     let scene = &mut *scene;
+    let mut rebuilt = false;
+    if gpu.specular_albedo.is_none() {
+        gpu.specular_albedo = Some(device.create_buffer_with_data(&BufferInitDescriptor {
+            label: Some("path_tracer_specular_albedo"),
+            contents: bytemuck::bytes_of(specular_albedo_table()),
+            usage: BufferUsages::UNIFORM,
+        }));
+    }
+    if scene.textures_dirty || gpu.atlas.is_none() {
+        let mut textures: Vec<_> = scene
+            .textures
+            .iter()
+            .filter_map(|(id, t)| Some((*id, t.as_deref()?)))
+            .collect();
+        // A stable order packs the same scene the same way every time.
+        textures.sort_by_key(|(id, _)| format!("{id:?}"));
+        gpu.atlas = Some(build_atlas(&device, &queue, &textures));
+        scene.textures_dirty = false;
+        scene.instances_dirty = true;
+    }
     let mut build_time = Duration::ZERO;
     let pending: Vec<_> = scene
         .meshes
@@ -145,7 +244,6 @@ pub fn prepare_scene(
         scene.meshes.insert(id, state);
     }
 
-    let mut rebuilt = false;
     if scene.geometry_dirty || gpu.blas_nodes.is_none() {
         let mut nodes = Vec::new();
         let mut triangles = Vec::new();
@@ -190,8 +288,9 @@ pub fn prepare_scene(
             ) else {
                 continue;
             };
+            let atlas = gpu.atlas.as_ref().expect("built above");
             let slot = *material_slots.entry(instance.material).or_insert_with(|| {
-                materials.push(*material);
+                materials.push(material.resolve(|id| atlas.refs.get(&id).copied()));
                 materials.len() as u32 - 1
             });
             let world_from_object = Mat4::from(instance.world_from_object);
@@ -235,6 +334,7 @@ pub fn prepare_scene(
         ));
         gpu.instance_buffer = Some(storage_buffer(&device, "path_tracer_instances", &ordered));
         gpu.materials = Some(storage_buffer(&device, "path_tracer_materials", &materials));
+        gpu.features = SceneFeatures::of(&materials);
 
         let (emitters, weights) = emissive_triangles(
             ordered
@@ -286,6 +386,8 @@ pub fn prepare_scene(
             gpu.lights.as_ref().unwrap().as_entire_binding(),
             gpu.scene_info.as_ref().unwrap().as_entire_binding(),
             gpu.punctual_lights.as_ref().unwrap().as_entire_binding(),
+            gpu.specular_albedo.as_ref().unwrap().as_entire_binding(),
+            &gpu.atlas.as_ref().unwrap().view,
         );
         gpu.bind_group = Some(device.create_bind_group(
             "path_tracer_scene_bind_group",

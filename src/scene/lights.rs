@@ -3,7 +3,7 @@
 
 use crate::gpu_types::{
     GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLight, GpuTriangle,
-    LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_POINT, LIGHT_KIND_SPOT, MAX_PUNCTUAL_LIGHTS,
+    LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_POINT, LIGHT_KIND_SPOT, MATERIAL_UNLIT, MAX_PUNCTUAL_LIGHTS,
 };
 use bevy::prelude::*;
 use bevy::render::Extract;
@@ -25,9 +25,10 @@ pub fn emissive_triangles<'a>(
     let mut lights = Vec::new();
     let mut weights = Vec::new();
     for (index, (instance, triangles)) in instances.into_iter().enumerate() {
-        let emissive = Vec3::from_slice(&materials[instance.material as usize].emissive[..3]);
-        let y = luminance(emissive);
-        if y.is_nan() || y <= 0.0 {
+        let material = &materials[instance.material as usize];
+        let y = luminance(Vec3::from(material.emissive));
+        // Unlit surfaces show their base colour instead of emitting (`path_trace.wgsl`).
+        if y.is_nan() || y <= 0.0 || material.flags & MATERIAL_UNLIT != 0 {
             continue;
         }
         let m = instance.world_from_object;
@@ -363,7 +364,7 @@ mod tests {
         ];
         let materials = [
             GpuMaterial {
-                emissive: [1.0, 1.0, 1.0, 0.0],
+                emissive: [1.0, 1.0, 1.0],
                 ..default()
             },
             GpuMaterial::default(),

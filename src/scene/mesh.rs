@@ -5,13 +5,15 @@ use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues, VertexFormat
 use bevy::prelude::*;
 use std::fmt;
 
-/// A mesh ready for BVH building: positions, unit normals and UVs per vertex, and triangles as
-/// vertex-index triples.
+/// A mesh ready for BVH building: positions, unit normals and UVs per vertex, tangents (xyz,
+/// bitangent sign in w) where the mesh has UVs, and triangles as vertex-index triples.
 #[derive(Clone, Debug, Default)]
 pub struct MeshGeometry {
     pub positions: Vec<Vec3>,
     pub normals: Vec<Vec3>,
     pub uvs: Vec<Vec2>,
+    /// Empty when the mesh has neither tangents nor UVs to generate them from.
+    pub tangents: Vec<Vec4>,
     pub triangles: Vec<[u32; 3]>,
 }
 
@@ -84,7 +86,8 @@ impl std::error::Error for MeshError {}
 
 impl MeshGeometry {
     /// Converts a Bevy mesh. Missing normals are computed (area-weighted, from the indexed
-    /// triangles); missing UVs are zero.
+    /// triangles); missing UVs are zero; missing tangents are generated with MikkTSpace, as
+    /// Bevy's glTF loader generates them, when there are UVs.
     pub fn from_mesh(mesh: &Mesh) -> Result<Self, MeshError> {
         if mesh.primitive_topology() != PrimitiveTopology::TriangleList {
             return Err(MeshError::Topology(mesh.primitive_topology()));
@@ -167,7 +170,7 @@ impl MeshGeometry {
                         vertices,
                     });
                 }
-                uv.iter().map(|&v| Vec2::from(v)).collect()
+                uv.iter().map(|&v| Vec2::from(v)).collect::<Vec<_>>()
             }
             Ok(Some(other)) => {
                 return Err(MeshError::AttributeFormat {
@@ -175,12 +178,27 @@ impl MeshGeometry {
                     format: format!("{:?}", VertexFormat::from(other)),
                 });
             }
-            _ => vec![Vec2::ZERO; vertices],
+            _ => {
+                return Ok(Self {
+                    uvs: vec![Vec2::ZERO; vertices],
+                    positions,
+                    normals,
+                    tangents: Vec::new(),
+                    triangles,
+                });
+            }
+        };
+        let tangents = match mesh.try_attribute_option(Mesh::ATTRIBUTE_TANGENT) {
+            Ok(Some(VertexAttributeValues::Float32x4(t))) if t.len() == vertices => {
+                t.iter().map(|&v| Vec4::from(v)).collect()
+            }
+            _ => generate_tangents(&positions, &normals, &uvs, &triangles),
         };
         Ok(Self {
             positions,
             normals,
             uvs,
+            tangents,
             triangles,
         })
     }
@@ -213,6 +231,96 @@ fn compute_vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec
         .into_iter()
         .map(|n| n.try_normalize().unwrap_or(Vec3::Z))
         .collect()
+}
+
+/// MikkTSpace tangents through Bevy's implementation, or none where it fails (degenerate UVs).
+fn generate_tangents(
+    positions: &[Vec3],
+    normals: &[Vec3],
+    uvs: &[Vec2],
+    triangles: &[[u32; 3]],
+) -> Vec<Vec4> {
+    let mut mesh = Mesh::new(
+        PrimitiveTopology::TriangleList,
+        bevy::asset::RenderAssetUsages::MAIN_WORLD,
+    )
+    .with_inserted_attribute(
+        Mesh::ATTRIBUTE_POSITION,
+        positions.iter().map(|p| p.to_array()).collect::<Vec<_>>(),
+    )
+    .with_inserted_attribute(
+        Mesh::ATTRIBUTE_NORMAL,
+        normals.iter().map(|n| n.to_array()).collect::<Vec<_>>(),
+    )
+    .with_inserted_attribute(
+        Mesh::ATTRIBUTE_UV_0,
+        uvs.iter().map(|uv| uv.to_array()).collect::<Vec<_>>(),
+    )
+    .with_inserted_indices(Indices::U32(triangles.iter().flatten().copied().collect()));
+    match mesh.generate_tangents() {
+        Ok(()) => match mesh.attribute(Mesh::ATTRIBUTE_TANGENT) {
+            Some(VertexAttributeValues::Float32x4(t)) => t.iter().map(|&v| Vec4::from(v)).collect(),
+            _ => Vec::new(),
+        },
+        Err(_) => Vec::new(),
+    }
+}
+
+/// Duff et al.'s orthonormal basis around unit `n`, as `orthonormal_basis` in `sampling.wgsl`
+/// builds it: (tangent, bitangent).
+pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
+    let s = if n.z >= 0.0 { 1.0 } else { -1.0 };
+    let a = -1.0 / (s + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
+        Vec3::new(b, s + n.y * n.y * a, -n.y),
+    )
+}
+
+/// Bit 16 of an encoded tangent: present.
+pub const TANGENT_PRESENT: u32 = 0x10000;
+/// Bit 15 of an encoded tangent: the bitangent is −N × T.
+pub const TANGENT_NEGATIVE_BITANGENT: u32 = 0x8000;
+
+/// A tangent as its angle about the vertex's encoded normal, in the frame `orthonormal_basis`
+/// builds from the normal the shader decodes, so that both sides agree: 15 bits of angle
+/// (0.011°), the bitangent sign, and a presence bit. 0 for no usable tangent.
+pub fn encode_tangent(normal: u32, tangent: Vec4) -> u32 {
+    let n = decode_octahedral(normal);
+    let t = tangent.truncate();
+    if !t.is_finite() {
+        return 0;
+    }
+    let t = t - n * n.dot(t);
+    if t.length_squared() < 1e-12 {
+        return 0;
+    }
+    let (x, y) = orthonormal_basis(n);
+    let angle = t.dot(y).atan2(t.dot(x)).rem_euclid(std::f32::consts::TAU);
+    let q = ((angle / std::f32::consts::TAU * 32768.0).round() as u32) % 32768;
+    let sign = if tangent.w < 0.0 {
+        TANGENT_NEGATIVE_BITANGENT
+    } else {
+        0
+    };
+    q | sign | TANGENT_PRESENT
+}
+
+/// The inverse of [`encode_tangent`], for tests and CPU references.
+pub fn decode_tangent(normal: u32, packed: u32) -> Option<Vec4> {
+    if packed & TANGENT_PRESENT == 0 {
+        return None;
+    }
+    let n = decode_octahedral(normal);
+    let (x, y) = orthonormal_basis(n);
+    let angle = (packed & 0x7fff) as f32 * std::f32::consts::TAU / 32768.0;
+    let sign = if packed & TANGENT_NEGATIVE_BITANGENT != 0 {
+        -1.0
+    } else {
+        1.0
+    };
+    Some((angle.cos() * x + angle.sin() * y).extend(sign))
 }
 
 /// Octahedral encoding of a unit vector into two snorm16 values (Cigolle et al., JCGT 2014);
@@ -267,6 +375,51 @@ mod tests {
             m.insert_indices(i);
         }
         m
+    }
+
+    #[test]
+    fn tangents_round_trip_within_a_hundredth_of_a_degree() {
+        let mut state = 7u32;
+        let mut next = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0
+        };
+        for _ in 0..2000 {
+            let n = Vec3::new(next(), next(), next()).normalize();
+            let t = n
+                .any_orthonormal_vector()
+                .rotate_towards(n.cross(Vec3::X), next() * 3.0);
+            let t = (t - n * n.dot(t)).normalize();
+            let w = if next() < 0.0 { -1.0 } else { 1.0 };
+            let packed = encode_octahedral(n);
+            let d = decode_tangent(packed, encode_tangent(packed, t.extend(w))).unwrap();
+            let nd = decode_octahedral(packed);
+            let expected = (t - nd * nd.dot(t)).normalize();
+            // |a × b| = sin of the angle, precise where acos of the dot product is not.
+            let error = d.truncate().cross(expected).length();
+            assert!(error < 2e-4, "{t} → {d}: {error}");
+            assert_eq!(d.w, w);
+        }
+        assert_eq!(
+            encode_tangent(encode_octahedral(Vec3::Z), Vec4::new(0.0, 0.0, 1.0, 1.0)),
+            0
+        );
+    }
+
+    #[test]
+    fn tangents_are_generated_where_uvs_exist() {
+        let sphere = Mesh::from(Sphere::new(1.0));
+        let g = MeshGeometry::from_mesh(&sphere).unwrap();
+        assert_eq!(g.tangents.len(), g.positions.len());
+        // MikkTSpace tangents of a UV sphere follow increasing u, around the pole axis.
+        for (t, n) in g.tangents.iter().zip(&g.normals) {
+            assert!(t.truncate().dot(*n).abs() < 1e-3);
+        }
+        let bare = mesh_with(
+            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            None,
+        );
+        assert!(MeshGeometry::from_mesh(&bare).unwrap().tangents.is_empty());
     }
 
     #[test]

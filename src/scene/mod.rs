@@ -2,8 +2,10 @@
 //! group that the tracing passes consume.
 
 pub mod bvh;
+pub mod energy;
 pub mod extract;
 pub mod gpu;
 pub mod lights;
 pub mod material;
 pub mod mesh;
+pub mod textures;

@@ -1,7 +1,9 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, tlas_nodes, blas_nodes, triangles, instances}
+#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, Material, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::textures::{sample_texture, material_uv}
+#import bevy_path_tracer::rng::pcg_hash
 
 /// Rays end here at the latest. Empty BVH children are parked beyond it (see `scene::bvh`).
 const RAY_T_FAR: f32 = 1e30;
@@ -10,6 +12,12 @@ const INF: f32 = 3.402823466e38;
 // pushes at most one node per level.
 const BLAS_STACK_SIZE: u32 = 64u;
 const TLAS_STACK_SIZE: u32 = 32u;
+
+/// Stop at the first accepted hit (shadow rays).
+const RAY_ANY_HIT: u32 = 1u;
+/// Honour the materials' `cull_mode` (camera rays only, as raster culls what the camera sees;
+/// secondary rays see both faces, so that light leaves solids and glass the physical way).
+const RAY_CULL: u32 = 2u;
 
 struct RayHit {
     t: f32,
@@ -132,7 +140,8 @@ fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec
 
 /// Closest hit within one instance's BLAS. The ray is in object space with an unnormalised
 /// direction, so t is the same parameter as in world space and `hit.t` carries across instances.
-fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, any_hit: bool, hit: ptr<function, RayHit>) {
+fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, flags: u32, seed: u32, hit: ptr<function, RayHit>) {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
     let inv_d = safe_inverse(d);
     let wray = watertight_ray(o, d);
     var stack: array<u32, BLAS_STACK_SIZE>;
@@ -145,11 +154,11 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
         var enter_left = tl < INF;
         var enter_right = tr < INF;
         if enter_left && n.left_count > 0u {
-            intersect_leaf(inst, instance_index, wray, n.left_index, n.left_count, any_hit, hit);
+            intersect_leaf(inst, instance_index, wray, d, n.left_index, n.left_count, flags, seed, hit);
             enter_left = false;
         }
         if enter_right && n.right_count > 0u {
-            intersect_leaf(inst, instance_index, wray, n.right_index, n.right_count, any_hit, hit);
+            intersect_leaf(inst, instance_index, wray, d, n.right_index, n.right_count, flags, seed, hit);
             enter_right = false;
         }
         if any_hit && (*hit).instance != NO_HIT {
@@ -175,12 +184,48 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
     }
 }
 
-fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, first: u32, count: u32, any_hit: bool, hit: ptr<function, RayHit>) {
+/// Whether a hit the triangle test found counts: alpha-masked, alpha-blended (stochastically,
+/// with probability α) and culled faces let the ray pass. Only compiled for scenes that have
+/// such materials.
+fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>, d: vec3<f32>, flags: u32, seed: u32) -> bool {
+    let m = materials[inst.material];
+#ifdef CULLING
+    if (flags & RAY_CULL) != 0u && (m.flags & (MATERIAL_CULL_BACK | MATERIAL_CULL_FRONT)) != 0u {
+        let front = dot(d, cross(tri.b - tri.a, tri.c - tri.a)) < 0.0;
+        if (front && (m.flags & MATERIAL_CULL_FRONT) != 0u) || (!front && (m.flags & MATERIAL_CULL_BACK) != 0u) {
+            return false;
+        }
+    }
+#endif
+#ifdef ALPHA
+    if (m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND)) != 0u {
+        let w = vec3(1.0 - barycentrics.x - barycentrics.y, barycentrics);
+        let uv = w.x * vertices[inst.vertex_offset + tri.index_a].uv
+            + w.y * vertices[inst.vertex_offset + tri.index_b].uv
+            + w.z * vertices[inst.vertex_offset + tri.index_c].uv;
+        let alpha = m.base_color.a * sample_texture(m.base_color_texture, material_uv(m, uv)).a;
+        if (m.flags & MATERIAL_ALPHA_MASK) != 0u {
+            return alpha >= m.alpha_cutoff;
+        }
+        // Stochastic opacity: one hash per ray and triangle, so a ray decides once per surface.
+        let u = f32(pcg_hash(seed ^ pcg_hash(local ^ (inst.triangle_offset * 31u))) >> 8u) * (1.0 / 16777216.0);
+        return u < alpha;
+    }
+#endif
+    return true;
+}
+
+fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
     for (var i = 0u; i < count; i += 1u) {
         let local = first + i;
         let tri = triangles[inst.triangle_offset + local];
         let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
-        if h.x < (*hit).t {
+        var accepted = h.x < (*hit).t;
+#ifdef HIT_FILTER
+        accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
+#endif
+        if accepted {
             (*hit).t = h.x;
             (*hit).instance = instance_index;
             (*hit).triangle = local;
@@ -192,13 +237,14 @@ fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, firs
     }
 }
 
-fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, any_hit: bool, hit: ptr<function, RayHit>) {
+fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
     for (var i = 0u; i < count; i += 1u) {
         let index = first + i;
         let inst = instances[index];
         let lo = transform_point(inst.object_from_world, o);
         let ld = transform_vector(inst.object_from_world, d);
-        traverse_blas(inst, index, lo, ld, any_hit, hit);
+        traverse_blas(inst, index, lo, ld, flags, seed, hit);
         if any_hit && (*hit).instance != NO_HIT {
             return;
         }
@@ -207,15 +253,27 @@ fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, any_h
 
 /// The closest hit along o + t·d for t in (0, t_max), over the two-level BVH.
 fn trace_closest(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
-    return trace_ray(o, d, t_max, false);
+    return trace_ray(o, d, t_max, 0u);
+}
+
+/// `trace_closest` for camera rays, which do not see culled faces.
+fn trace_camera(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
+    return trace_ray(o, d, t_max, RAY_CULL);
 }
 
 /// Whether anything lies along o + t·d for t in (0, t_max): stops at the first hit found.
 fn trace_occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
-    return trace_ray(o, d, t_max, true).instance != NO_HIT;
+    return trace_ray(o, d, t_max, RAY_ANY_HIT).instance != NO_HIT;
 }
 
-fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, any_hit: bool) -> RayHit {
+fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
+    var seed = 0u;
+#ifdef ALPHA
+    let ob = bitcast<vec3<u32>>(o);
+    let db = bitcast<vec3<u32>>(d);
+    seed = pcg_hash(ob.x ^ pcg_hash(ob.y ^ pcg_hash(ob.z ^ pcg_hash(db.x ^ pcg_hash(db.y ^ pcg_hash(db.z))))));
+#endif
     var hit: RayHit;
     hit.t = t_max;
     hit.instance = NO_HIT;
@@ -230,11 +288,11 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, any_hit: bool) -> RayHit {
         var enter_left = tl < INF;
         var enter_right = tr < INF;
         if enter_left && n.left_count > 0u {
-            intersect_instances(o, d, n.left_index, n.left_count, any_hit, &hit);
+            intersect_instances(o, d, n.left_index, n.left_count, flags, seed, &hit);
             enter_left = false;
         }
         if enter_right && n.right_count > 0u {
-            intersect_instances(o, d, n.right_index, n.right_count, any_hit, &hit);
+            intersect_instances(o, d, n.right_index, n.right_count, flags, seed, &hit);
             enter_right = false;
         }
         if any_hit && hit.instance != NO_HIT {

@@ -1,6 +1,7 @@
 #define_import_path bevy_path_tracer::lights
 
-#import bevy_path_tracer::scene_bindings::{LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, triangles, materials}
+#import bevy_path_tracer::scene_bindings::{LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, triangles, vertices, materials}
+#import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::bvh::transform_point
 #import bevy_path_tracer::sampling::orthonormal_basis
 
@@ -21,7 +22,8 @@ fn light_luminance(c: vec3<f32>) -> f32 {
 }
 
 /// Density of choosing, by `sample_emissive_light`, a direction that reaches an emitter of
-/// radiance `le` at distance `t` whose geometric normal makes `cos_light` with it:
+/// emissive factor `le` (without its texture: the table weighs triangles by the factor) at
+/// distance `t` whose geometric normal makes `cos_light` with it:
 /// p = (luminance(le)·A / total) · (1/A) · t² / cos = luminance(le) · t² / (total · cos).
 /// The triangle's area cancels, so a hit needs no lookup into the light list.
 fn emissive_light_pdf(le: vec3<f32>, t: f32, cos_light: f32) -> f32 {
@@ -52,7 +54,8 @@ fn sample_emissive_light(p: vec3<f32>, u: vec4<f32>) -> LightSample {
     let b = transform_point(inst.world_from_object, tri.b);
     let c = transform_point(inst.world_from_object, tri.c);
     let su = sqrt(u.z);
-    let q = (1.0 - su) * a + (u.w * su) * b + (su - u.w * su) * c;
+    let w = vec3(1.0 - su, u.w * su, su - u.w * su);
+    let q = w.x * a + w.y * b + w.z * c;
     let n = cross(b - a, c - a);
     let to_light = q - p;
     let distance_squared = dot(to_light, to_light);
@@ -63,8 +66,15 @@ fn sample_emissive_light(p: vec3<f32>, u: vec4<f32>) -> LightSample {
     s.distance = sqrt(distance_squared);
     s.direction = to_light / s.distance;
     let cos_light = abs(dot(n, s.direction)) / len_n;
-    s.radiance = materials[inst.material].emissive.rgb;
-    s.pdf = emissive_light_pdf(s.radiance, s.distance, cos_light);
+    let m = materials[inst.material];
+    s.pdf = emissive_light_pdf(m.emissive, s.distance, cos_light);
+    s.radiance = m.emissive;
+    if m.emissive_texture.flags != 0u {
+        let uv = w.x * vertices[inst.vertex_offset + tri.index_a].uv
+            + w.y * vertices[inst.vertex_offset + tri.index_b].uv
+            + w.z * vertices[inst.vertex_offset + tri.index_c].uv;
+        s.radiance *= sample_texture(m.emissive_texture, material_uv(m, uv)).rgb;
+    }
     return s;
 }
 

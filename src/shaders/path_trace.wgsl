@@ -1,10 +1,10 @@
 #import bevy_path_tracer::types::{View, AccumulatedPixel, NO_HIT, LIGHT_SAMPLING_MIS, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_BSDF}
-#import bevy_path_tracer::scene_bindings::{Material, PunctualLight, scene_info, punctual_lights}
+#import bevy_path_tracer::scene_bindings::{Material, PunctualLight, MATERIAL_UNLIT, scene_info, punctual_lights}
 #import bevy_path_tracer::rng::{rng_seed, rand_f32, rand_vec2}
-#import bevy_path_tracer::bvh::{RayHit, trace_closest, trace_occluded, RAY_T_FAR}
+#import bevy_path_tracer::bvh::{RayHit, trace_camera, trace_closest, trace_occluded, RAY_T_FAR}
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_path_tracer::sampling::orthonormal_basis
-#import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, lambert_eval, lambert_pdf, lambert_sample}
+#import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, material_eval, material_pdf, material_sample, material_is_delta}
 #import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light}
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
 
@@ -44,6 +44,31 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
     return select(0.0, a2 / (a2 + b2), a2 > 0.0);
 }
 
+/// One light sample's contribution at surface `s`, or 0 if the BSDF cannot scatter towards it or
+/// it is shadowed. `mis` weighs it against BSDF sampling (off for lights BSDF rays cannot hit).
+fn direct_light(s: Surface, frame: mat3x3<f32>, wo: vec3<f32>, ls: LightSample, mis: bool) -> vec3<f32> {
+    let wi = ls.direction * frame;
+    // The direction must leave on the same side of the real surface as of the shading normal.
+    let side = dot(ls.direction, s.geometric_normal);
+    if ls.pdf <= 0.0 || wi.z == 0.0 || side * wi.z <= 0.0 {
+        return vec3(0.0);
+    }
+    let f = material_eval(s.material, wo, wi);
+    if all(f <= vec3(0.0)) {
+        return vec3(0.0);
+    }
+    let origin = offset_ray_origin(s.position, select(-s.geometric_normal, s.geometric_normal, side > 0.0));
+    // Stop short of the light so the shadow ray does not hit the emitter itself.
+    if trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
+        return vec3(0.0);
+    }
+    var weight = 1.0;
+    if mis {
+        weight = power_heuristic(ls.pdf, material_pdf(s.material, wo, wi));
+    }
+    return f * abs(wi.z) * ls.radiance * (weight / ls.pdf);
+}
+
 fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     let ray = camera_ray(pixel, rand_vec2(rng));
     var o = ray[0];
@@ -57,8 +82,15 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     // was a delta lobe, which light sampling cannot reach.
     var bsdf_pdf = 0.0;
     var bsdf_delta = true;
+    // Beer–Lambert coefficient of the solid the ray travels through (0 outside every solid).
+    var absorption = vec3(0.0);
     for (var bounce = 0u; ; bounce += 1u) {
-        let hit = trace_closest(o, d, RAY_T_FAR);
+        var hit: RayHit;
+        if bounce == 0u {
+            hit = trace_camera(o, d, RAY_T_FAR);
+        } else {
+            hit = trace_closest(o, d, RAY_T_FAR);
+        }
         if hit.instance == NO_HIT {
             // The environment, weighed against its own light sampling; Bevy's ambient light is
             // never light-sampled, so BSDF sampling carries all of it.
@@ -73,14 +105,26 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
             radiance += throughput * sky;
             break;
         }
+#ifdef TRANSMISSION
+        if any(absorption > vec3(0.0)) {
+            throughput *= exp(-absorption * hit.t);
+        }
+#endif
         let s = resolve_surface(hit, d);
-        let le = s.material.emissive.rgb;
+        if (s.flags & MATERIAL_UNLIT) != 0u {
+            // Unlit surfaces show their base colour as raster does, so they emit it divided by
+            // the exposure the resolve pass applies; they are not lights, so only BSDF rays find
+            // them, and they scatter nothing.
+            radiance += throughput * s.material.base_color / view.exposure;
+            break;
+        }
+        let le = s.emission;
         if any(le > vec3(0.0)) {
             // Emission found by the camera ray or a delta bounce has no light-sampling
             // counterpart; otherwise weigh it against next-event estimation's density.
             var weight = 1.0;
             if !bsdf_delta && use_lights {
-                let light_pdf = emissive_light_pdf(le, hit.t, abs(dot(s.geometric_normal, d)));
+                let light_pdf = emissive_light_pdf(s.emissive_factor, hit.t, abs(dot(s.geometric_normal, d)));
                 weight = select(0.0, power_heuristic(bsdf_pdf, light_pdf), use_bsdf_hits);
             }
             radiance += throughput * le * weight;
@@ -90,66 +134,44 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
         }
         let frame = orthonormal_basis(s.shading_normal);
         let wo = -d * frame;
-        let albedo = s.material.base_color.rgb;
-        let origin = offset_ray_origin(s.position, s.geometric_normal);
 
-        if use_lights {
-            let u = vec4(rand_vec2(rng), rand_vec2(rng));
-            let ls = sample_emissive_light(s.position, u);
-            let wi = ls.direction * frame;
-            if ls.pdf > 0.0 && dot(ls.direction, s.geometric_normal) > 0.0 && wi.z > 0.0 {
-                let f = lambert_eval(albedo, wo, wi);
-                // Stop short of the light so the shadow ray does not hit the emitter itself.
-                if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
-                    var weight = 1.0;
-                    if use_bsdf_hits {
-                        weight = power_heuristic(ls.pdf, lambert_pdf(wo, wi));
-                    }
-                    radiance += throughput * f * wi.z * ls.radiance * (weight / ls.pdf);
-                }
+        if !material_is_delta(s.material) {
+            if use_lights {
+                let ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
+                radiance += throughput * direct_light(s, frame, wo, ls, use_bsdf_hits);
+            }
+            if use_environment {
+                var ls = sample_environment(rand_vec2(rng));
+                ls.distance = RAY_T_FAR;
+                radiance += throughput * direct_light(s, frame, wo, ls, use_bsdf_hits);
+            }
+            // Bevy's lights are not in the BVH, so light sampling is their only strategy: no MIS.
+            for (var i = 0u; i < punctual_lights.count; i += 1u) {
+                let ls = sample_punctual_light(punctual_lights.lights[i], s.position, rand_vec2(rng));
+                radiance += throughput * direct_light(s, frame, wo, ls, false);
             }
         }
 
-        if use_environment {
-            let ls = sample_environment(rand_vec2(rng));
-            let wi = ls.direction * frame;
-            if ls.pdf > 0.0 && dot(ls.direction, s.geometric_normal) > 0.0 && wi.z > 0.0 {
-                let f = lambert_eval(albedo, wo, wi);
-                if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, RAY_T_FAR) {
-                    var weight = 1.0;
-                    if use_bsdf_hits {
-                        weight = power_heuristic(ls.pdf, lambert_pdf(wo, wi));
-                    }
-                    radiance += throughput * f * wi.z * ls.radiance * (weight / ls.pdf);
-                }
-            }
-        }
-
-        // Bevy's lights are not in the BVH, so light sampling is their only strategy: no MIS.
-        for (var i = 0u; i < punctual_lights.count; i += 1u) {
-            let ls = sample_punctual_light(punctual_lights.lights[i], s.position, rand_vec2(rng));
-            let wi = ls.direction * frame;
-            if ls.pdf > 0.0 && dot(ls.direction, s.geometric_normal) > 0.0 && wi.z > 0.0 {
-                let f = lambert_eval(albedo, wo, wi);
-                if any(f > vec3(0.0)) && !trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
-                    radiance += throughput * f * wi.z * ls.radiance / ls.pdf;
-                }
-            }
-        }
-
-        let bs = lambert_sample(albedo, wo, rand_vec2(rng));
+        let bs = material_sample(s.material, wo, vec3(rand_vec2(rng), rand_f32(rng)));
         if bs.pdf <= 0.0 {
             break;
         }
         let wi = frame * bs.wi;
-        // A shading normal can tilt the sampled direction below the real surface: end the path
-        // there instead of leaking light through the geometry.
-        if dot(wi, s.geometric_normal) <= 0.0 {
+        // A shading normal can tilt the sampled direction to the other side of the real surface:
+        // end the path there instead of leaking light through the geometry.
+        let side = dot(wi, s.geometric_normal);
+        if side * bs.wi.z <= 0.0 {
             break;
         }
         throughput *= bs.f * abs(bs.wi.z) / bs.pdf;
         bsdf_pdf = bs.pdf;
         bsdf_delta = (bs.flags & BSDF_FLAG_DELTA) != 0u;
+#ifdef TRANSMISSION
+        if side < 0.0 && s.material.thin == 0u {
+            // Through the boundary of a solid: into it from the front, out of it from the back.
+            absorption = select(vec3(0.0), s.absorption, s.front_face);
+        }
+#endif
 
         // Russian roulette: continue with probability tied to the throughput and reweight the
         // survivors, which keeps the estimate unbiased while cutting paths that add little.
@@ -160,7 +182,7 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
             }
             throughput /= survive;
         }
-        o = origin;
+        o = offset_ray_origin(s.position, select(-s.geometric_normal, s.geometric_normal, side > 0.0));
         d = wi;
     }
     return radiance;

@@ -29,11 +29,13 @@ struct Triangle {
 }
 
 /// Per-vertex shading attributes. `normal` is an octahedral unit vector in two snorm16 halves.
-/// 16 bytes.
+/// `tangent` is the tangent's angle about the normal in 15 bits (in the frame
+/// `orthonormal_basis(normal)` builds), the bitangent's sign in bit 15 and, in bit 16, whether
+/// there is a tangent at all (`scene::mesh::encode_tangent`). 16 bytes.
 struct Vertex {
     uv: vec2<f32>,
     normal: u32,
-    _pad: u32,
+    tangent: u32,
 }
 
 /// A placed mesh. Transforms are affine 3×4, stored as rows. The offsets locate the mesh's BLAS
@@ -47,10 +49,69 @@ struct Instance {
     material: u32,
 }
 
-/// The parts of a `StandardMaterial` the tracer uses, linear RGB. 32 bytes.
+/// Where one texture lies in `texture_atlas`: texel `offset` (x | y << 16), `size`
+/// (w | h << 16), array `layer`, and `TEXTURE_*` flags (0: no texture). 16 bytes.
+struct TextureRef {
+    offset: u32,
+    size: u32,
+    layer: u32,
+    flags: u32,
+}
+
+const TEXTURE_PRESENT: u32 = 1u;
+/// Address mode of u in bits 1–2 and of v in bits 3–4: one of the `ADDRESS_*` values.
+const TEXTURE_ADDRESS_U_SHIFT: u32 = 1u;
+const TEXTURE_ADDRESS_V_SHIFT: u32 = 3u;
+const ADDRESS_CLAMP: u32 = 0u;
+const ADDRESS_REPEAT: u32 = 1u;
+const ADDRESS_MIRROR: u32 = 2u;
+const TEXTURE_NEAREST: u32 = 32u;
+/// The texels are sRGB-encoded and decode to linear before filtering, as the GPU does for an
+/// `*Srgb` format.
+const TEXTURE_SRGB: u32 = 64u;
+/// A two-channel normal map: z is reconstructed, as Bevy does for RG and BC5 normal maps.
+const TEXTURE_TWO_CHANNEL: u32 = 128u;
+
+/// A `StandardMaterial` as the tracer reads it (`scene::material`), linear RGB. Factors multiply
+/// their textures, as in Bevy. `f0_dielectric` is 0.16 · (reflectance · specular_tint)²;
+/// `absorption` is the Beer–Lambert coefficient per metre, −ln(attenuation_color) /
+/// attenuation_distance. `uv_transform` holds the columns of the 2×2 part of Bevy's
+/// `uv_transform` and `uv_offset` its translation. 176 bytes.
 struct Material {
     base_color: vec4<f32>,
-    emissive: vec4<f32>,
+    emissive: vec3<f32>,
+    flags: u32,
+    f0_dielectric: vec3<f32>,
+    perceptual_roughness: f32,
+    absorption: vec3<f32>,
+    metallic: f32,
+    specular_transmission: f32,
+    diffuse_transmission: f32,
+    ior: f32,
+    alpha_cutoff: f32,
+    uv_transform: vec4<f32>,
+    uv_offset: vec2<f32>,
+    thickness: f32,
+    _pad: u32,
+    base_color_texture: TextureRef,
+    emissive_texture: TextureRef,
+    metallic_roughness_texture: TextureRef,
+    normal_map_texture: TextureRef,
+}
+
+const MATERIAL_UNLIT: u32 = 1u;
+const MATERIAL_ALPHA_MASK: u32 = 2u;
+const MATERIAL_ALPHA_BLEND: u32 = 4u;
+const MATERIAL_CULL_BACK: u32 = 8u;
+const MATERIAL_CULL_FRONT: u32 = 16u;
+const MATERIAL_FLIP_NORMAL_Y: u32 = 32u;
+
+/// Side of the specular albedo table, over (μ, perceptual roughness).
+const SPECULAR_ALBEDO_SIZE: u32 = 32u;
+
+/// E(μ, α) of GGX with F = 1, row-major by roughness (`scene::energy`). 4096 bytes.
+struct SpecularAlbedo {
+    values: array<vec4<f32>, 256>,
 }
 
 // Bind group 0 of every pass that traces rays: the whole scene, produced by `scene::gpu`.
@@ -109,3 +170,7 @@ struct PunctualLights {
 @group(0) @binding(6) var<storage, read> lights: array<LightTriangle>;
 @group(0) @binding(7) var<uniform> scene_info: SceneInfo;
 @group(0) @binding(8) var<uniform> punctual_lights: PunctualLights;
+@group(0) @binding(9) var<uniform> specular_albedo: SpecularAlbedo;
+/// Every material texture, packed into the layers of one rgba8 array (`scene::textures`) and
+/// read with `textureLoad`, so that any number of textures of any size fits the default limits.
+@group(0) @binding(10) var texture_atlas: texture_2d_array<f32>;

@@ -304,9 +304,8 @@ pub fn prepare_accumulation(
         }
         state.target_format = target_format;
 
-        let ready = pipeline_cache
-            .get_compute_pipeline(pipelines.trace)
-            .is_some()
+        let trace = pipelines.queue_scene(&pipeline_cache, scene.features).trace;
+        let ready = pipeline_cache.get_compute_pipeline(trace).is_some()
             && pipelines
                 .resolve_pipeline(&pipeline_cache, target_format)
                 .is_some();

@@ -4,7 +4,7 @@ use super::accumulate::ViewAccumulation;
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuView};
-use crate::scene::gpu::{GpuScene, SceneBindGroupLayout};
+use crate::scene::gpu::{GpuScene, SceneBindGroupLayout, SceneFeatures};
 use bevy::core_pipeline::FullscreenShader;
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -26,22 +26,69 @@ const TRACE_WORKGROUP: u32 = 8;
 /// Threads per workgroup of the ray-cast dispatch (`@workgroup_size(64)`).
 pub const CAST_WORKGROUP: u32 = 64;
 
-/// Every pipeline the path tracer owns, queued once at render startup (the resolve pipeline once
-/// per view-target format).
+/// The trace and ray-cast pipelines for one set of scene features.
+#[derive(Clone, Copy, Debug)]
+pub struct ScenePipelines {
+    pub trace: CachedComputePipelineId,
+    pub cast: CachedComputePipelineId,
+}
+
+/// Every pipeline the path tracer owns: the trace and ray-cast pipelines once per combination
+/// of scene features a scene has needed, the resolve pipeline once per view-target format.
 #[derive(Resource)]
 pub struct PathTracePipelines {
     pub scene_layout: BindGroupLayoutDescriptor,
     pub trace_layout: BindGroupLayoutDescriptor,
     pub resolve_layout: BindGroupLayoutDescriptor,
     pub cast_layout: BindGroupLayoutDescriptor,
-    pub trace: CachedComputePipelineId,
-    pub cast: CachedComputePipelineId,
+    scene: HashMap<SceneFeatures, ScenePipelines>,
     resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
-    resolve_shader: Handle<Shader>,
+    shaders: PathTracerShaders,
     fullscreen: FullscreenShader,
 }
 
 impl PathTracePipelines {
+    /// Queues the trace and ray-cast pipelines for `features` unless they already are.
+    pub fn queue_scene(
+        &mut self,
+        cache: &PipelineCache,
+        features: SceneFeatures,
+    ) -> ScenePipelines {
+        if let Some(p) = self.scene.get(&features) {
+            return *p;
+        }
+        let shader_defs = features.shader_defs();
+        let trace = cache.queue_compute_pipeline(ComputePipelineDescriptor {
+            label: Some("path_tracer_trace_pipeline".into()),
+            layout: vec![self.scene_layout.clone(), self.trace_layout.clone()],
+            shader: self.shaders.path_trace.clone(),
+            shader_defs: shader_defs.clone(),
+            entry_point: Some("path_trace".into()),
+            ..default()
+        });
+        let cast = cache.queue_compute_pipeline(ComputePipelineDescriptor {
+            label: Some("path_tracer_cast_pipeline".into()),
+            layout: vec![self.scene_layout.clone(), self.cast_layout.clone()],
+            shader: self.shaders.ray_cast.clone(),
+            shader_defs,
+            entry_point: Some("cast_rays".into()),
+            ..default()
+        });
+        let p = ScenePipelines { trace, cast };
+        self.scene.insert(features, p);
+        p
+    }
+
+    /// The pipelines queued for `features`, if any.
+    pub fn scene_pipelines(&self, features: SceneFeatures) -> Option<ScenePipelines> {
+        self.scene.get(&features).copied()
+    }
+
+    /// Every queued trace and ray-cast pipeline, for error reporting.
+    pub fn all_scene_pipelines(&self) -> impl Iterator<Item = CachedComputePipelineId> + '_ {
+        self.scene.values().flat_map(|p| [p.trace, p.cast])
+    }
+
     /// Queues the resolve pipeline for `format` unless it already is.
     pub fn queue_resolve(&mut self, cache: &PipelineCache, format: TextureFormat) {
         if self.resolve.contains_key(&format) {
@@ -52,7 +99,7 @@ impl PathTracePipelines {
             layout: vec![self.resolve_layout.clone()],
             vertex: self.fullscreen.to_vertex_state(),
             fragment: Some(FragmentState {
-                shader: self.resolve_shader.clone(),
+                shader: self.shaders.resolve.clone(),
                 shader_defs: vec![],
                 entry_point: Some("resolve".into()),
                 targets: vec![Some(ColorTargetState {
@@ -117,31 +164,19 @@ pub fn init_path_trace_pipelines(
             ),
         ),
     );
-    let trace = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-        label: Some("path_tracer_trace_pipeline".into()),
-        layout: vec![scene_layout.0.clone(), trace_layout.clone()],
-        shader: shaders.path_trace.clone(),
-        entry_point: Some("path_trace".into()),
-        ..default()
-    });
-    let cast = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-        label: Some("path_tracer_cast_pipeline".into()),
-        layout: vec![scene_layout.0.clone(), cast_layout.clone()],
-        shader: shaders.ray_cast.clone(),
-        entry_point: Some("cast_rays".into()),
-        ..default()
-    });
-    commands.insert_resource(PathTracePipelines {
+    let mut pipelines = PathTracePipelines {
         scene_layout: scene_layout.0.clone(),
         trace_layout,
         resolve_layout,
         cast_layout,
-        trace,
-        cast,
+        scene: HashMap::default(),
         resolve: HashMap::default(),
-        resolve_shader: shaders.resolve.clone(),
+        shaders: shaders.clone(),
         fullscreen: fullscreen.clone(),
-    });
+    };
+    // The plainest scene's pipelines compile while the first scene is still being extracted.
+    pipelines.queue_scene(&pipeline_cache, SceneFeatures::default());
+    commands.insert_resource(pipelines);
 }
 
 /// The path-trace pass: adds this frame's samples, then writes the running mean (times
@@ -158,9 +193,12 @@ pub fn path_trace(
     if accumulation.samples == 0 {
         return;
     }
+    let Some(scene_pipelines) = pipelines.scene_pipelines(scene.features) else {
+        return;
+    };
     let (Some(scene_bind_group), Some(trace), Some(resolve)) = (
         &scene.bind_group,
-        pipeline_cache.get_compute_pipeline(pipelines.trace),
+        pipeline_cache.get_compute_pipeline(scene_pipelines.trace),
         pipelines.resolve_pipeline(&pipeline_cache, accumulation.target_format),
     ) else {
         return;
