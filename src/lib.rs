@@ -82,6 +82,7 @@ pub struct PathTracerShaders {
     pub path_trace: Handle<Shader>,
     pub resolve: Handle<Shader>,
     pub ray_cast: Handle<Shader>,
+    pub bsdf_probe: Handle<Shader>,
 }
 
 impl Plugin for PathTracerPlugin {
@@ -99,10 +100,12 @@ impl Plugin for PathTracerPlugin {
         embedded_asset!(app, "shaders/path_trace.wgsl");
         embedded_asset!(app, "shaders/resolve.wgsl");
         embedded_asset!(app, "shaders/ray_cast.wgsl");
+        embedded_asset!(app, "shaders/bsdf_probe.wgsl");
         let shaders = PathTracerShaders {
             path_trace: load_embedded_asset!(app, "shaders/path_trace.wgsl"),
             resolve: load_embedded_asset!(app, "shaders/resolve.wgsl"),
             ray_cast: load_embedded_asset!(app, "shaders/ray_cast.wgsl"),
+            bsdf_probe: load_embedded_asset!(app, "shaders/bsdf_probe.wgsl"),
         };
         app.register_type::<PathTracer>()
             .register_type::<PathTracerStats>()

@@ -4,7 +4,9 @@
 //! The app runs without pipelined rendering, so after `App::update` the render world holds the
 //! frame just rendered and its buffers can be read back directly.
 
-use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, NO_HIT};
+use crate::gpu_types::{
+    GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuProbeQuery, GpuProbeResult, NO_HIT,
+};
 use crate::scene::gpu::GpuScene;
 use crate::trace::accumulate::ViewAccumulation;
 use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
@@ -16,10 +18,10 @@ use bevy::render::{
     pipelined_rendering::PipelinedRenderingPlugin,
     render_asset::RenderAssets,
     render_resource::{
-        BindGroupEntries, Buffer, BufferDescriptor, BufferInitDescriptor, BufferUsages,
-        CachedPipelineState, CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode,
-        PipelineCache, PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat,
-        TextureUsages,
+        BindGroupEntries, BindGroupLayoutDescriptor, Buffer, BufferDescriptor,
+        BufferInitDescriptor, BufferUsages, CachedComputePipelineId, CachedPipelineState,
+        CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode, PipelineCache,
+        PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat, TextureUsages,
     },
     renderer::{RenderDevice, RenderQueue},
     sync_world::MainEntity,
@@ -199,7 +201,7 @@ fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
     ) else {
         return Ok(());
     };
-    for id in pipelines.all_scene_pipelines() {
+    for id in pipelines.all_compute_pipelines() {
         match cache.get_compute_pipeline_state(id) {
             // Shaders still loading: the cache retries these.
             CachedPipelineState::Err(
@@ -224,6 +226,116 @@ fn render_world_samples(app: &mut App, camera: Entity) -> u32 {
         .iter(world)
         .find(|(m, _)| m.id() == camera)
         .map_or(0, |(_, a)| a.samples)
+}
+
+/// Runs a one-thread-per-element compute pipeline (workgroups of 64, group 0 the scene, group 1
+/// the input and output arrays) over `inputs`, and reads the outputs back.
+fn run_batch<In: bytemuck::Pod, Out: bytemuck::Pod>(
+    world: &World,
+    pipeline: CachedComputePipelineId,
+    layout: &BindGroupLayoutDescriptor,
+    inputs: &[In],
+) -> Result<Vec<Out>, OfflineError> {
+    let (device, queue) = (
+        world.resource::<RenderDevice>(),
+        world.resource::<RenderQueue>(),
+    );
+    let cache = world.resource::<PipelineCache>();
+    let scene = world.resource::<GpuScene>();
+    let (Some(pipeline), Some(scene_bind_group)) =
+        (cache.get_compute_pipeline(pipeline), &scene.bind_group)
+    else {
+        return Err(OfflineError::Gpu(
+            "the pipeline or scene is not ready".into(),
+        ));
+    };
+    let input_buffer = device.create_buffer_with_data(&BufferInitDescriptor {
+        label: Some("path_tracer_batch_input"),
+        contents: bytemuck::cast_slice(inputs),
+        usage: BufferUsages::STORAGE,
+    });
+    let output_bytes = (inputs.len() * size_of::<Out>()) as u64;
+    let output_buffer = device.create_buffer(&BufferDescriptor {
+        label: Some("path_tracer_batch_output"),
+        size: output_bytes,
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let bind_group = device.create_bind_group(
+        "path_tracer_batch_bind_group",
+        &cache.get_bind_group_layout(layout),
+        &BindGroupEntries::sequential((
+            input_buffer.as_entire_binding(),
+            output_buffer.as_entire_binding(),
+        )),
+    );
+    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+    {
+        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+            label: Some("path_tracer_batch"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, scene_bind_group, &[]);
+        pass.set_bind_group(1, &bind_group, &[]);
+        let groups = (inputs.len() as u32).div_ceil(CAST_WORKGROUP);
+        // Dispatches are limited to 65535 groups a dimension: spread large batches over y.
+        let (x, y) = if groups <= 65535 {
+            (groups, 1)
+        } else {
+            (65535, groups.div_ceil(65535))
+        };
+        pass.dispatch_workgroups(x, y, 1);
+    }
+    queue.submit([encoder.finish()]);
+    let data = read_buffer(world, &output_buffer, output_bytes)?;
+    Ok(bytemuck::cast_slice(&data).to_vec())
+}
+
+/// Queries per probe dispatch, keeping each buffer well under the 128 MiB binding limit.
+const PROBE_BATCH: usize = 1 << 18;
+
+/// Runs the BSDF lobes of `bsdf.wgsl` on the GPU for each query: samples with the query's
+/// random numbers and evaluates at its `wi` (see `ProbeQuery` in `types.wgsl`). The probe's
+/// pipeline compiles on first use.
+pub fn probe_bsdf(
+    app: &mut App,
+    queries: &[GpuProbeQuery],
+) -> Result<Vec<GpuProbeResult>, OfflineError> {
+    let started = Instant::now();
+    let probe = loop {
+        app.update();
+        let world = app.sub_app_mut(RenderApp).world_mut();
+        let probe = world.contains_resource::<PathTracePipelines>().then(|| {
+            world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
+                p.queue_probe(world.resource::<PipelineCache>())
+            })
+        });
+        let world = app.sub_app(RenderApp).world();
+        if let Some(p) = probe
+            && world
+                .resource::<PipelineCache>()
+                .get_compute_pipeline(p)
+                .is_some()
+            && world.resource::<GpuScene>().bind_group.is_some()
+        {
+            break p;
+        }
+        pipeline_errors(app)?;
+        if started.elapsed() > STALL_TIMEOUT {
+            return Err(OfflineError::Stalled {
+                samples: 0,
+                wanted: 0,
+            });
+        }
+    };
+    let world = app.sub_app(RenderApp).world();
+    let layout = &world.resource::<PathTracePipelines>().probe_layout;
+    let mut results = Vec::with_capacity(queries.len());
+    for chunk in queries.chunks(PROBE_BATCH) {
+        results.extend(run_batch::<_, GpuProbeResult>(world, probe, layout, chunk)?);
+    }
+    Ok(results)
 }
 
 /// Copies a GPU buffer's first `size` bytes back to the CPU, blocking until done.
@@ -375,14 +487,6 @@ pub fn cast_rays(
             });
         }
     };
-    let world = app.sub_app(RenderApp).world();
-    let (device, queue) = (
-        world.resource::<RenderDevice>(),
-        world.resource::<RenderQueue>(),
-    );
-    let pipelines = world.resource::<PathTracePipelines>();
-    let cache = world.resource::<PipelineCache>();
-    let scene = world.resource::<GpuScene>();
     let gpu_rays: Vec<GpuCastRay> = rays
         .iter()
         .map(|(o, d, t)| GpuCastRay {
@@ -392,47 +496,10 @@ pub fn cast_rays(
             _pad: 0,
         })
         .collect();
-    let ray_buffer = device.create_buffer_with_data(&BufferInitDescriptor {
-        label: Some("path_tracer_cast_rays"),
-        contents: bytemuck::cast_slice(&gpu_rays),
-        usage: BufferUsages::STORAGE,
-    });
-    let hit_bytes = (rays.len() * size_of::<GpuCastHit>()) as u64;
-    let hit_buffer = device.create_buffer(&BufferDescriptor {
-        label: Some("path_tracer_cast_hits"),
-        size: hit_bytes,
-        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
-    let bind_group = device.create_bind_group(
-        "path_tracer_cast_bind_group",
-        &cache.get_bind_group_layout(&pipelines.cast_layout),
-        &BindGroupEntries::sequential((
-            ray_buffer.as_entire_binding(),
-            hit_buffer.as_entire_binding(),
-        )),
-    );
-    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
-    {
-        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
-            label: Some("path_tracer_cast"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(cache.get_compute_pipeline(cast).expect("checked above"));
-        pass.set_bind_group(0, scene.bind_group.as_ref().expect("checked above"), &[]);
-        pass.set_bind_group(1, &bind_group, &[]);
-        let groups = (rays.len() as u32).div_ceil(CAST_WORKGROUP);
-        // Dispatches are limited to 65535 groups a dimension: spread large batches over y.
-        let (x, y) = if groups <= 65535 {
-            (groups, 1)
-        } else {
-            (65535, groups.div_ceil(65535))
-        };
-        pass.dispatch_workgroups(x, y, 1);
-    }
-    queue.submit([encoder.finish()]);
-    let data = read_buffer(world, &hit_buffer, hit_bytes)?;
-    let hits: &[GpuCastHit] = bytemuck::cast_slice(&data);
+    let world = app.sub_app(RenderApp).world();
+    let layout = &world.resource::<PathTracePipelines>().cast_layout;
+    let hits: Vec<GpuCastHit> = run_batch(world, cast, layout, &gpu_rays)?;
+    let scene = world.resource::<GpuScene>();
     Ok(hits
         .iter()
         .map(|h| {

@@ -2,6 +2,7 @@
 //! the real Bevy renderer on whatever Vulkan adapter exists: Mesa lavapipe in CI.
 
 mod analytic;
+mod bsdf;
 mod camera;
 mod common;
 mod environment;

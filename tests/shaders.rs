@@ -21,7 +21,7 @@ const LIBRARIES: &[&str] = &[
     "lights",
     "environment",
 ];
-const ENTRY_POINTS: &[&str] = &["path_trace", "ray_cast", "resolve"];
+const ENTRY_POINTS: &[&str] = &["path_trace", "ray_cast", "resolve", "bsdf_probe"];
 
 fn source(name: &str) -> (String, String) {
     let path = format!("{}/src/shaders/{name}.wgsl", env!("CARGO_MANIFEST_DIR"));

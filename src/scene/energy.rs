@@ -57,8 +57,10 @@ pub fn directional_albedo(mu: f64, alpha: f64) -> f64 {
     sum / (STRATA * STRATA) as f64
 }
 
-/// The table at texel centres: entry (μ index i, roughness index j) is E((i + ½)/N, r²) with
-/// r = (j + ½)/N, row-major by roughness, as `ggx_directional_albedo` reads it.
+/// The table on a closed grid, so that μ = 1 and roughness 1 are nodes, not extrapolations:
+/// entry (μ index i, roughness index j) is E(i/(N−1), r²) with r = j/(N−1), row-major by
+/// roughness, as `ggx_directional_albedo` reads it. The μ = 0 column holds E at μ = 10⁻³, where
+/// the lobe is still defined.
 pub fn specular_albedo_table() -> &'static GpuSpecularAlbedo {
     static TABLE: OnceLock<GpuSpecularAlbedo> = OnceLock::new();
     TABLE.get_or_init(|| {
@@ -67,9 +69,9 @@ pub fn specular_albedo_table() -> &'static GpuSpecularAlbedo {
             values: [0.0; SPECULAR_ALBEDO_SIZE * SPECULAR_ALBEDO_SIZE],
         };
         for j in 0..n {
-            let r = (j as f64 + 0.5) / n as f64;
+            let r = j as f64 / (n - 1) as f64;
             for i in 0..n {
-                let mu = (i as f64 + 0.5) / n as f64;
+                let mu = (i as f64 / (n - 1) as f64).max(1e-3);
                 table.values[j * n + i] = directional_albedo(mu, r * r) as f32;
             }
         }

@@ -2,6 +2,7 @@
 
 #import bevy_path_tracer::sampling::{PI, INV_PI, sample_cosine_hemisphere, cosine_hemisphere_pdf}
 #import bevy_path_tracer::scene_bindings::{specular_albedo, SPECULAR_ALBEDO_SIZE}
+#import bevy_path_tracer::types::ShadingMaterial
 
 // Every lobe follows one contract (pbrt-v4's BxDF): `*_eval(wo, wi)`, `*_sample(wo, u)` and
 // `*_pdf(wo, wi)` in a local frame where +z is the shading normal on the side `wo` lies on
@@ -240,11 +241,11 @@ fn ggx_reflection_sample(alpha: f32, f0: vec3<f32>, wo: vec3<f32>, u: vec2<f32>)
 }
 
 /// Single-scattering directional albedo E(μ, α) of GGX with F = 1, from the table
-/// `scene::energy` integrates at startup, bilinear over (μ, perceptual roughness) at texel
-/// centres.
+/// `scene::energy` integrates at startup, bilinear over (μ, perceptual roughness) on a grid
+/// whose first and last nodes are 0 and 1.
 fn ggx_directional_albedo(mu: f32, perceptual_roughness: f32) -> f32 {
-    let n = f32(SPECULAR_ALBEDO_SIZE);
-    let p = clamp(vec2(mu, perceptual_roughness) * n - 0.5, vec2(0.0), vec2(n - 1.0));
+    let last = f32(SPECULAR_ALBEDO_SIZE - 1u);
+    let p = clamp(vec2(mu, perceptual_roughness), vec2(0.0), vec2(1.0)) * last;
     let i0 = vec2<u32>(floor(p));
     let i1 = min(i0 + 1u, vec2(SPECULAR_ALBEDO_SIZE - 1u));
     let f = p - floor(p);
@@ -431,28 +432,6 @@ fn thin_dielectric_sample(alpha: f32, ior: f32, wo: vec3<f32>, u: vec3<f32>) -> 
 // them, a Lambert transmission lobe (diffuse_transmission), and a dielectric interface weighted
 // by specular_transmission · (1 − metallic). Sampling picks one lobe by its estimated albedo
 // and returns the density of the whole mixture, so that every non-delta lobe is MIS-ready.
-
-/// A StandardMaterial resolved at one hit (textures applied), as the lobes need it.
-struct ShadingMaterial {
-    /// Tint of light refracted through the dielectric lobe.
-    base_color: vec3<f32>,
-    /// GGX α = perceptual_roughness².
-    alpha: f32,
-    /// Lambert reflection albedo: base_color · (1 − metallic) · (1 − specular_transmission) ·
-    /// (1 − diffuse_transmission).
-    diffuse: vec3<f32>,
-    perceptual_roughness: f32,
-    /// Schlick F0 of the reflection lobe: mix(0.16 · (reflectance · specular_tint)², base, metallic).
-    normal_reflectance: vec3<f32>,
-    /// Weight of the dielectric interface: specular_transmission · (1 − metallic).
-    transmission: f32,
-    /// Lambert transmission albedo: the diffuse albedo's share given to diffuse_transmission.
-    diffuse_transmission: vec3<f32>,
-    /// n_t / n_i across the interface for light leaving the wo side (the sheet's ior if thin).
-    eta: f32,
-    /// Thin-walled: the interface is a sheet, not the boundary of a solid.
-    thin: u32,
-}
 
 /// Probabilities of picking (diffuse, specular, dielectric, diffuse transmission), from each
 /// lobe's albedo estimated at wo.

@@ -4,7 +4,7 @@
 #import bevy_path_tracer::bvh::{RayHit, transform_point, transform_vector, transform_normal}
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
-#import bevy_path_tracer::bsdf::ShadingMaterial
+#import bevy_path_tracer::types::ShadingMaterial
 
 /// Everything shading needs at a hit, in world space. Both normals face the incoming ray.
 struct Surface {

@@ -69,3 +69,62 @@ struct CastHit {
 }
 
 const NO_HIT: u32 = 0xffffffffu;
+
+/// A StandardMaterial resolved at one hit (textures applied), as the lobes of `bsdf.wgsl` need
+/// it. Host-shareable so that the BSDF probe can take it from the CPU. 80 bytes.
+struct ShadingMaterial {
+    /// Tint of light refracted through the dielectric lobe.
+    base_color: vec3<f32>,
+    /// GGX α = perceptual_roughness².
+    alpha: f32,
+    /// Lambert reflection albedo: base_color · (1 − metallic) · (1 − specular_transmission) ·
+    /// (1 − diffuse_transmission).
+    diffuse: vec3<f32>,
+    perceptual_roughness: f32,
+    /// Schlick F0 of the reflection lobe: mix(0.16 · (reflectance · specular_tint)², base, metallic).
+    normal_reflectance: vec3<f32>,
+    /// Weight of the dielectric interface: specular_transmission · (1 − metallic).
+    transmission: f32,
+    /// Lambert transmission albedo: the diffuse albedo's share given to diffuse_transmission.
+    diffuse_transmission: vec3<f32>,
+    /// n_t / n_i across the interface for light leaving the wo side (the sheet's ior if thin).
+    eta: f32,
+    /// Thin-walled: the interface is a sheet, not the boundary of a solid.
+    thin: u32,
+}
+
+/// One query of the BSDF probe (`bsdf_probe.wgsl`): `lobe` is one of the `PROBE_LOBE_*`
+/// values; the probe samples the lobe with `u` and evaluates it at `wi`. 128 bytes.
+struct ProbeQuery {
+    material: ShadingMaterial,
+    wo: vec3<f32>,
+    lobe: u32,
+    wi: vec3<f32>,
+    _pad: u32,
+    u: vec3<f32>,
+    _pad_u: u32,
+}
+
+/// The probe's answer: the sample (`sampled_*`), the lobe's eval and pdf at the sampled
+/// direction (`resampled_*`, for agreement checks), and at the query's `wi` (`eval_f`,
+/// `eval_pdf`). 80 bytes.
+struct ProbeResult {
+    sampled_wi: vec3<f32>,
+    sampled_pdf: f32,
+    sampled_f: vec3<f32>,
+    sampled_flags: u32,
+    resampled_f: vec3<f32>,
+    resampled_pdf: f32,
+    eval_f: vec3<f32>,
+    eval_pdf: f32,
+    _pad: vec4<f32>,
+}
+
+const PROBE_LOBE_LAMBERT: u32 = 0u;
+const PROBE_LOBE_GGX: u32 = 1u;
+const PROBE_LOBE_DIELECTRIC: u32 = 2u;
+const PROBE_LOBE_THIN_DIELECTRIC: u32 = 3u;
+const PROBE_LOBE_MATERIAL: u32 = 4u;
+/// A deliberately wrong pairing for the χ² test's negative control: bounded VNDF samples with
+/// the unbounded sampler's density.
+const PROBE_LOBE_WRONG_PDF: u32 = 5u;

@@ -3,7 +3,10 @@
 use super::accumulate::ViewAccumulation;
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
-use crate::gpu_types::{GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuView};
+use crate::gpu_types::{
+    GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuProbeQuery, GpuProbeResult,
+    GpuView,
+};
 use crate::scene::gpu::{GpuScene, SceneBindGroupLayout, SceneFeatures};
 use bevy::core_pipeline::FullscreenShader;
 use bevy::platform::collections::HashMap;
@@ -41,6 +44,8 @@ pub struct PathTracePipelines {
     pub trace_layout: BindGroupLayoutDescriptor,
     pub resolve_layout: BindGroupLayoutDescriptor,
     pub cast_layout: BindGroupLayoutDescriptor,
+    pub probe_layout: BindGroupLayoutDescriptor,
+    probe: Option<CachedComputePipelineId>,
     scene: HashMap<SceneFeatures, ScenePipelines>,
     resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
     shaders: PathTracerShaders,
@@ -79,14 +84,32 @@ impl PathTracePipelines {
         p
     }
 
+    /// Queues the BSDF probe (`offline::probe_bsdf`) on first use: apps that never probe never
+    /// compile it.
+    pub fn queue_probe(&mut self, cache: &PipelineCache) -> CachedComputePipelineId {
+        *self.probe.get_or_insert_with(|| {
+            cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some("path_tracer_bsdf_probe_pipeline".into()),
+                layout: vec![self.scene_layout.clone(), self.probe_layout.clone()],
+                shader: self.shaders.bsdf_probe.clone(),
+                shader_defs: SceneFeatures::ALL.shader_defs(),
+                entry_point: Some("probe_bsdf".into()),
+                ..default()
+            })
+        })
+    }
+
     /// The pipelines queued for `features`, if any.
     pub fn scene_pipelines(&self, features: SceneFeatures) -> Option<ScenePipelines> {
         self.scene.get(&features).copied()
     }
 
-    /// Every queued trace and ray-cast pipeline, for error reporting.
-    pub fn all_scene_pipelines(&self) -> impl Iterator<Item = CachedComputePipelineId> + '_ {
-        self.scene.values().flat_map(|p| [p.trace, p.cast])
+    /// Every queued compute pipeline, for error reporting.
+    pub fn all_compute_pipelines(&self) -> impl Iterator<Item = CachedComputePipelineId> + '_ {
+        self.scene
+            .values()
+            .flat_map(|p| [p.trace, p.cast])
+            .chain(self.probe)
     }
 
     /// Queues the resolve pipeline for `format` unless it already is.
@@ -164,11 +187,23 @@ pub fn init_path_trace_pipelines(
             ),
         ),
     );
+    let probe_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_bsdf_probe_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (
+                read_only_storage::<GpuProbeQuery>(),
+                read_write_storage::<GpuProbeResult>(),
+            ),
+        ),
+    );
     let mut pipelines = PathTracePipelines {
         scene_layout: scene_layout.0.clone(),
         trace_layout,
         resolve_layout,
         cast_layout,
+        probe_layout,
+        probe: None,
         scene: HashMap::default(),
         resolve: HashMap::default(),
         shaders: shaders.clone(),
