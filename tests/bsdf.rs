@@ -311,18 +311,6 @@ fn chi2(
         }
     }
     let integral = expected.iter().sum::<f64>() / SAMPLES as f64;
-    if std::env::var("CHI2_DEBUG").is_ok() {
-        for i in 0..THETA_BINS {
-            let o: f64 = observed[i * PHI_BINS..(i + 1) * PHI_BINS].iter().sum();
-            let e: f64 = expected[i * PHI_BINS..(i + 1) * PHI_BINS].iter().sum();
-            if e > 0.0 || o > 0.0 {
-                eprintln!(
-                    "θ bin {i}: observed {o} expected {e:.1} ({:+.2}σ)",
-                    (o - e) / e.max(1.0).sqrt()
-                );
-            }
-        }
-    }
 
     // Pool the sparse cells (pbrt-v4's chi2test).
     let mut order: Vec<usize> = (0..expected.len()).collect();
