@@ -279,38 +279,6 @@ fn chi2(
         }
     }
     let integral = expected.iter().sum::<f64>() / SAMPLES as f64;
-    // Where samples landed in a bin whose nodes all saw pdf 0, the density's support ends
-    // inside the bin (grazing refraction): integrate those bins again on a 32 × 32 grid.
-    let sparse: Vec<usize> = (0..expected.len())
-        .filter(|&k| expected[k] == 0.0 && observed[k] > 0.0)
-        .collect();
-    if !sparse.is_empty() {
-        let n = 32;
-        let mut queries = Vec::new();
-        for &k in &sparse {
-            let (i, j) = (k / PHI_BINS, k % PHI_BINS);
-            for a in 0..n {
-                for b in 0..n {
-                    let theta = (i as f64 + (a as f64 + 0.5) / n as f64) * ht;
-                    let phi = (j as f64 + (b as f64 + 0.5) / n as f64) * hp;
-                    queries.push(query(material, lobe, wo, spherical(theta, phi), [0.5; 3]));
-                }
-            }
-        }
-        let pdfs = probe_bsdf(app, &queries).unwrap();
-        for (c, &k) in sparse.iter().enumerate() {
-            let i = k / PHI_BINS;
-            let mut sum = 0.0;
-            for a in 0..n {
-                let theta = (i as f64 + (a as f64 + 0.5) / n as f64) * ht;
-                for b in 0..n {
-                    sum += pdfs[c * n * n + a * n + b].eval_pdf as f64 * theta.sin();
-                }
-            }
-            expected[k] = sum * ht * hp / (n * n) as f64 * SAMPLES as f64;
-        }
-    }
-    let integral = expected.iter().sum::<f64>() / SAMPLES as f64;
 
     // Pool the sparse cells (pbrt-v4's chi2test).
     let mut order: Vec<usize> = (0..expected.len()).collect();

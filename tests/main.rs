@@ -8,6 +8,7 @@ mod common;
 mod environment;
 mod layout;
 mod lights;
+mod materials;
 mod reset;
 mod shaders;
 mod traversal;
