@@ -2,7 +2,13 @@
 //! after warm-up, with the GPU drained before the clock stops, so the figure is the sustained
 //! rate of frames (CPU and GPU overlapped), not one frame's latency.
 //!
-//! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]`
+//! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
+//! [--bounces 8] [--all-features]`
+//!
+//! `--all-features` adds one speck far outside the box whose material uses every optional
+//! shader feature (alpha mask, texture, normal map, transmission, culling), so the same image
+//! is traced by the pipeline with all of them compiled in: the cost a scene would pay if the
+//! tracer did not specialise its shader.
 
 use bevy::camera::RenderTarget;
 use bevy::prelude::*;
@@ -28,7 +34,12 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let (mut size, mut spp_list, mut frames, mut bounces) =
         (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
+    let mut all_features = false;
     while let Some(arg) = args.next() {
+        if arg == "--all-features" {
+            all_features = true;
+            continue;
+        }
         let value = args.next().unwrap_or_default();
         match arg.as_str() {
             "--size" => {
@@ -57,12 +68,29 @@ fn main() {
     });
     app.insert_resource(ClearColor(Color::BLACK));
     let target = image_target(&mut app, size);
+    let texture = app
+        .world_mut()
+        .resource_mut::<Assets<Image>>()
+        .add(Image::default());
     let world = app.world_mut();
     world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
         world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
             let mut queue = bevy::ecs::world::CommandQueue::default();
             let mut commands = Commands::new(&mut queue, world);
             CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
+            if all_features {
+                commands.spawn((
+                    Mesh3d(meshes.add(Sphere::new(1e-3).mesh().uv(8, 4))),
+                    MeshMaterial3d(materials.add(StandardMaterial {
+                        base_color_texture: Some(texture.clone()),
+                        normal_map_texture: Some(texture),
+                        alpha_mode: AlphaMode::Mask(0.5),
+                        specular_transmission: 0.5,
+                        ..default()
+                    })),
+                    Transform::from_xyz(0.0, -1000.0, 0.0),
+                ));
+            }
             queue.apply(world);
         });
     });
@@ -102,8 +130,14 @@ fn main() {
         adapter.name, adapter.backend, adapter.driver_info
     );
     println!(
-        "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce 3",
-        size.x, size.y
+        "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce 3{}",
+        size.x,
+        size.y,
+        if all_features {
+            ", every shader feature compiled in"
+        } else {
+            ""
+        }
     );
 
     let mut rows = Vec::new();

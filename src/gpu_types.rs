@@ -108,6 +108,13 @@ pub struct GpuMaterial {
     pub normal_map_texture: GpuTextureRef,
 }
 
+/// `Instance::material`: the bits that hold the material index.
+pub const INSTANCE_MATERIAL_MASK: u32 = 0x0fff_ffff;
+/// `Instance::material`: the material is alpha-masked or blended.
+pub const INSTANCE_ALPHA: u32 = 0x1000_0000;
+/// `Instance::material`: the material culls faces.
+pub const INSTANCE_CULL: u32 = 0x2000_0000;
+
 /// `Material::flags`: emits its base colour and scatters nothing.
 pub const MATERIAL_UNLIT: u32 = 1;
 /// `Material::flags`: `AlphaMode::Mask`, hits below `alpha_cutoff` pass.

@@ -212,7 +212,9 @@ fn chi2(
     let mut observed = vec![0f64; THETA_BINS * PHI_BINS];
     let mut kept = 0usize;
     for s in &samples {
-        if !(s.sampled_pdf > 0.0) || s.sampled_flags & BSDF_FLAG_DELTA != 0 {
+        // (A NaN pdf counts as invalid too.)
+        if s.sampled_pdf.is_nan() || s.sampled_pdf <= 0.0 || s.sampled_flags & BSDF_FLAG_DELTA != 0
+        {
             continue;
         }
         kept += 1;
@@ -227,17 +229,22 @@ fn chi2(
     // The pdf integrated over each bin by 4 × 4-point Gauss–Legendre: interior nodes only, so a
     // pdf that jumps at a bin edge (the horizon, at θ = 90°) is integrated from inside the bin.
     let (ht, hp) = (PI / THETA_BINS as f64, 2.0 * PI / PHI_BINS as f64);
-    let node = |k: usize| (GAUSS_NODES[k] + 1.0) / 2.0;
+    let gauss = || {
+        GAUSS_NODES
+            .iter()
+            .zip(GAUSS_WEIGHTS)
+            .map(|(x, w)| ((x + 1.0) / 2.0, w))
+    };
     let mut queries = Vec::with_capacity(THETA_BINS * PHI_BINS * 16);
     let mut weights = Vec::with_capacity(queries.capacity());
     for i in 0..THETA_BINS {
         for j in 0..PHI_BINS {
-            for a in 0..4 {
-                for b in 0..4 {
-                    let theta = (i as f64 + node(a)) * ht;
-                    let phi = (j as f64 + node(b)) * hp;
+            for (x, wx) in gauss() {
+                for (y, wy) in gauss() {
+                    let theta = (i as f64 + x) * ht;
+                    let phi = (j as f64 + y) * hp;
                     queries.push(query(material, lobe, wo, spherical(theta, phi), [0.5; 3]));
-                    weights.push(GAUSS_WEIGHTS[a] * GAUSS_WEIGHTS[b] / 4.0 * ht * hp * theta.sin());
+                    weights.push(wx * wy / 4.0 * ht * hp * theta.sin());
                 }
             }
         }

@@ -2,7 +2,7 @@
 //! slabs (Fresnel series, Beer–Lambert, thin sheets), texels and address modes, normal maps,
 //! alpha modes, culling, unlit surfaces, and hard materials that must stay finite.
 
-use crate::common::{GPU, TestApp, assert_finite, lambert, spawn_mesh, test_app};
+use crate::common::{GPU, TestApp, assert_finite, lambert, settled_raster, spawn_mesh, test_app};
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::ScalingMode;
 use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerDescriptor};
@@ -655,4 +655,89 @@ fn hard_materials_render_without_nan() {
         "samples were rejected"
     );
     assert!(image.radiance.iter().any(|l| luminance(*l) > 0.0));
+}
+
+/// Toggling raster ⇄ path traced keeps the look: three spheres (plastic, metal, rough
+/// dielectric) under one directional light, direct light only (no environment, no ambient), so
+/// both renderers evaluate the same integral. Their mean brightness per sphere agrees within
+/// 5 %, about the smallest change a viewer notices side by side; what remains is Burley
+/// diffuse (raster) against Lambert, and raster's DFG table against ours. docs/MATERIALS.md
+/// quotes the measured differences.
+#[test]
+fn raster_and_path_tracer_agree_on_materials_under_one_light() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(96, 32);
+    let mut t = test_app(
+        size,
+        Vec3::new(0.0, 0.0, 6.0),
+        Vec3::ZERO,
+        PathTracer {
+            max_bounces: 1,
+            ..default()
+        },
+    );
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    t.app.world_mut().spawn((
+        DirectionalLight {
+            illuminance: 3000.0,
+            shadow_maps_enabled: false,
+            ..default()
+        },
+        Transform::default().looking_to(Vec3::new(-0.3, -0.4, -1.0), Vec3::Y),
+    ));
+    let spheres = [
+        StandardMaterial {
+            base_color: Color::srgb(0.8, 0.3, 0.2),
+            perceptual_roughness: 0.5,
+            ..default()
+        },
+        StandardMaterial {
+            base_color: Color::srgb(0.9, 0.8, 0.5),
+            metallic: 1.0,
+            perceptual_roughness: 0.5,
+            ..default()
+        },
+        StandardMaterial {
+            base_color: Color::srgb(0.3, 0.5, 0.8),
+            perceptual_roughness: 1.0,
+            ..default()
+        },
+    ];
+    for (i, m) in spheres.into_iter().enumerate() {
+        spawn_mesh(
+            &mut t.app,
+            Sphere::new(0.9).mesh().uv(64, 32),
+            m,
+            Transform::from_xyz((i as f32 - 1.0) * 2.0, 0.0, 0.0),
+        );
+    }
+    let exposure = bevy::camera::Exposure::default().exposure();
+    let traced = render(&mut t.app, t.camera, 64).unwrap();
+    let raster = settled_raster(&mut t, |p| {
+        p.chunks_exact(4).filter(|p| p[0] > 10).count() > 100
+    });
+    let srgb = |v: u8| Color::srgb_u8(v, 0, 0).to_linear().red;
+    for sphere in 0..3u32 {
+        let (mut sum_traced, mut sum_raster) = (Vec3::ZERO, Vec3::ZERO);
+        for y in 0..size.y {
+            for x in sphere * 32..(sphere + 1) * 32 {
+                let i = (y * size.x + x) as usize;
+                sum_traced += traced.radiance[i] * exposure;
+                sum_raster += Vec3::new(
+                    srgb(raster[4 * i]),
+                    srgb(raster[4 * i + 1]),
+                    srgb(raster[4 * i + 2]),
+                );
+            }
+        }
+        let (a, b) = (luminance(sum_traced), luminance(sum_raster));
+        println!(
+            "sphere {sphere}: traced {a:.2}, raster {b:.2}, difference {:+.1} %",
+            100.0 * (b - a) / a
+        );
+        assert!(
+            (a - b).abs() <= 0.05 * a,
+            "sphere {sphere}: traced {a} vs raster {b}"
+        );
+    }
 }

@@ -9,8 +9,8 @@ use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
     GpuBvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights, GpuSceneInfo,
-    GpuSpecularAlbedo, GpuTriangle, GpuVertex, MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK,
-    MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, TEXTURE_PRESENT,
+    GpuSpecularAlbedo, GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, MATERIAL_ALPHA_BLEND,
+    MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, TEXTURE_PRESENT,
 };
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -305,7 +305,7 @@ pub fn prepare_scene(
                     node_offset: offsets.node,
                     triangle_offset: offsets.triangle,
                     vertex_offset: offsets.vertex,
-                    material: slot,
+                    material: slot | instance_flags(&materials[slot as usize]),
                 },
             ));
         }
@@ -396,6 +396,18 @@ pub fn prepare_scene(
         ));
     }
     gpu.generation = scene.generation + punctual.generation;
+}
+
+/// The `INSTANCE_*` flags traversal needs from an instance's material.
+fn instance_flags(m: &GpuMaterial) -> u32 {
+    let mut flags = 0;
+    if m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND) != 0 {
+        flags |= INSTANCE_ALPHA;
+    }
+    if m.flags & (MATERIAL_CULL_BACK | MATERIAL_CULL_FRONT) != 0 {
+        flags |= INSTANCE_CULL;
+    }
+    flags
 }
 
 /// World bounds of an object-space box under an affine transform (Arvo's method).

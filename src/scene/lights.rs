@@ -3,7 +3,8 @@
 
 use crate::gpu_types::{
     GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLight, GpuTriangle,
-    LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_POINT, LIGHT_KIND_SPOT, MATERIAL_UNLIT, MAX_PUNCTUAL_LIGHTS,
+    INSTANCE_MATERIAL_MASK, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_POINT, LIGHT_KIND_SPOT,
+    MATERIAL_UNLIT, MAX_PUNCTUAL_LIGHTS,
 };
 use bevy::prelude::*;
 use bevy::render::Extract;
@@ -25,7 +26,7 @@ pub fn emissive_triangles<'a>(
     let mut lights = Vec::new();
     let mut weights = Vec::new();
     for (index, (instance, triangles)) in instances.into_iter().enumerate() {
-        let material = &materials[instance.material as usize];
+        let material = &materials[(instance.material & INSTANCE_MATERIAL_MASK) as usize];
         let y = luminance(Vec3::from(material.emissive));
         // Unlit surfaces show their base colour instead of emitting (`path_trace.wgsl`).
         if y.is_nan() || y <= 0.0 || material.flags & MATERIAL_UNLIT != 0 {

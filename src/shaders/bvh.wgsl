@@ -1,7 +1,7 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, Material, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::rng::pcg_hash
 
@@ -188,9 +188,13 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
 /// with probability α) and culled faces let the ray pass. Only compiled for scenes that have
 /// such materials.
 fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>, d: vec3<f32>, flags: u32, seed: u32) -> bool {
-    let m = materials[inst.material];
+    let cull = (flags & RAY_CULL) != 0u && (inst.material & INSTANCE_CULL) != 0u;
+    if !cull && (inst.material & INSTANCE_ALPHA) == 0u {
+        return true;
+    }
+    let m = materials[inst.material & INSTANCE_MATERIAL_MASK];
 #ifdef CULLING
-    if (flags & RAY_CULL) != 0u && (m.flags & (MATERIAL_CULL_BACK | MATERIAL_CULL_FRONT)) != 0u {
+    if cull {
         let front = dot(d, cross(tri.b - tri.a, tri.c - tri.a)) < 0.0;
         if (front && (m.flags & MATERIAL_CULL_FRONT) != 0u) || (!front && (m.flags & MATERIAL_CULL_BACK) != 0u) {
             return false;

@@ -1,6 +1,6 @@
 #define_import_path bevy_path_tracer::lights
 
-#import bevy_path_tracer::scene_bindings::{LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, triangles, vertices, materials}
+#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, triangles, vertices, materials}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::bvh::transform_point
 #import bevy_path_tracer::sampling::orthonormal_basis
@@ -66,7 +66,7 @@ fn sample_emissive_light(p: vec3<f32>, u: vec4<f32>) -> LightSample {
     s.distance = sqrt(distance_squared);
     s.direction = to_light / s.distance;
     let cos_light = abs(dot(n, s.direction)) / len_n;
-    let m = materials[inst.material];
+    let m = materials[inst.material & INSTANCE_MATERIAL_MASK];
     s.pdf = emissive_light_pdf(m.emissive, s.distance, cos_light);
     s.radiance = m.emissive;
     if m.emissive_texture.flags != 0u {

@@ -39,7 +39,9 @@ struct Vertex {
 }
 
 /// A placed mesh. Transforms are affine 3×4, stored as rows. The offsets locate the mesh's BLAS
-/// nodes, triangles and vertices in the shared buffers. 112 bytes.
+/// nodes, triangles and vertices in the shared buffers. `material` holds the material's index
+/// in its low 28 bits and `INSTANCE_*` flags above, so that traversal tests the rare alpha and
+/// culling cases without fetching the material of every instance. 112 bytes.
 struct Instance {
     world_from_object: array<vec4<f32>, 3>,
     object_from_world: array<vec4<f32>, 3>,
@@ -98,6 +100,12 @@ struct Material {
     metallic_roughness_texture: TextureRef,
     normal_map_texture: TextureRef,
 }
+
+const INSTANCE_MATERIAL_MASK: u32 = 0x0fffffffu;
+/// The instance's material is alpha-masked or blended.
+const INSTANCE_ALPHA: u32 = 0x10000000u;
+/// The instance's material culls faces.
+const INSTANCE_CULL: u32 = 0x20000000u;
 
 const MATERIAL_UNLIT: u32 = 1u;
 const MATERIAL_ALPHA_MASK: u32 = 2u;

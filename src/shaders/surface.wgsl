@@ -1,6 +1,6 @@
 #define_import_path bevy_path_tracer::surface
 
-#import bevy_path_tracer::scene_bindings::{Material, Triangle, Vertex, Instance, triangles, vertices, instances, materials, TEXTURE_PRESENT, TEXTURE_TWO_CHANNEL, MATERIAL_FLIP_NORMAL_Y}
+#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, Material, Triangle, Vertex, Instance, triangles, vertices, instances, materials, TEXTURE_PRESENT, TEXTURE_TWO_CHANNEL, MATERIAL_FLIP_NORMAL_Y}
 #import bevy_path_tracer::bvh::{RayHit, transform_point, transform_vector, transform_normal}
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
@@ -76,7 +76,7 @@ fn resolve_surface(hit: RayHit, ray_direction: vec3<f32>) -> Surface {
     ns = select(ns, -ns, dot(ns, ng_front) < 0.0);
     s.uv = w.x * va.uv + w.y * vb.uv + w.z * vc.uv;
 
-    let m = materials[inst.material];
+    let m = materials[inst.material & INSTANCE_MATERIAL_MASK];
     let uv = material_uv(m, s.uv);
     s.flags = m.flags;
 

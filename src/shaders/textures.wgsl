@@ -40,7 +40,9 @@ fn load_texel(t: TextureRef, size: vec2<i32>, texel: vec2<i32>) -> vec4<f32> {
 }
 
 /// The texture's linear value at `uv`; white for no texture, so that factors pass through.
+/// Scenes without textures compile none of this (`TEXTURES`).
 fn sample_texture(t: TextureRef, uv_in: vec2<f32>) -> vec4<f32> {
+#ifdef TEXTURES
     if (t.flags & TEXTURE_PRESENT) == 0u {
         return vec4(1.0);
     }
@@ -62,6 +64,9 @@ fn sample_texture(t: TextureRef, uv_in: vec2<f32>) -> vec4<f32> {
     let c01 = load_texel(t, size, i + vec2(0, 1));
     let c11 = load_texel(t, size, i + vec2(1, 1));
     return mix(mix(c00, c10, f.x), mix(c01, c11, f.x), f.y);
+#else
+    return vec4(1.0);
+#endif
 }
 
 /// Bevy's `uv_transform` applied to a mesh UV.
