@@ -119,10 +119,10 @@ fn setup(
         checker([200, 200, 200], [90, 90, 95], 2.0),
     ));
     commands.spawn((
-        Mesh3d(meshes.add(Plane3d::new(Vec3::Y, Vec2::splat(30.0)).mesh().build())),
+        Mesh3d(meshes.add(Plane3d::new(Vec3::Y, Vec2::splat(2000.0)).mesh().build())),
         MeshMaterial3d(materials.add(StandardMaterial {
             base_color_texture: Some(floor_texture),
-            uv_transform: Affine2::from_scale(Vec2::splat(30.0)),
+            uv_transform: Affine2::from_scale(Vec2::splat(2000.0)),
             perceptual_roughness: 0.8,
             ..default()
         })),
@@ -147,7 +147,7 @@ fn setup(
                     perceptual_roughness: roughness,
                     ..default()
                 })),
-                Transform::from_xyz(x, 0.45 + row as f32 * 1.0, -1.5 - row as f32 * 0.6),
+                Transform::from_xyz(x, 0.45, -1.3 - row as f32 * 1.3),
             ));
         }
     }
@@ -215,7 +215,7 @@ fn setup(
     ));
     commands.spawn((
         Camera3d::default(),
-        Transform::from_xyz(0.0, 2.3, 5.6).looking_at(Vec3::new(0.0, 0.6, -0.6), Vec3::Y),
+        Transform::from_xyz(0.0, 3.6, 5.2).looking_at(Vec3::new(0.0, 0.2, -1.0), Vec3::Y),
         Exposure::SUNLIGHT,
         Msaa::Off,
         PathTracer {

@@ -131,7 +131,8 @@ pub const MATERIAL_FLIP_NORMAL_Y: u32 = 32;
 /// Side of the specular albedo table; `SPECULAR_ALBEDO_SIZE` in WGSL.
 pub const SPECULAR_ALBEDO_SIZE: usize = 32;
 
-/// See `SpecularAlbedo` in `scene_bindings.wgsl`. 4096 bytes.
+/// The texels of `specular_albedo` in `scene_bindings.wgsl` (an r32float texture), row-major by
+/// roughness.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct GpuSpecularAlbedo {
@@ -336,7 +337,6 @@ const _: () = assert!(size_of::<GpuVertex>() == 16);
 const _: () = assert!(size_of::<GpuInstance>() == 112);
 const _: () = assert!(size_of::<GpuMaterial>() == 176);
 const _: () = assert!(size_of::<GpuTextureRef>() == 16);
-const _: () = assert!(size_of::<GpuSpecularAlbedo>() == 4096);
 const _: () = assert!(size_of::<GpuView>() == 128);
 const _: () = assert!(size_of::<GpuEnvironment>() == 80);
 const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
@@ -355,7 +355,6 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("Instance", size_of::<GpuInstance>()),
     ("Material", size_of::<GpuMaterial>()),
     ("TextureRef", size_of::<GpuTextureRef>()),
-    ("SpecularAlbedo", size_of::<GpuSpecularAlbedo>()),
     ("LightTriangle", size_of::<GpuLightTriangle>()),
     ("SceneInfo", size_of::<GpuSceneInfo>()),
     ("PunctualLight", size_of::<GpuPunctualLight>()),

@@ -9,16 +9,19 @@ use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
     GpuBvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights, GpuSceneInfo,
-    GpuSpecularAlbedo, GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, MATERIAL_ALPHA_BLEND,
-    MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, TEXTURE_PRESENT,
+    GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, MATERIAL_ALPHA_BLEND,
+    MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, SPECULAR_ALBEDO_SIZE,
+    TEXTURE_PRESENT,
 };
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
     render_resource::{
         BindGroup, BindGroupEntries, BindGroupLayoutDescriptor, BindGroupLayoutEntries, Buffer,
-        BufferInitDescriptor, BufferUsages, PipelineCache, ShaderStages, TextureSampleType,
-        binding_types::texture_2d_array,
+        BufferInitDescriptor, BufferUsages, Extent3d, PipelineCache, ShaderStages,
+        TextureDataOrder, TextureDescriptor, TextureDimension, TextureFormat, TextureSampleType,
+        TextureUsages, TextureView, TextureViewDescriptor,
+        binding_types::{texture_2d, texture_2d_array},
     },
     renderer::{RenderDevice, RenderQueue},
 };
@@ -48,7 +51,7 @@ impl SceneBindGroupLayout {
                     read_only_storage::<GpuLightTriangle>(),
                     uniform::<GpuSceneInfo>(),
                     uniform::<GpuPunctualLights>(),
-                    uniform::<GpuSpecularAlbedo>(),
+                    texture_2d(TextureSampleType::Float { filterable: false }),
                     texture_2d_array(TextureSampleType::Float { filterable: false }),
                 ),
             ),
@@ -155,7 +158,7 @@ pub struct GpuScene {
     pub features: SceneFeatures,
     /// Every material texture, packed.
     pub atlas: Option<TextureAtlas>,
-    specular_albedo: Option<Buffer>,
+    specular_albedo: Option<TextureView>,
     blas_nodes: Option<Buffer>,
     triangles: Option<Buffer>,
     vertices: Option<Buffer>,
@@ -203,11 +206,27 @@ pub fn prepare_scene(
     let scene = &mut *scene;
     let mut rebuilt = false;
     if gpu.specular_albedo.is_none() {
-        gpu.specular_albedo = Some(device.create_buffer_with_data(&BufferInitDescriptor {
-            label: Some("path_tracer_specular_albedo"),
-            contents: bytemuck::bytes_of(specular_albedo_table()),
-            usage: BufferUsages::UNIFORM,
-        }));
+        let size = SPECULAR_ALBEDO_SIZE as u32;
+        let texture = device.create_texture_with_data(
+            &queue,
+            &TextureDescriptor {
+                label: Some("path_tracer_specular_albedo"),
+                size: Extent3d {
+                    width: size,
+                    height: size,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: TextureDimension::D2,
+                format: TextureFormat::R32Float,
+                usage: TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            },
+            TextureDataOrder::LayerMajor,
+            bytemuck::bytes_of(specular_albedo_table()),
+        );
+        gpu.specular_albedo = Some(texture.create_view(&TextureViewDescriptor::default()));
     }
     if scene.textures_dirty || gpu.atlas.is_none() {
         let mut textures: Vec<_> = scene
@@ -386,7 +405,7 @@ pub fn prepare_scene(
             gpu.lights.as_ref().unwrap().as_entire_binding(),
             gpu.scene_info.as_ref().unwrap().as_entire_binding(),
             gpu.punctual_lights.as_ref().unwrap().as_entire_binding(),
-            gpu.specular_albedo.as_ref().unwrap().as_entire_binding(),
+            gpu.specular_albedo.as_ref().unwrap(),
             &gpu.atlas.as_ref().unwrap().view,
         );
         gpu.bind_group = Some(device.create_bind_group(

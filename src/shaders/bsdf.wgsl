@@ -257,8 +257,7 @@ fn ggx_directional_albedo(mu: f32, perceptual_roughness: f32) -> f32 {
 }
 
 fn specular_albedo_at(mu_index: u32, roughness_index: u32) -> f32 {
-    let i = roughness_index * SPECULAR_ALBEDO_SIZE + mu_index;
-    return specular_albedo.values[i / 4u][i % 4u];
+    return textureLoad(specular_albedo, vec2(mu_index, roughness_index), 0).r;
 }
 
 /// The multiple-scattering factor 1 + F0 (1/E(μo) − 1) that restores the energy single
@@ -433,9 +432,17 @@ fn thin_dielectric_sample(alpha: f32, ior: f32, wo: vec3<f32>, u: vec3<f32>) -> 
 // by specular_transmission · (1 − metallic). Sampling picks one lobe by its estimated albedo
 // and returns the density of the whole mixture, so that every non-delta lobe is MIS-ready.
 
-/// Probabilities of picking (diffuse, specular, dielectric, diffuse transmission), from each
-/// lobe's albedo estimated at wo.
-fn lobe_probabilities(m: ShadingMaterial, wo: vec3<f32>) -> vec4<f32> {
+/// What every evaluation at one hit shares, since it depends on wo only: the probabilities of
+/// picking (diffuse, specular, dielectric, diffuse transmission), from each lobe's albedo
+/// estimated at wo, and the specular lobe's weight times its energy compensation. Computed once
+/// per hit (`material_lobes`), so light samples and the BSDF sample do not repeat the Fresnel
+/// terms and the table lookup.
+struct Lobes {
+    probabilities: vec4<f32>,
+    specular_scale: vec3<f32>,
+}
+
+fn material_lobes(m: ShadingMaterial, wo: vec3<f32>) -> Lobes {
     let specular = (1.0 - m.transmission) * luminance(fresnel_schlick(m.normal_reflectance, wo.z));
     var dielectric = 0.0;
     if m.transmission > 0.0 {
@@ -447,11 +454,17 @@ fn lobe_probabilities(m: ShadingMaterial, wo: vec3<f32>) -> vec4<f32> {
     }
     let w = vec4(luminance(m.diffuse), specular, dielectric, luminance(m.diffuse_transmission));
     let total = w.x + w.y + w.z + w.w;
-    return select(vec4(0.0), w / total, total > 0.0);
-}
-
-fn specular_scale(m: ShadingMaterial, wo: vec3<f32>) -> vec3<f32> {
-    return (1.0 - m.transmission) * ggx_energy_compensation(m.normal_reflectance, wo.z, m.perceptual_roughness);
+    var lobes: Lobes;
+    lobes.probabilities = select(vec4(0.0), w / total, total > 0.0);
+    // A lobe with no albedo (reflectance 0, or full transmission) costs nothing below.
+    lobes.specular_scale = vec3(0.0);
+    if specular > 0.0 && m.alpha >= DELTA_ALPHA {
+        lobes.specular_scale = (1.0 - m.transmission) * ggx_energy_compensation(m.normal_reflectance, wo.z, m.perceptual_roughness);
+    } else if specular > 0.0 {
+        // A mirror loses nothing to multiple scattering.
+        lobes.specular_scale = vec3(1.0 - m.transmission);
+    }
+    return lobes;
 }
 
 fn dielectric_lobe_eval(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> vec3<f32> {
@@ -471,32 +484,39 @@ fn dielectric_lobe_pdf(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> f32 
     return dielectric_pdf(m.alpha, m.eta, wo, wi);
 }
 
-/// The non-delta part of the material's BSDF.
-fn material_eval(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> vec3<f32> {
+/// The non-delta part of the material's BSDF, given the hit's `material_lobes`.
+fn material_eval_lobes(m: ShadingMaterial, lobes: Lobes, wo: vec3<f32>, wi: vec3<f32>) -> vec3<f32> {
     if wo.z <= 0.0 || wi.z == 0.0 {
         return vec3(0.0);
     }
+    let p = lobes.probabilities;
     var f = vec3(0.0);
     if wi.z > 0.0 {
-        f = m.diffuse * INV_PI + specular_scale(m, wo) * ggx_reflection_eval(m.alpha, m.normal_reflectance, wo, wi);
+        f = m.diffuse * INV_PI;
+        if p.y > 0.0 {
+            f += lobes.specular_scale * ggx_reflection_eval(m.alpha, m.normal_reflectance, wo, wi);
+        }
     } else {
         f = m.diffuse_transmission * INV_PI;
     }
-    if m.transmission > 0.0 {
+    if p.z > 0.0 {
         f += dielectric_lobe_eval(m, wo, wi);
     }
     return f;
 }
 
 /// The density with which `material_sample` draws wi, over its non-delta lobes.
-fn material_pdf(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> f32 {
+fn material_pdf_lobes(m: ShadingMaterial, lobes: Lobes, wo: vec3<f32>, wi: vec3<f32>) -> f32 {
     if wo.z <= 0.0 || wi.z == 0.0 {
         return 0.0;
     }
-    let p = lobe_probabilities(m, wo);
+    let p = lobes.probabilities;
     var pdf = 0.0;
     if wi.z > 0.0 {
-        pdf = p.x * cosine_hemisphere_pdf(wi.z) + p.y * ggx_reflection_pdf(m.alpha, wo, wi);
+        pdf = p.x * cosine_hemisphere_pdf(wi.z);
+        if p.y > 0.0 {
+            pdf += p.y * ggx_reflection_pdf(m.alpha, wo, wi);
+        }
     } else {
         pdf = p.w * cosine_hemisphere_pdf(-wi.z);
     }
@@ -508,11 +528,11 @@ fn material_pdf(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> f32 {
 
 /// Draws wi: u.z picks the lobe, and its remainder drives the dielectric's reflect-or-refract
 /// choice.
-fn material_sample(m: ShadingMaterial, wo: vec3<f32>, u: vec3<f32>) -> BsdfSample {
+fn material_sample_lobes(m: ShadingMaterial, lobes: Lobes, wo: vec3<f32>, u: vec3<f32>) -> BsdfSample {
     if wo.z <= 0.0 {
         return invalid_sample();
     }
-    let p = lobe_probabilities(m, wo);
+    let p = lobes.probabilities;
     var s: BsdfSample;
     let c1 = p.x;
     let c2 = c1 + p.y;
@@ -522,7 +542,7 @@ fn material_sample(m: ShadingMaterial, wo: vec3<f32>, u: vec3<f32>) -> BsdfSampl
     } else if u.z < c2 {
         s = ggx_reflection_sample(m.alpha, m.normal_reflectance, wo, u.xy);
         if (s.flags & BSDF_FLAG_DELTA) != 0u {
-            s.f *= specular_scale(m, wo);
+            s.f *= lobes.specular_scale;
             s.pdf *= p.y;
             return s;
         }
@@ -548,10 +568,23 @@ fn material_sample(m: ShadingMaterial, wo: vec3<f32>, u: vec3<f32>) -> BsdfSampl
     if s.pdf <= 0.0 {
         return invalid_sample();
     }
-    s.f = material_eval(m, wo, s.wi);
-    s.pdf = material_pdf(m, wo, s.wi);
+    s.f = material_eval_lobes(m, lobes, wo, s.wi);
+    s.pdf = material_pdf_lobes(m, lobes, wo, s.wi);
     s.flags = select(BSDF_FLAG_TRANSMISSION, BSDF_FLAG_REFLECTION, s.wi.z > 0.0);
     return s;
+}
+
+/// The eval/sample/pdf triple of the whole material, for one-off queries (the BSDF probe).
+fn material_eval(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> vec3<f32> {
+    return material_eval_lobes(m, material_lobes(m, wo), wo, wi);
+}
+
+fn material_pdf(m: ShadingMaterial, wo: vec3<f32>, wi: vec3<f32>) -> f32 {
+    return material_pdf_lobes(m, material_lobes(m, wo), wo, wi);
+}
+
+fn material_sample(m: ShadingMaterial, wo: vec3<f32>, u: vec3<f32>) -> BsdfSample {
+    return material_sample_lobes(m, material_lobes(m, wo), wo, u);
 }
 
 /// Whether every lobe of the material is a delta lobe, so that light sampling cannot reach it.

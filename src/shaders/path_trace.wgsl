@@ -4,7 +4,7 @@
 #import bevy_path_tracer::bvh::{RayHit, trace_camera, trace_closest, trace_occluded, RAY_T_FAR}
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_path_tracer::sampling::orthonormal_basis
-#import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, material_eval, material_pdf, material_sample, material_is_delta}
+#import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, Lobes, material_lobes, material_eval_lobes, material_pdf_lobes, material_sample_lobes, material_is_delta}
 #import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light}
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
 
@@ -46,14 +46,14 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
 
 /// One light sample's contribution at surface `s`, or 0 if the BSDF cannot scatter towards it or
 /// it is shadowed. `mis` weighs it against BSDF sampling (off for lights BSDF rays cannot hit).
-fn direct_light(s: Surface, frame: mat3x3<f32>, wo: vec3<f32>, ls: LightSample, mis: bool) -> vec3<f32> {
+fn direct_light(s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, ls: LightSample, mis: bool) -> vec3<f32> {
     let wi = ls.direction * frame;
     // The direction must leave on the same side of the real surface as of the shading normal.
     let side = dot(ls.direction, s.geometric_normal);
     if ls.pdf <= 0.0 || wi.z == 0.0 || side * wi.z <= 0.0 {
         return vec3(0.0);
     }
-    let f = material_eval(s.material, wo, wi);
+    let f = material_eval_lobes(s.material, lobes, wo, wi);
     if all(f <= vec3(0.0)) {
         return vec3(0.0);
     }
@@ -64,7 +64,7 @@ fn direct_light(s: Surface, frame: mat3x3<f32>, wo: vec3<f32>, ls: LightSample, 
     }
     var weight = 1.0;
     if mis {
-        weight = power_heuristic(ls.pdf, material_pdf(s.material, wo, wi));
+        weight = power_heuristic(ls.pdf, material_pdf_lobes(s.material, lobes, wo, wi));
     }
     return f * abs(wi.z) * ls.radiance * (weight / ls.pdf);
 }
@@ -134,25 +134,26 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
         }
         let frame = orthonormal_basis(s.shading_normal);
         let wo = -d * frame;
+        let lobes = material_lobes(s.material, wo);
 
         if !material_is_delta(s.material) {
             if use_lights {
                 let ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
-                radiance += throughput * direct_light(s, frame, wo, ls, use_bsdf_hits);
+                radiance += throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
             }
             if use_environment {
                 var ls = sample_environment(rand_vec2(rng));
                 ls.distance = RAY_T_FAR;
-                radiance += throughput * direct_light(s, frame, wo, ls, use_bsdf_hits);
+                radiance += throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
             }
             // Bevy's lights are not in the BVH, so light sampling is their only strategy: no MIS.
             for (var i = 0u; i < punctual_lights.count; i += 1u) {
                 let ls = sample_punctual_light(punctual_lights.lights[i], s.position, rand_vec2(rng));
-                radiance += throughput * direct_light(s, frame, wo, ls, false);
+                radiance += throughput * direct_light(s, lobes, frame, wo, ls, false);
             }
         }
 
-        let bs = material_sample(s.material, wo, vec3(rand_vec2(rng), rand_f32(rng)));
+        let bs = material_sample_lobes(s.material, lobes, wo, vec3(rand_vec2(rng), rand_f32(rng)));
         if bs.pdf <= 0.0 {
             break;
         }

@@ -117,10 +117,6 @@ const MATERIAL_FLIP_NORMAL_Y: u32 = 32u;
 /// Side of the specular albedo table, over (μ, perceptual roughness).
 const SPECULAR_ALBEDO_SIZE: u32 = 32u;
 
-/// E(μ, α) of GGX with F = 1, row-major by roughness (`scene::energy`). 4096 bytes.
-struct SpecularAlbedo {
-    values: array<vec4<f32>, 256>,
-}
 
 // Bind group 0 of every pass that traces rays: the whole scene, produced by `scene::gpu`.
 /// One slot of the alias table over emissive triangles (`scene::lights`): keep this triangle with
@@ -178,7 +174,10 @@ struct PunctualLights {
 @group(0) @binding(6) var<storage, read> lights: array<LightTriangle>;
 @group(0) @binding(7) var<uniform> scene_info: SceneInfo;
 @group(0) @binding(8) var<uniform> punctual_lights: PunctualLights;
-@group(0) @binding(9) var<uniform> specular_albedo: SpecularAlbedo;
+/// E(μ, α) of GGX with F = 1 (`scene::energy`): x is μ, y is perceptual roughness. A texture,
+/// not a uniform array, because lookups diverge across a warp, which a texture cache serves and
+/// a constant cache serialises.
+@group(0) @binding(9) var specular_albedo: texture_2d<f32>;
 /// Every material texture, packed into the layers of one rgba8 array (`scene::textures`) and
 /// read with `textureLoad`, so that any number of textures of any size fits the default limits.
 @group(0) @binding(10) var texture_atlas: texture_2d_array<f32>;
