@@ -741,3 +741,101 @@ fn raster_and_path_tracer_agree_on_materials_under_one_light() {
         );
     }
 }
+
+/// Hundreds of textures of mixed sizes in one scene: a 16 × 16 grid of quads, each with its own
+/// nearest-filtered texture (1 to 32 texels a side, half sRGB base colours on unlit quads, half
+/// emissive textures), all packed into the atlas. Each quad's centre shows its own texture's
+/// centre texel, so every placement and lookup is right.
+#[test]
+fn hundreds_of_textures_pack_and_sample_correctly() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (cells, pixels_per_cell) = (16u32, 4u32);
+    let size = cells * pixels_per_cell;
+    let mut t = orthographic_app(size, PathTracer::default());
+    let exposure = bevy::camera::Exposure::default().exposure();
+    let mut expected = Vec::new();
+    for cell in 0..cells * cells {
+        let side = 1 << (cell % 6);
+        let (w, h) = (side, (side >> (cell % 3)).max(1));
+        // The middle half of the texture, which a pixel in the middle of the quad sees whatever
+        // its jitter, holds the texture's own colour; the rest varies per texel.
+        let middle = |x: u32, n: u32| x >= n / 4 && x < (3 * n).div_ceil(4);
+        let value = move |x: u32, y: u32| {
+            let v = if middle(x, w) && middle(y, h) {
+                (cell * 37) % 256
+            } else {
+                (cell * 37 + x * 11 + y * 5 + 128) % 256
+            };
+            [v as u8, (255 - v) as u8, ((cell * 13) % 256) as u8, 255]
+        };
+        let texels: Vec<u8> = (0..h)
+            .flat_map(|y| (0..w).flat_map(move |x| value(x, y)))
+            .collect();
+        let emissive = cell % 2 == 1;
+        let format = if emissive {
+            TextureFormat::Rgba8Unorm
+        } else {
+            TextureFormat::Rgba8UnormSrgb
+        };
+        let mut image = texture(w, h, texels, format);
+        image.sampler = ImageSampler::Descriptor(ImageSamplerDescriptor {
+            mag_filter: ImageFilterMode::Nearest,
+            ..default()
+        });
+        let handle = add_image(&mut t.app, image);
+        let centre = value(w / 2, h / 2);
+        let decode = |v: u8| {
+            if emissive {
+                v as f32 / 255.0
+            } else {
+                Color::srgb_u8(v, 0, 0).to_linear().red
+            }
+        };
+        expected.push(Vec3::new(
+            decode(centre[0]),
+            decode(centre[1]),
+            decode(centre[2]),
+        ));
+        let material = if emissive {
+            StandardMaterial {
+                base_color: Color::BLACK,
+                emissive: LinearRgba::rgb(1.0, 1.0, 1.0) / exposure,
+                emissive_texture: Some(handle),
+                ..lambert()
+            }
+        } else {
+            StandardMaterial {
+                base_color_texture: Some(handle),
+                unlit: true,
+                ..default()
+            }
+        };
+        let quad = 2.0 / cells as f32;
+        let (i, j) = (cell % cells, cell / cells);
+        spawn_mesh(
+            &mut t.app,
+            Rectangle::new(quad, quad).mesh().build(),
+            material,
+            Transform::from_xyz(
+                -1.0 + (i as f32 + 0.5) * quad,
+                1.0 - (j as f32 + 0.5) * quad,
+                -1.0,
+            ),
+        );
+    }
+    let image = render(&mut t.app, t.camera, 1).unwrap();
+    for cell in 0..cells * cells {
+        let (i, j) = (cell % cells, cell / cells);
+        // The pixel just right of and below the quad's centre sees only the middle half.
+        let (x, y) = (
+            i * pixels_per_cell + pixels_per_cell / 2,
+            j * pixels_per_cell + pixels_per_cell / 2,
+        );
+        let got = image.radiance[(y * size + x) as usize] * exposure;
+        let want = expected[cell as usize];
+        assert!(
+            (got - want).abs().max_element() < 1e-3 * want.max_element().max(1.0),
+            "cell {cell}: {got} vs {want}"
+        );
+    }
+}
