@@ -144,6 +144,112 @@ impl CornellBox {
     }
 }
 
+/// Veach's multiple-importance-sampling scene (Veach 1997, "Robust Monte Carlo Methods for Light
+/// Transport Simulation", fig. 9.2): four glossy plates of rising roughness, each tilted to
+/// reflect a row of four spherical lights towards the camera, the lights of rising radius and
+/// equal power. The lights' centres, radii and radiances and the camera are those of the
+/// Mitsuba scene modelled on the thesis (after Steve Marschner's version); the plates, given
+/// there as meshes, are built here from the description: 8 m wide, 1 m deep, one behind and
+/// above the other, each tilted so the mirror direction of the camera ray through its centre
+/// meets the lights' row. GGX α of the plates: 0.005, 0.02, 0.05, 0.1.
+pub struct VeachMis;
+
+impl VeachMis {
+    /// Light centres (x, 0, 0), radii and radiances (nits). Radiance scales with 1 / radius²,
+    /// so every light emits the same power.
+    pub const LIGHTS: [(f32, f32, f32); 4] = [
+        (-3.75, 0.033_33, 901.803),
+        (-1.25, 0.1, 100.0),
+        (1.25, 0.3, 11.1111),
+        (3.75, 0.9, 1.234_57),
+    ];
+    /// GGX α of the plates, nearest the camera first.
+    pub const PLATE_ALPHAS: [f32; 4] = [0.005, 0.02, 0.05, 0.1];
+    /// Plate centres (y, z), nearest the camera first.
+    pub const PLATE_CENTRES: [(f32, f32); 4] =
+        [(-2.08, 7.0), (-1.99, 5.6), (-1.82, 4.2), (-1.5, 2.8)];
+    pub const CAMERA: Vec3 = Vec3::new(0.0, 2.0, 15.0);
+    pub const TARGET: Vec3 = Vec3::new(0.0, -2.0, 2.5);
+    pub const FOV_Y_DEGREES: f32 = 28.0;
+
+    pub fn camera_transform() -> Transform {
+        Transform::from_translation(Self::CAMERA).looking_at(Self::TARGET, Vec3::Y)
+    }
+
+    pub fn projection() -> Projection {
+        Projection::Perspective(PerspectiveProjection {
+            fov: Self::FOV_Y_DEGREES.to_radians(),
+            ..default()
+        })
+    }
+
+    /// The unit normal of plate `i`: halfway between the directions to the camera and to the
+    /// lights' row, so the row's reflection crosses the plate's centre.
+    pub fn plate_normal(i: usize) -> Vec3 {
+        let (y, z) = Self::PLATE_CENTRES[i];
+        let c = Vec3::new(0.0, y, z);
+        ((Self::CAMERA - c).normalize() + (Vec3::ZERO - c).normalize()).normalize()
+    }
+
+    /// Spawns the plates (blue-grey metal, as Mitsuba's), the lights (black diffuse spheres that
+    /// emit) and a diffuse floor. Returns the plates, nearest first, then the lights.
+    pub fn spawn(
+        commands: &mut Commands,
+        meshes: &mut Assets<Mesh>,
+        materials: &mut Assets<StandardMaterial>,
+    ) -> Vec<Entity> {
+        let mut entities = Vec::new();
+        let plate = meshes.add(Cuboid::new(8.0, 0.02, 1.0).mesh().build());
+        for (i, &alpha) in Self::PLATE_ALPHAS.iter().enumerate() {
+            let (y, z) = Self::PLATE_CENTRES[i];
+            let material = materials.add(StandardMaterial {
+                base_color: Color::linear_rgb(0.6, 0.8, 1.0),
+                metallic: 1.0,
+                perceptual_roughness: alpha.sqrt(),
+                ..default()
+            });
+            let rotation = Quat::from_rotation_arc(Vec3::Y, Self::plate_normal(i));
+            entities.push(
+                commands
+                    .spawn((
+                        Mesh3d(plate.clone()),
+                        MeshMaterial3d(material),
+                        Transform::from_xyz(0.0, y, z).with_rotation(rotation),
+                    ))
+                    .id(),
+            );
+        }
+        for (x, radius, radiance) in Self::LIGHTS {
+            let material = materials.add(StandardMaterial {
+                base_color: Color::BLACK,
+                emissive: LinearRgba::rgb(radiance, radiance, radiance),
+                reflectance: 0.0,
+                ..default()
+            });
+            entities.push(
+                commands
+                    .spawn((
+                        Mesh3d(meshes.add(Sphere::new(radius).mesh().ico(4).unwrap())),
+                        MeshMaterial3d(material),
+                        Transform::from_xyz(x, 0.0, 0.0),
+                    ))
+                    .id(),
+            );
+        }
+        commands.spawn((
+            Mesh3d(meshes.add(Plane3d::new(Vec3::Y, Vec2::new(20.0, 20.0)).mesh().build())),
+            MeshMaterial3d(materials.add(StandardMaterial {
+                base_color: Color::linear_rgb(0.4, 0.5, 0.4),
+                perceptual_roughness: 1.0,
+                reflectance: 0.0,
+                ..default()
+            })),
+            Transform::from_xyz(0.0, -4.2, 4.0),
+        ));
+        entities
+    }
+}
+
 /// The top and four sides of a block standing on the floor.
 fn block(top: [[f32; 2]; 4], height: f32) -> (Vec<[Vec3; 4]>, Vec3) {
     let up = top.map(|[x, z]| Vec3::new(x, height, z));
