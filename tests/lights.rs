@@ -631,9 +631,93 @@ fn mis_variance_is_at_most_the_better_strategy_in_every_region() {
             means[1][r],
             means[2][r]
         );
+        let veach = 0.5 * bounds[2][r];
         assert!(
-            mis <= lights.min(bsdf) * 1.1,
-            "region {r}: MIS {mis} vs lights {lights}, BSDF {bsdf}"
+            mis <= lights.min(bsdf) + veach,
+            "region {r}: MIS {mis} vs lights {lights}, BSDF {bsdf} (+ {veach})"
+        );
+        for s in 0..2 {
+            let sigma = ((variances[s][r] + mis) / samples).sqrt();
+            assert!(
+                (means[s][r] - means[2][r]).abs() <= 4.0 * sigma,
+                "region {r}: mean {} vs MIS {} (σ = {sigma})",
+                means[s][r],
+                means[2][r]
+            );
+        }
+    }
+}
+
+/// A `PointLight` with a radius and a `SunDisc` are found by BSDF rays as well as by light
+/// sampling: over a glossy plane, BSDF sampling alone, light sampling alone and MIS agree on
+/// the mean within 4σ, and MIS is less noisy than BSDF sampling alone.
+#[test]
+fn sphere_lights_and_sun_discs_are_found_by_both_strategies() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(24, 24);
+    let projection = Projection::Perspective(PerspectiveProjection {
+        fov: 0.9,
+        near: 0.01,
+        ..default()
+    });
+    let mut t = plane_scene(size, projection, 3.0, 0.5);
+    // A glossy plane, where BSDF sampling finds the light often enough to be measured.
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(20.0)).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(0.5, 0.5, 0.5),
+            perceptual_roughness: 0.4,
+            metallic: 1.0,
+            ..lambert()
+        },
+        Transform::from_xyz(0.0, 0.001, 0.0),
+    );
+    t.app.world_mut().spawn((
+        PointLight {
+            intensity: 4.0 * std::f32::consts::PI * 3.0,
+            radius: 0.4,
+            range: 100.0,
+            ..default()
+        },
+        Transform::from_xyz(0.4, 1.2, -0.3),
+    ));
+    t.app.world_mut().spawn((
+        DirectionalLight {
+            illuminance: 2.0,
+            ..default()
+        },
+        SunDisc {
+            angular_diameter: 0.3,
+        },
+        Transform::default().looking_to(Vec3::new(0.3, -1.0, 0.2), Vec3::Y),
+    ));
+    let mut results = Vec::new();
+    for strategy in [
+        LightSampling::Bsdf,
+        LightSampling::Lights,
+        LightSampling::Mis,
+    ] {
+        t.app
+            .world_mut()
+            .get_mut::<PathTracer>(t.camera)
+            .unwrap()
+            .light_sampling = strategy;
+        let image = render(&mut t.app, t.camera, 256).unwrap();
+        assert_finite(image.radiance.iter().copied(), "sphere lights");
+        results.push((strategy, image.mean_luminance()));
+    }
+    let (mis_mean, mis_sigma) = results[2].1;
+    for &(strategy, (mean, sigma)) in &results[..2] {
+        let tolerance = 4.0 * (sigma * sigma + mis_sigma * mis_sigma).sqrt();
+        assert!(
+            (mean - mis_mean).abs() <= tolerance,
+            "{strategy:?}: {mean} vs MIS {mis_mean} (±{tolerance})"
         );
     }
+    assert!(
+        mis_sigma < results[0].1.1,
+        "MIS σ {mis_sigma} vs BSDF σ {}",
+        results[0].1.1
+    );
 }

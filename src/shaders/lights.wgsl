@@ -163,3 +163,67 @@ fn sample_punctual_light(light: PunctualLight, p: vec3<f32>, u: vec2<f32>) -> Li
     }
     return s;
 }
+
+/// Where a ray o + t·d (unit d) enters the sphere of a punctual light with radius > 0, before
+/// `t_max`, and the light's radiance and solid-angle density there, for BSDF sampling's side of
+/// MIS. x: t (0 for no hit), yzw: unused; the sample is returned in a `LightSample` whose pdf is
+/// `sample_punctual_light`'s cone density from o. A shading point inside the sphere sees no
+/// sphere, as light sampling treats it as a point there.
+fn hit_sphere_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> LightSample {
+    var s: LightSample;
+    s.pdf = 0.0;
+    if light.radius <= 0.0 || light.kind == LIGHT_KIND_DIRECTIONAL {
+        return s;
+    }
+    let oc = o - light.position;
+    let r2 = light.radius * light.radius;
+    let d2 = dot(oc, oc);
+    if d2 <= r2 {
+        return s;
+    }
+    // Hearn & Baker's discriminant, r² − |oc − (oc·d) d|², exact for small, distant spheres
+    // (Haines et al., "Precision Improvements for Ray/Sphere Intersection", Ray Tracing Gems ch. 7).
+    let b = dot(oc, d);
+    let f = oc - b * d;
+    let discriminant = r2 - dot(f, f);
+    if b >= 0.0 || discriminant < 0.0 {
+        return s;
+    }
+    let t = -b - sqrt(discriminant);
+    if t <= 0.0 || t >= t_max {
+        return s;
+    }
+    var falloff = range_falloff(d2, light.inverse_range_squared);
+    if light.kind == LIGHT_KIND_SPOT {
+        let a = saturate(dot(light.direction, oc * inverseSqrt(d2)) * light.spot_scale + light.spot_offset);
+        falloff *= a * a;
+    }
+    s.direction = d;
+    s.distance = t;
+    s.radiance = light.intensity * falloff / (3.141592653589793 * r2);
+    s.pdf = 1.0 / (6.283185307179586 * one_minus_sqrt_one_minus(r2 / d2));
+    return s;
+}
+
+/// Whether `light`, seen from `p`, is a sphere that BSDF rays can find (`hit_sphere_light`),
+/// rather than a delta light.
+fn is_sphere_light(light: PunctualLight, p: vec3<f32>) -> bool {
+    let to_centre = light.position - p;
+    return light.kind != LIGHT_KIND_DIRECTIONAL && light.radius > 0.0 && dot(to_centre, to_centre) > light.radius * light.radius;
+}
+
+/// The sun disc of a directional light with an angular size, if the escaping direction `d`
+/// falls inside it: its radiance and `sample_punctual_light`'s cone density.
+fn hit_sun_disc(light: PunctualLight, d: vec3<f32>) -> LightSample {
+    var s: LightSample;
+    s.pdf = 0.0;
+    let omc = light.one_minus_cos_angular_radius;
+    if light.kind != LIGHT_KIND_DIRECTIONAL || omc <= 0.0 || 1.0 - dot(d, light.direction) > omc {
+        return s;
+    }
+    s.direction = d;
+    s.distance = 3.0e38;
+    s.radiance = light.intensity / (3.141592653589793 * omc * (2.0 - omc));
+    s.pdf = 1.0 / (6.283185307179586 * omc);
+    return s;
+}

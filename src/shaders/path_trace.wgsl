@@ -5,7 +5,7 @@
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, Lobes, material_lobes, material_eval_lobes, material_pdf_lobes, material_sample_lobes, material_is_delta}
-#import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light}
+#import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light, hit_sphere_light, hit_sun_disc, is_sphere_light}
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
 
 @group(1) @binding(0) var<uniform> view: View;
@@ -91,6 +91,21 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
         } else {
             hit = trace_closest(o, d, RAY_T_FAR);
         }
+        // Sphere lights (a PointLight or SpotLight with a radius) are not in the BVH and do not
+        // occlude, as in raster; a ray that passes through one collects its radiance, weighed
+        // against light sampling. The camera does not see them, as raster does not.
+        if bounce > 0u {
+            for (var i = 0u; i < punctual_lights.count; i += 1u) {
+                let ls = hit_sphere_light(punctual_lights.lights[i], o, d, hit.t);
+                if ls.pdf > 0.0 && use_bsdf_hits {
+                    var weight = 1.0;
+                    if !bsdf_delta && view.light_sampling != LIGHT_SAMPLING_BSDF {
+                        weight = power_heuristic(bsdf_pdf, ls.pdf);
+                    }
+                    radiance += throughput * ls.radiance * weight;
+                }
+            }
+        }
         if hit.instance == NO_HIT {
             // The environment, weighed against its own light sampling; Bevy's ambient light is
             // never light-sampled, so BSDF sampling carries all of it.
@@ -101,6 +116,16 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
             var sky = weight * environment_radiance_from(d);
             if bounce > 0u {
                 sky += view.ambient;
+                for (var i = 0u; i < punctual_lights.count; i += 1u) {
+                    let ls = hit_sun_disc(punctual_lights.lights[i], d);
+                    if ls.pdf > 0.0 && use_bsdf_hits {
+                        var sun_weight = 1.0;
+                        if !bsdf_delta && view.light_sampling != LIGHT_SAMPLING_BSDF {
+                            sun_weight = power_heuristic(bsdf_pdf, ls.pdf);
+                        }
+                        sky += ls.radiance * sun_weight;
+                    }
+                }
             }
             radiance += throughput * sky;
             break;
@@ -146,10 +171,17 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
                 ls.distance = RAY_T_FAR;
                 radiance += throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
             }
-            // Bevy's lights are not in the BVH, so light sampling is their only strategy: no MIS.
+            // Delta lights have only light sampling; sphere lights and sun discs, which BSDF rays
+            // also find (above and at the environment), are weighed by MIS, or left to BSDF
+            // sampling alone when it is asked for.
             for (var i = 0u; i < punctual_lights.count; i += 1u) {
-                let ls = sample_punctual_light(punctual_lights.lights[i], s.position, rand_vec2(rng));
-                radiance += throughput * direct_light(s, lobes, frame, wo, ls, false);
+                let light = punctual_lights.lights[i];
+                let ls = sample_punctual_light(light, s.position, rand_vec2(rng));
+                let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
+                if sphere && view.light_sampling == LIGHT_SAMPLING_BSDF {
+                    continue;
+                }
+                radiance += throughput * direct_light(s, lobes, frame, wo, ls, sphere && use_bsdf_hits);
             }
         }
 
