@@ -5,6 +5,9 @@
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--all-features]`
 //!
+//! Last, it times the CPU side of a frame for the static scene once converged (nothing
+//! dispatched), against the same app rendering raster.
+//!
 //! `--all-features` adds one speck far outside the box whose material uses every optional
 //! shader feature (alpha mask, texture, normal map, transmission, culling), so the same image
 //! is traced by the pipeline with all of them compiled in: the cost a scene would pay if the
@@ -166,5 +169,50 @@ fn main() {
     println!("| --- | --- | --- | --- |");
     for (spp, ms_frame, ms_spp, mpaths) in rows {
         println!("| {spp} | {ms_frame:.2} | {ms_spp:.3} | {mpaths:.1} |");
+    }
+
+    // CPU cost of a frame once the image has converged: nothing is dispatched, nothing changed,
+    // so what remains is Bevy's own frame plus the tracer's change detection and extraction.
+    // The median of many frames, each timed alone.
+    let converged_at = app.world().get::<PathTracerStats>(camera).unwrap().samples + 1;
+    app.world_mut()
+        .get_mut::<PathTracer>(camera)
+        .unwrap()
+        .max_samples = converged_at;
+    while !app
+        .world()
+        .get::<PathTracerStats>(camera)
+        .unwrap()
+        .converged
+    {
+        app.update();
+    }
+    wait_for_gpu(&app);
+    let frame_times = |app: &mut App| {
+        let mut times: Vec<f64> = (0..200)
+            .map(|_| {
+                let t0 = Instant::now();
+                app.update();
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        (times[100], times[20], times[180])
+    };
+    let traced = frame_times(&mut app);
+    // The same app rendering raster, for what Bevy's frame costs without the tracer's work.
+    app.world_mut()
+        .get_mut::<PathTracer>(camera)
+        .unwrap()
+        .enabled = false;
+    for _ in 0..20 {
+        app.update();
+    }
+    let raster = frame_times(&mut app);
+    println!();
+    println!("| static scene, 200 frames | median ms/frame | 10th–90th percentile |");
+    println!("| --- | --- | --- |");
+    for (name, (median, low, high)) in [("path traced, converged", traced), ("raster", raster)] {
+        println!("| {name} | {median:.3} | {low:.3}–{high:.3} |");
     }
 }
