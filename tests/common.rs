@@ -65,6 +65,20 @@ pub fn spawn_mesh(
     (entity, material)
 }
 
+/// Sets the camera's light-sampling strategy and renders `samples` samples per pixel.
+pub fn render_with(
+    t: &mut TestApp,
+    strategy: LightSampling,
+    samples: u32,
+) -> bevy_path_tracer::offline::RenderedImage {
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .light_sampling = strategy;
+    bevy_path_tracer::offline::render(&mut t.app, t.camera, samples).unwrap()
+}
+
 /// A small deterministic generator for test inputs (SplitMix64).
 pub struct Rng(pub u64);
 

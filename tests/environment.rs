@@ -1,6 +1,8 @@
 //! Environments: importance sampled by luminance, and unbiased whichever strategy finds them.
 
-use crate::common::{GPU, assert_finite, lambert, settled_raster, spawn_mesh, test_app};
+use crate::common::{
+    GPU, assert_finite, lambert, render_with, settled_raster, spawn_mesh, test_app,
+};
 use bevy::asset::RenderAssetUsages;
 use bevy::image::{CompressedImageFormats, ImageSampler, ImageType};
 use bevy::prelude::*;
@@ -39,12 +41,7 @@ fn white_furnace_is_exactly_one_with_mis() {
         LightSampling::Lights,
         LightSampling::Bsdf,
     ] {
-        t.app
-            .world_mut()
-            .get_mut::<PathTracer>(t.camera)
-            .unwrap()
-            .light_sampling = strategy;
-        let image = render(&mut t.app, t.camera, 32).unwrap();
+        let image = render_with(&mut t, strategy, 32);
         assert_finite(image.radiance.iter().copied(), "furnace");
         let (mean, sigma) = image.mean_luminance();
         assert!(
@@ -114,12 +111,7 @@ fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
         LightSampling::Lights,
         LightSampling::Mis,
     ] {
-        t.app
-            .world_mut()
-            .get_mut::<PathTracer>(t.camera)
-            .unwrap()
-            .light_sampling = strategy;
-        let image = render(&mut t.app, t.camera, 128).unwrap();
+        let image = render_with(&mut t, strategy, 128);
         assert_finite(image.radiance.iter().copied(), "environment");
         let (mean, sigma) = image.mean_luminance();
         assert!(mean > 0.0);

@@ -1,7 +1,9 @@
 //! Next-event estimation and MIS against closed forms: every strategy must converge to the same,
 //! known answer, within the Monte Carlo error measured from its own samples.
 
-use crate::common::{GPU, assert_finite, lambert, settled_raster, spawn_mesh, test_app};
+use crate::common::{
+    GPU, assert_finite, lambert, render_with, settled_raster, spawn_mesh, test_app,
+};
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{cast_rays, luminance, render};
 use bevy_path_tracer::prelude::*;
@@ -62,12 +64,7 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
         (LightSampling::Lights, 64),
         (LightSampling::Mis, 64),
     ] {
-        t.app
-            .world_mut()
-            .get_mut::<PathTracer>(t.camera)
-            .unwrap()
-            .light_sampling = strategy;
-        let image = render(&mut t.app, t.camera, samples).unwrap();
+        let image = render_with(&mut t, strategy, samples);
         assert_finite(image.radiance.iter().copied(), "square light");
         let (mean, sigma) = image.mean_luminance();
         assert!(
@@ -128,12 +125,7 @@ fn closed_emissive_box_is_unbiased_with_mis_and_roulette() {
     );
     let expected = le * (1.0 - rho.powi(bounces as i32 + 1)) / (1.0 - rho);
     for strategy in [LightSampling::Mis, LightSampling::Lights] {
-        t.app
-            .world_mut()
-            .get_mut::<PathTracer>(t.camera)
-            .unwrap()
-            .light_sampling = strategy;
-        let image = render(&mut t.app, t.camera, 64).unwrap();
+        let image = render_with(&mut t, strategy, 64);
         assert_finite(image.radiance.iter().copied(), "box");
         let (mean, sigma) = image.mean_luminance();
         assert!(sigma > 0.0);
@@ -598,12 +590,7 @@ fn mis_variance_is_at_most_the_better_strategy_in_every_region() {
         LightSampling::Bsdf,
         LightSampling::Mis,
     ] {
-        t.app
-            .world_mut()
-            .get_mut::<PathTracer>(t.camera)
-            .unwrap()
-            .light_sampling = strategy;
-        let image = render(&mut t.app, t.camera, 256).unwrap();
+        let image = render_with(&mut t, strategy, 256);
         assert_finite(image.radiance.iter().copied(), "Veach");
         let mut variance = [0f64; 16];
         let mut mean = [0f64; 16];
@@ -698,12 +685,7 @@ fn sphere_lights_and_sun_discs_are_found_by_both_strategies() {
         LightSampling::Lights,
         LightSampling::Mis,
     ] {
-        t.app
-            .world_mut()
-            .get_mut::<PathTracer>(t.camera)
-            .unwrap()
-            .light_sampling = strategy;
-        let image = render(&mut t.app, t.camera, 256).unwrap();
+        let image = render_with(&mut t, strategy, 256);
         assert_finite(image.radiance.iter().copied(), "sphere lights");
         results.push((strategy, image.mean_luminance()));
     }
