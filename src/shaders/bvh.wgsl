@@ -260,16 +260,13 @@ fn trace_closest(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
     return trace_ray(o, d, t_max, 0u);
 }
 
-/// `trace_closest` for camera rays, which do not see culled faces.
-fn trace_camera(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
-    return trace_ray(o, d, t_max, RAY_CULL);
-}
-
 /// Whether anything lies along o + t·d for t in (0, t_max): stops at the first hit found.
 fn trace_occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
     return trace_ray(o, d, t_max, RAY_ANY_HIT).instance != NO_HIT;
 }
 
+/// The closest (or, with `RAY_ANY_HIT`, the first) hit along o + t·d within (0, t_max); `flags`
+/// holds `RAY_*` bits.
 fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
     let any_hit = (flags & RAY_ANY_HIT) != 0u;
     var seed = 0u;

@@ -1,7 +1,7 @@
 #import bevy_path_tracer::types::{View, AccumulatedPixel, NO_HIT, LIGHT_SAMPLING_MIS, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_BSDF}
 #import bevy_path_tracer::scene_bindings::{Material, PunctualLight, MATERIAL_UNLIT, scene_info, punctual_lights}
 #import bevy_path_tracer::rng::{rng_seed, rand_f32, rand_vec2}
-#import bevy_path_tracer::bvh::{RayHit, trace_camera, trace_closest, trace_occluded, RAY_T_FAR}
+#import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, Lobes, material_lobes, material_eval_lobes, material_pdf_lobes, material_sample_lobes, material_is_delta}
@@ -85,12 +85,8 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     // Beer–Lambert coefficient of the solid the ray travels through (0 outside every solid).
     var absorption = vec3(0.0);
     for (var bounce = 0u; ; bounce += 1u) {
-        var hit: RayHit;
-        if bounce == 0u {
-            hit = trace_camera(o, d, RAY_T_FAR);
-        } else {
-            hit = trace_closest(o, d, RAY_T_FAR);
-        }
+        // One call site for both kinds of ray: the traversal is inlined once, not twice.
+        let hit = trace_ray(o, d, RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
         // Sphere lights (a PointLight or SpotLight with a radius) are not in the BVH and do not
         // occlude, as in raster; a ray that passes through one collects its radiance, weighed
         // against light sampling. The camera does not see them, as raster does not.
