@@ -165,10 +165,9 @@ fn sample_punctual_light(light: PunctualLight, p: vec3<f32>, u: vec2<f32>) -> Li
 }
 
 /// Where a ray o + t·d (unit d) enters the sphere of a punctual light with radius > 0, before
-/// `t_max`, and the light's radiance and solid-angle density there, for BSDF sampling's side of
-/// MIS. x: t (0 for no hit), yzw: unused; the sample is returned in a `LightSample` whose pdf is
-/// `sample_punctual_light`'s cone density from o. A shading point inside the sphere sees no
-/// sphere, as light sampling treats it as a point there.
+/// `t_max`: the light's radiance, the distance, and `sample_punctual_light`'s cone density from
+/// o, for BSDF sampling's side of MIS (pdf 0: no hit). A shading point inside the sphere sees
+/// no sphere, as light sampling treats it as a point there.
 fn hit_sphere_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> LightSample {
     var s: LightSample;
     s.pdf = 0.0;

@@ -44,6 +44,17 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
     return select(0.0, a2 / (a2 + b2), a2 > 0.0);
 }
 
+/// The MIS weight of emission that a BSDF-sampled ray found, from a light that next-event
+/// estimation also samples (`light_sampled`) with solid-angle density `light_pdf`. Light that
+/// light sampling cannot reach — through a delta bounce, or from a light it does not sample —
+/// counts in full; with BSDF hits switched off, the rest is left to light sampling alone.
+fn bsdf_hit_weight(light_sampled: bool, light_pdf: f32, bsdf_pdf: f32, bsdf_delta: bool, use_bsdf_hits: bool) -> f32 {
+    if bsdf_delta || !light_sampled {
+        return 1.0;
+    }
+    return select(0.0, power_heuristic(bsdf_pdf, light_pdf), use_bsdf_hits);
+}
+
 /// One light sample's contribution at surface `s`, or 0 if the BSDF cannot scatter towards it or
 /// it is shadowed. `mis` weighs it against BSDF sampling (off for lights BSDF rays cannot hit).
 fn direct_light(s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, ls: LightSample, mis: bool) -> vec3<f32> {
@@ -78,6 +89,8 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     let use_lights = view.light_sampling != LIGHT_SAMPLING_BSDF && scene_info.light_count > 0u;
     let use_environment = view.light_sampling != LIGHT_SAMPLING_BSDF && environment.total > 0.0;
     let use_bsdf_hits = view.light_sampling != LIGHT_SAMPLING_LIGHTS;
+    // Sphere lights and sun discs are light-sampled unless BSDF sampling alone is asked for.
+    let use_punctual_spheres = view.light_sampling != LIGHT_SAMPLING_BSDF;
     // The density with which the current ray's direction was sampled, and whether that sample
     // was a delta lobe, which light sampling cannot reach.
     var bsdf_pdf = 0.0;
@@ -93,11 +106,8 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
         if bounce > 0u {
             for (var i = 0u; i < punctual_lights.count; i += 1u) {
                 let ls = hit_sphere_light(punctual_lights.lights[i], o, d, hit.t);
-                if ls.pdf > 0.0 && use_bsdf_hits {
-                    var weight = 1.0;
-                    if !bsdf_delta && view.light_sampling != LIGHT_SAMPLING_BSDF {
-                        weight = power_heuristic(bsdf_pdf, ls.pdf);
-                    }
+                if ls.pdf > 0.0 {
+                    let weight = bsdf_hit_weight(use_punctual_spheres, ls.pdf, bsdf_pdf, bsdf_delta, use_bsdf_hits);
                     radiance += throughput * ls.radiance * weight;
                 }
             }
@@ -105,21 +115,19 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
         if hit.instance == NO_HIT {
             // The environment, weighed against its own light sampling; Bevy's ambient light is
             // never light-sampled, so BSDF sampling carries all of it.
-            var weight = 1.0;
-            if !bsdf_delta && use_environment {
-                weight = select(0.0, power_heuristic(bsdf_pdf, environment_pdf(d)), use_bsdf_hits);
+            // The density lookup reads the CDF textures: only where a weight needs it.
+            var environment_density = 0.0;
+            if use_environment && !bsdf_delta {
+                environment_density = environment_pdf(d);
             }
+            let weight = bsdf_hit_weight(use_environment, environment_density, bsdf_pdf, bsdf_delta, use_bsdf_hits);
             var sky = weight * environment_radiance_from(d);
             if bounce > 0u {
                 sky += view.ambient;
                 for (var i = 0u; i < punctual_lights.count; i += 1u) {
                     let ls = hit_sun_disc(punctual_lights.lights[i], d);
-                    if ls.pdf > 0.0 && use_bsdf_hits {
-                        var sun_weight = 1.0;
-                        if !bsdf_delta && view.light_sampling != LIGHT_SAMPLING_BSDF {
-                            sun_weight = power_heuristic(bsdf_pdf, ls.pdf);
-                        }
-                        sky += ls.radiance * sun_weight;
+                    if ls.pdf > 0.0 {
+                        sky += ls.radiance * bsdf_hit_weight(use_punctual_spheres, ls.pdf, bsdf_pdf, bsdf_delta, use_bsdf_hits);
                     }
                 }
             }
@@ -143,12 +151,8 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
         if any(le > vec3(0.0)) {
             // Emission found by the camera ray or a delta bounce has no light-sampling
             // counterpart; otherwise weigh it against next-event estimation's density.
-            var weight = 1.0;
-            if !bsdf_delta && use_lights {
-                let light_pdf = emissive_light_pdf(s.emissive_factor, hit.t, abs(dot(s.geometric_normal, d)));
-                weight = select(0.0, power_heuristic(bsdf_pdf, light_pdf), use_bsdf_hits);
-            }
-            radiance += throughput * le * weight;
+            let light_pdf = emissive_light_pdf(s.emissive_factor, hit.t, abs(dot(s.geometric_normal, d)));
+            radiance += throughput * le * bsdf_hit_weight(use_lights, light_pdf, bsdf_pdf, bsdf_delta, use_bsdf_hits);
         }
         if bounce >= view.max_bounces {
             break;
@@ -174,7 +178,7 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
                 let light = punctual_lights.lights[i];
                 let ls = sample_punctual_light(light, s.position, rand_vec2(rng));
                 let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
-                if sphere && view.light_sampling == LIGHT_SAMPLING_BSDF {
+                if sphere && !use_punctual_spheres {
                     continue;
                 }
                 radiance += throughput * direct_light(s, lobes, frame, wo, ls, sphere && use_bsdf_hits);
