@@ -292,6 +292,45 @@ fn run_batch<In: bytemuck::Pod, Out: bytemuck::Pod>(
     Ok(bytemuck::cast_slice(&data).to_vec())
 }
 
+/// Runs frames until the compute pipeline that `queue` names (queueing it if needed) has
+/// compiled and the scene bind group exists, failing fast on shader errors.
+fn wait_for_batch_pipeline(
+    app: &mut App,
+    queue: impl Fn(&mut PathTracePipelines, &PipelineCache, &GpuScene) -> CachedComputePipelineId,
+) -> Result<CachedComputePipelineId, OfflineError> {
+    let started = Instant::now();
+    loop {
+        app.update();
+        let world = app.sub_app_mut(RenderApp).world_mut();
+        let id = world.contains_resource::<PathTracePipelines>().then(|| {
+            world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
+                queue(
+                    &mut p,
+                    world.resource::<PipelineCache>(),
+                    world.resource::<GpuScene>(),
+                )
+            })
+        });
+        let world = app.sub_app(RenderApp).world();
+        if let Some(id) = id
+            && world
+                .resource::<PipelineCache>()
+                .get_compute_pipeline(id)
+                .is_some()
+            && world.resource::<GpuScene>().bind_group.is_some()
+        {
+            return Ok(id);
+        }
+        pipeline_errors(app)?;
+        if started.elapsed() > STALL_TIMEOUT {
+            return Err(OfflineError::Stalled {
+                samples: 0,
+                wanted: 0,
+            });
+        }
+    }
+}
+
 /// Queries per probe dispatch, keeping each buffer well under the 128 MiB binding limit.
 const PROBE_BATCH: usize = 1 << 18;
 
@@ -302,33 +341,7 @@ pub fn probe_bsdf(
     app: &mut App,
     queries: &[GpuProbeQuery],
 ) -> Result<Vec<GpuProbeResult>, OfflineError> {
-    let started = Instant::now();
-    let probe = loop {
-        app.update();
-        let world = app.sub_app_mut(RenderApp).world_mut();
-        let probe = world.contains_resource::<PathTracePipelines>().then(|| {
-            world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
-                p.queue_probe(world.resource::<PipelineCache>())
-            })
-        });
-        let world = app.sub_app(RenderApp).world();
-        if let Some(p) = probe
-            && world
-                .resource::<PipelineCache>()
-                .get_compute_pipeline(p)
-                .is_some()
-            && world.resource::<GpuScene>().bind_group.is_some()
-        {
-            break p;
-        }
-        pipeline_errors(app)?;
-        if started.elapsed() > STALL_TIMEOUT {
-            return Err(OfflineError::Stalled {
-                samples: 0,
-                wanted: 0,
-            });
-        }
-    };
+    let probe = wait_for_batch_pipeline(app, |p, cache, _| p.queue_probe(cache))?;
     let world = app.sub_app(RenderApp).world();
     let layout = &world.resource::<PathTracePipelines>().probe_layout;
     let mut results = Vec::with_capacity(queries.len());
@@ -457,36 +470,9 @@ pub fn cast_rays(
     if rays.is_empty() {
         return Ok(Vec::new());
     }
-    let started = Instant::now();
-    let cast = loop {
-        app.update();
-        let world = app.sub_app_mut(RenderApp).world_mut();
-        let pipelines = world.contains_resource::<PathTracePipelines>().then(|| {
-            world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
-                p.queue_scene(
-                    world.resource::<PipelineCache>(),
-                    world.resource::<GpuScene>().features,
-                )
-            })
-        });
-        let world = app.sub_app(RenderApp).world();
-        if let Some(p) = pipelines
-            && world
-                .resource::<PipelineCache>()
-                .get_compute_pipeline(p.cast)
-                .is_some()
-            && world.resource::<GpuScene>().bind_group.is_some()
-        {
-            break p.cast;
-        }
-        pipeline_errors(app)?;
-        if started.elapsed() > STALL_TIMEOUT {
-            return Err(OfflineError::Stalled {
-                samples: 0,
-                wanted: 0,
-            });
-        }
-    };
+    let cast = wait_for_batch_pipeline(app, |p, cache, scene| {
+        p.queue_scene(cache, scene.features).cast
+    })?;
     let gpu_rays: Vec<GpuCastRay> = rays
         .iter()
         .map(|(o, d, t)| GpuCastRay {
