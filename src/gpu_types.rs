@@ -225,7 +225,8 @@ pub struct GpuView {
     pub light_sampling: u32,
     pub russian_roulette_depth: u32,
     pub firefly_clamp: f32,
-    pub _pad: u32,
+    /// Side of the pixel blocks traced as one (1 at full quality; more for a motion preview).
+    pub pixel_size: u32,
 }
 
 /// `View::light_sampling`: both strategies, weighted by the power heuristic.

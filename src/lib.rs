@@ -23,21 +23,28 @@
 
 pub mod gpu_types;
 pub mod offline;
+pub mod output;
+pub mod readback;
 pub mod scene;
+pub mod scene_file;
 pub mod scenes;
 mod settings;
 pub mod trace;
+#[cfg(feature = "ui")]
+pub mod ui;
 
 pub use scene::lights::SunDisc;
-pub use settings::{LightSampling, PathTracer, PathTracerStats};
+pub use settings::{LightSampling, MotionPreview, PathTracer, PathTracerStats};
 pub use trace::environment::PathTracedEnvironment;
 
 /// The types most apps need.
 pub mod prelude {
     pub use crate::{
-        LightSampling, PathTracedEnvironment, PathTracer, PathTracerPlugin, PathTracerStats,
-        SunDisc,
+        LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerPlugin,
+        PathTracerStats, SunDisc,
     };
+    #[cfg(feature = "ui")]
+    pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
 }
 
 use bevy::asset::AssetEvent;
@@ -57,6 +64,7 @@ use scene::{
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
     lights::{ExtractedLights, extract_punctual_lights},
 };
+use readback::{ReadAccumulation, ReadbackRequest};
 use trace::environment::EnvironmentMap;
 use trace::{
     accumulate::{ExtractedEnvironment, ViewAccumulation, prepare_accumulation},
@@ -112,8 +120,17 @@ impl Plugin for PathTracerPlugin {
             .register_type::<SunDisc>()
             .register_type::<PathTracedEnvironment>()
             .insert_resource(shaders.clone());
+        let (render_readbacks, main_readbacks) = readback::channels();
+        app.insert_resource(main_readbacks)
+            .add_systems(First, readback::deliver_readbacks);
         if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
-            render_app.insert_resource(shaders);
+            render_app
+                .insert_resource(shaders)
+                .insert_resource(render_readbacks)
+                .add_systems(
+                    Render,
+                    readback::map_readbacks.in_set(RenderSystems::Cleanup),
+                );
         }
     }
 
@@ -217,6 +234,7 @@ fn extract_path_tracer_views(
             Option<&PathTracedEnvironment>,
             Option<&bevy::light::EnvironmentMapLight>,
             Option<&bevy::light::Skybox>,
+            Has<ReadAccumulation>,
         )>,
     >,
     images: Extract<Res<Assets<Image>>>,
@@ -234,15 +252,25 @@ fn extract_path_tracer_views(
             _ => None,
         })
         .collect();
-    for (main_entity, entity, camera, tracer, traced, light, skybox) in &cameras {
+    for (main_entity, entity, camera, tracer, traced, light, skybox, read) in &cameras {
         let Ok(mut render_entity) = commands.get_entity(entity) else {
             continue;
         };
         let Some(tracer) = tracer.filter(|t| t.enabled && camera.is_active) else {
-            render_entity.remove::<(PathTracer, ViewAccumulation, ExtractedEnvironment)>();
+            render_entity.remove::<(
+                PathTracer,
+                ViewAccumulation,
+                ExtractedEnvironment,
+                ReadbackRequest,
+            )>();
             continue;
         };
         render_entity.insert(tracer.clone());
+        if read {
+            render_entity.insert(ReadbackRequest);
+        } else {
+            render_entity.remove::<ReadbackRequest>();
+        }
         let Some((id, intensity, rotation, cubemap)) = environment_source(traced, light, skybox)
         else {
             cache.remove(&main_entity);
@@ -305,9 +333,9 @@ fn extract_path_tracer_views(
     }
 }
 
-/// The two writes the render world makes into the main world: consuming one-shot `reset` flags
-/// (so each is seen by exactly one extraction), and publishing [`PathTracerStats`] from the last
-/// rendered frame.
+/// The writes the render world makes into the main world: consuming one-shot `reset` flags and
+/// [`ReadAccumulation`] requests (so each is seen by exactly one extraction), and publishing
+/// [`PathTracerStats`] from the last rendered frame.
 fn sync_main_world(
     mut main_world: ResMut<MainWorld>,
     views: Query<(&MainEntity, &ViewAccumulation)>,
@@ -321,7 +349,13 @@ fn sync_main_world(
             )>,
         >,
     >,
+    mut read_requests: Local<Option<QueryState<Entity, With<ReadAccumulation>>>>,
 ) {
+    let requests = read_requests.get_or_insert_with(|| main_world.query_filtered());
+    let requested: Vec<Entity> = requests.iter(&main_world).collect();
+    for entity in requested {
+        main_world.entity_mut(entity).remove::<ReadAccumulation>();
+    }
     let query = tracers.get_or_insert_with(|| main_world.query());
     for (entity, mut tracer, mut stats) in query.iter_mut(&mut main_world) {
         if tracer.reset {
@@ -338,6 +372,7 @@ fn sync_main_world(
                 emissive_triangles: gpu_scene.light_count,
                 blas_build_seconds: gpu_scene.blas_build_time.as_secs_f32(),
                 converged: a.converged,
+                previewing: a.previewing,
             })
             .unwrap_or_default();
         stats.set_if_neq(new);

@@ -8,10 +8,10 @@ use crate::gpu_types::{
     GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuProbeQuery, GpuProbeResult, NO_HIT,
 };
 use crate::scene::gpu::GpuScene;
-use crate::trace::accumulate::ViewAccumulation;
+use crate::trace::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation, accumulation_bytes};
 use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
 use crate::{PathTracer, PathTracerPlugin, PathTracerStats};
-use bevy::app::PluginGroupBuilder;
+use bevy::app::{PluginGroupBuilder, Plugins};
 use bevy::prelude::*;
 use bevy::render::{
     RenderApp,
@@ -29,7 +29,12 @@ use bevy::render::{
 };
 use bevy::shader::ShaderCacheError;
 use bevy::window::ExitCondition;
+use crate::scene_file::{SceneFileError, load_scene, main_scene, scene_load_state};
+use bevy::asset::UnapprovedPathMode;
+use bevy::gltf::Gltf;
+use bevy::world_serialization::WorldAssetRoot;
 use std::fmt;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// How long a render may go without a new sample before it is given up (pipelines compiling on
@@ -47,6 +52,11 @@ pub fn headless_plugins() -> PluginGroupBuilder {
             close_when_requested: false,
             ..default()
         })
+        // Scenes and environments may be opened from anywhere on disk (see `scene_file`).
+        .set(AssetPlugin {
+            unapproved_path_mode: UnapprovedPathMode::Deny,
+            ..default()
+        })
         .disable::<PipelinedRenderingPlugin>();
     #[cfg(feature = "winit")]
     let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
@@ -56,11 +66,47 @@ pub fn headless_plugins() -> PluginGroupBuilder {
 /// An app with [`headless_plugins`] and [`PathTracerPlugin`], ready for a scene and a camera
 /// that renders to an image (see [`image_target`]).
 pub fn headless_app() -> App {
+    headless_app_with(())
+}
+
+/// [`headless_app`] with further plugins (which must be added before the app is finished).
+pub fn headless_app_with<M>(plugins: impl Plugins<M>) -> App {
     let mut app = App::new();
     app.add_plugins((headless_plugins(), PathTracerPlugin));
+    app.add_plugins(plugins);
     app.finish();
     app.cleanup();
     app
+}
+
+/// Loads the glTF file at `path` (anywhere on disk) and spawns its main scene, running frames
+/// until the file and everything it refers to has loaded and the scene's entities exist.
+/// Returns the scene's root entity.
+pub fn spawn_gltf(app: &mut App, path: &Path) -> Result<Entity, SceneFileError> {
+    let handle = load_scene(app.world().resource::<AssetServer>(), path)?;
+    let started = Instant::now();
+    while !scene_load_state(app.world().resource::<AssetServer>(), &handle)? {
+        if started.elapsed() > STALL_TIMEOUT {
+            return Err(SceneFileError::Load {
+                path: path.into(),
+                reason: "still loading after a minute".into(),
+            });
+        }
+        app.update();
+    }
+    let scene = app.world().resource::<Assets<Gltf>>().get(&handle).and_then(main_scene);
+    let Some(scene) = scene else {
+        return Err(SceneFileError::Load {
+            path: path.into(),
+            reason: "the file has no scene".into(),
+        });
+    };
+    let root = app.world_mut().spawn(WorldAssetRoot(scene)).id();
+    // Spawning happens in the scene spawner's system; transforms propagate a frame later.
+    for _ in 0..3 {
+        app.update();
+    }
+    Ok(root)
 }
 
 /// An 8-bit sRGB image a camera can render to, as `RenderTarget::Image(handle.into())`.
@@ -84,6 +130,8 @@ pub struct RenderedImage {
     pub luminance_second_moment: Vec<f32>,
     /// Samples per pixel rejected as NaN or infinite.
     pub rejected: Vec<u32>,
+    /// Rays traced for this image (camera, bounce and shadow rays), counted on the GPU.
+    pub rays: u64,
 }
 
 impl RenderedImage {
@@ -144,7 +192,8 @@ impl std::error::Error for OfflineError {}
 
 /// Renders `samples` samples per pixel through `camera` (restarting its accumulation) and
 /// returns the image. The camera gets a [`PathTracer`] if it has none; its other settings are
-/// kept, with `enabled` on and `max_samples` set to `samples`.
+/// kept, with `enabled` on, `paused` and the motion preview off and `max_samples` set to
+/// `samples`.
 pub fn render(app: &mut App, camera: Entity, samples: u32) -> Result<RenderedImage, OfflineError> {
     let samples = samples.max(1);
     {
@@ -156,6 +205,9 @@ pub fn render(app: &mut App, camera: Entity, samples: u32) -> Result<RenderedIma
         tracer.enabled = true;
         tracer.max_samples = samples;
         tracer.reset = true;
+        // Offline images are full quality whatever the camera did in the frames before.
+        tracer.preview.enabled = false;
+        tracer.paused = false;
         entity.insert(tracer);
     }
     run_until_samples(app, camera, samples)?;
@@ -393,11 +445,19 @@ pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage>
     let mut views = world.query::<(&MainEntity, &ViewAccumulation)>();
     let (_, acc) = views.iter(world).find(|(m, _)| m.id() == camera)?;
     let (size, samples) = (acc.size, acc.samples);
-    let bytes = (size.x * size.y) as u64 * size_of::<GpuAccumulatedPixel>() as u64;
-    let data = read_buffer(world, &acc.buffer, bytes).ok()?;
-    let pixels: &[GpuAccumulatedPixel] = bytemuck::cast_slice(&data);
+    let data = read_buffer(world, &acc.buffer, accumulation_bytes(size)).ok()?;
+    Some(decode_accumulation(size, samples, &data))
+}
+
+/// The image in the bytes of an accumulation buffer (header included) holding `samples`
+/// samples per pixel.
+pub(crate) fn decode_accumulation(size: UVec2, samples: u32, data: &[u8]) -> RenderedImage {
+    let (header, pixels) = data.split_at(ACCUMULATION_HEADER_BYTES as usize);
+    let pixels: &[GpuAccumulatedPixel] = bytemuck::cast_slice(pixels);
+    let words: &[u32] = bytemuck::cast_slice(header);
+    let rays = words[0] as u64 | (words[1] as u64) << 32;
     let n = samples.max(1) as f32;
-    Some(RenderedImage {
+    RenderedImage {
         size,
         samples,
         radiance: pixels
@@ -406,7 +466,8 @@ pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage>
             .collect(),
         luminance_second_moment: pixels.iter().map(|p| p.sum[3] / n).collect(),
         rejected: pixels.iter().map(|p| p.compensation[3] as u32).collect(),
-    })
+        rays,
+    }
 }
 
 /// The displayed pixels of an 8-bit RGBA render-target image (what the camera last showed,

@@ -41,6 +41,36 @@ pub struct PathTracer {
     /// very bright samples ("fireflies") early in a render. Biased: the image converges to a
     /// darker one than the true mean wherever the cap bites. 0 (the default) turns it off.
     pub firefly_clamp: f32,
+    /// Keep the image accumulated so far on screen and trace nothing more until unpaused. A
+    /// change that invalidates the image still discards it (the raster view shows until
+    /// tracing resumes).
+    pub paused: bool,
+    /// The cheaper image drawn while the camera moves.
+    pub preview: MotionPreview,
+}
+
+/// A cheaper image for frames in which the camera moves, where accumulation restarts every
+/// frame anyway: one sample per block of `pixel_size`² pixels, shown on all of them, with at
+/// most `max_bounces` bounces. The first frame the camera holds still restarts accumulation at
+/// full quality, so previews never mix into the converged image.
+#[derive(Reflect, Clone, Copy, Debug, PartialEq)]
+pub struct MotionPreview {
+    /// Draw previews while the camera moves (`false`: every frame at full quality).
+    pub enabled: bool,
+    /// Side of the pixel blocks traced as one; 1 keeps the full resolution.
+    pub pixel_size: u32,
+    /// Bounce limit of preview paths; the camera's `max_bounces` applies if it is lower.
+    pub max_bounces: u32,
+}
+
+impl Default for MotionPreview {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            pixel_size: 2,
+            max_bounces: 3,
+        }
+    }
 }
 
 /// Strategies for finding light, for [`PathTracer::light_sampling`].
@@ -69,6 +99,8 @@ impl Default for PathTracer {
             light_sampling: LightSampling::Mis,
             russian_roulette_depth: 3,
             firefly_clamp: 0.0,
+            paused: false,
+            preview: MotionPreview::default(),
         }
     }
 }
@@ -93,4 +125,6 @@ pub struct PathTracerStats {
     pub blas_build_seconds: f32,
     /// `true` once `samples` has reached [`PathTracer::max_samples`].
     pub converged: bool,
+    /// `true` while the image shown is a motion preview (see [`MotionPreview`]).
+    pub previewing: bool,
 }

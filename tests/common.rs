@@ -1,9 +1,10 @@
 //! Shared scaffolding: a headless app with a camera that renders to an image.
 
+use bevy::app::Plugins;
 use bevy::camera::RenderTarget;
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
-use bevy_path_tracer::offline::{headless_app, image_target};
+use bevy_path_tracer::offline::{headless_app_with, image_target};
 use bevy_path_tracer::prelude::*;
 use std::sync::Mutex;
 
@@ -20,7 +21,18 @@ pub struct TestApp {
 /// A headless app whose camera sits at `eye` looking at `target`, renders `size` pixels to an
 /// image with no tonemapping and no MSAA, and path traces with `tracer`.
 pub fn test_app(size: UVec2, eye: Vec3, look_at: Vec3, tracer: PathTracer) -> TestApp {
-    let mut app = headless_app();
+    test_app_with(size, eye, look_at, tracer, ())
+}
+
+/// [`test_app`] with further plugins.
+pub fn test_app_with<M>(
+    size: UVec2,
+    eye: Vec3,
+    look_at: Vec3,
+    tracer: PathTracer,
+    plugins: impl Plugins<M>,
+) -> TestApp {
+    let mut app = headless_app_with(plugins);
     // Bevy's default ambient light (80 nits) would light every escaping bounce; tests that want
     // it set it themselves.
     app.insert_resource(bevy::light::GlobalAmbientLight {

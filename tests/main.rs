@@ -12,3 +12,4 @@ mod materials;
 mod reset;
 mod shaders;
 mod traversal;
+mod ui;

@@ -9,7 +9,19 @@
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
 
 @group(1) @binding(0) var<uniform> view: View;
-@group(1) @binding(1) var<storage, read_write> accumulation: array<AccumulatedPixel>;
+/// The view's accumulation buffer: a 32-byte header of ray counters, then one pixel per texel.
+/// `rays` is a 64-bit count (low word, high word) of every ray traced since the last reset,
+/// cleared by the CPU when accumulation restarts.
+struct Accumulation {
+    rays: array<atomic<u32>, 8>,
+    pixels: array<AccumulatedPixel>,
+}
+
+@group(1) @binding(1) var<storage, read_write> accumulation: Accumulation;
+
+/// Rays this invocation has traced, summed per workgroup before one global atomic.
+var<private> rays_traced: u32;
+var<workgroup> workgroup_rays: atomic<u32>;
 
 /// WGSL gives no guarantee that `x != x` survives optimisation, so test the exponent bits.
 fn is_finite_vec3(v: vec3<f32>) -> bool {
@@ -70,6 +82,7 @@ fn direct_light(s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, ls:
     }
     let origin = offset_ray_origin(s.position, select(-s.geometric_normal, s.geometric_normal, side > 0.0));
     // Stop short of the light so the shadow ray does not hit the emitter itself.
+    rays_traced += 1u;
     if trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
         return vec3(0.0);
     }
@@ -80,8 +93,9 @@ fn direct_light(s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, ls:
     return f * abs(wi.z) * ls.radiance * (weight / ls.pdf);
 }
 
-fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
-    let ray = camera_ray(pixel, rand_vec2(rng));
+/// One path's radiance through a random point of the `span` pixels from `pixel` on.
+fn radiance_sample(pixel: vec2<f32>, span: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
+    let ray = camera_ray(pixel, rand_vec2(rng) * span);
     var o = ray[0];
     var d = ray[1];
     var throughput = vec3(1.0);
@@ -99,6 +113,7 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     var absorption = vec3(0.0);
     for (var bounce = 0u; ; bounce += 1u) {
         // One call site for both kinds of ray: the traversal is inlined once, not twice.
+        rays_traced += 1u;
         let hit = trace_ray(o, d, RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
         // Sphere lights (a PointLight or SpotLight with a radius) are not in the BVH and do not
         // occlude, as in raster; a ray that passes through one collects its radiance, weighed
@@ -221,18 +236,43 @@ fn radiance_sample(pixel: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
     return radiance;
 }
 
+/// Traces `view.sample_count` samples for one block of `view.pixel_size`² pixels (one pixel at
+/// full quality; a coarser block while a motion preview is drawn) and adds them to every pixel
+/// of the block.
 @compute @workgroup_size(8, 8, 1)
-fn path_trace(@builtin(global_invocation_id) id: vec3<u32>) {
-    if id.x >= view.size.x || id.y >= view.size.y {
-        return;
+fn path_trace(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    // Workgroup memory starts undefined where the pipeline does not ask for zeroing.
+    if local == 0u {
+        atomicStore(&workgroup_rays, 0u);
     }
-    let pixel_index = id.y * view.size.x + id.x;
+    workgroupBarrier();
+    let block = max(view.pixel_size, 1u);
+    let corner = id.xy * block;
+    // No early return: every invocation must reach the workgroup barriers.
+    if corner.x < view.size.x && corner.y < view.size.y {
+        trace_block(corner, block);
+    }
+    atomicAdd(&workgroup_rays, rays_traced);
+    workgroupBarrier();
+    if local == 0u {
+        let n = atomicLoad(&workgroup_rays);
+        let low = atomicAdd(&accumulation.rays[0], n);
+        if low + n < low {
+            atomicAdd(&accumulation.rays[1], 1u);
+        }
+    }
+}
+
+fn trace_block(corner: vec2<u32>, block: u32) {
+    let pixel_index = corner.y * view.size.x + corner.x;
+    // The block's samples, drawn over its whole area but clamped to the image.
+    let span = vec2<f32>(min(vec2(block), view.size - corner));
     var sum = vec3(0.0);
     var sum_sq = 0.0;
     var rejected = 0.0;
     for (var i = 0u; i < view.sample_count; i += 1u) {
         var rng = rng_seed(pixel_index, view.sample_base + i, view.seed);
-        var l = radiance_sample(vec2<f32>(id.xy), &rng);
+        var l = radiance_sample(vec2<f32>(corner), span, &rng);
         if view.firefly_clamp > 0.0 {
             let y = luminance(l);
             l *= select(1.0, view.firefly_clamp / y, y > view.firefly_clamp);
@@ -251,12 +291,18 @@ fn path_trace(@builtin(global_invocation_id) id: vec3<u32>) {
         acc.sum = vec4(sum, sum_sq);
         acc.compensation = vec4(0.0, 0.0, 0.0, rejected);
     } else {
-        acc = accumulation[pixel_index];
+        acc = accumulation.pixels[pixel_index];
         // Kahan summation keeps the mean of a long accumulation from drifting.
         let y = sum - acc.compensation.rgb;
         let t = acc.sum.rgb + y;
         acc.compensation = vec4((t - acc.sum.rgb) - y, acc.compensation.a + rejected);
         acc.sum = vec4(t, acc.sum.a + sum_sq);
     }
-    accumulation[pixel_index] = acc;
+    // A preview block shows its samples on each of its pixels (a nearest-neighbour upscale);
+    // previews never accumulate past one frame, so the copies are never read back as sums.
+    for (var y = 0u; y < u32(span.y); y += 1u) {
+        for (var x = 0u; x < u32(span.x); x += 1u) {
+            accumulation.pixels[pixel_index + y * view.size.x + x] = acc;
+        }
+    }
 }

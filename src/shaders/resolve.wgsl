@@ -14,7 +14,8 @@ struct FullscreenVertexOutput {
 @fragment
 fn resolve(in: FullscreenVertexOutput) -> @location(0) vec4<f32> {
     let p = vec2<u32>(in.position.xy) - view.origin;
-    let index = p.y * view.size.x + p.x;
+    // The first element is the ray-counter header (see `path_trace.wgsl`).
+    let index = 1u + p.y * view.size.x + p.x;
     let samples = f32(max(view.sample_base + view.sample_count, 1u));
     let mean = accumulation[index].sum.rgb / samples;
     return vec4(mean * view.exposure, 1.0);

@@ -10,7 +10,8 @@
 /// the first bounce, since in raster it lights surfaces without being seen. `light_sampling` is
 /// one of the `LIGHT_SAMPLING_*` constants; `russian_roulette_depth` is the bounce from which
 /// paths may be ended at random (0: never). `firefly_clamp` caps each sample's luminance (0: no
-/// cap). 128 bytes.
+/// cap). `pixel_size` is the side of the square pixel blocks traced as one: 1 at full quality,
+/// more while a motion preview is drawn. 128 bytes.
 struct View {
     world_from_clip: mat4x4<f32>,
     origin: vec2<u32>,
@@ -24,7 +25,7 @@ struct View {
     light_sampling: u32,
     russian_roulette_depth: u32,
     firefly_clamp: f32,
-    _pad: u32,
+    pixel_size: u32,
 }
 
 /// The view's environment: what escaping rays see, with the sizes of its two textures (see

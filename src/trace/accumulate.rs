@@ -134,10 +134,20 @@ impl EnvironmentGpu {
     }
 }
 
+/// Bytes of the header at the start of a view's accumulation buffer: the 64-bit count of rays
+/// traced since the last reset (low word, high word), padded to one pixel's size.
+pub const ACCUMULATION_HEADER_BYTES: u64 = size_of::<GpuAccumulatedPixel>() as u64;
+
+/// Bytes of the accumulation buffer of a view of `size` pixels.
+pub fn accumulation_bytes(size: UVec2) -> u64 {
+    ACCUMULATION_HEADER_BYTES + (size.x as u64) * (size.y as u64) * ACCUMULATION_HEADER_BYTES
+}
+
 /// A view's accumulated samples and the GPU objects that hold them.
 #[derive(Component)]
 pub struct ViewAccumulation {
-    /// `size.x * size.y` [`GpuAccumulatedPixel`]s.
+    /// A header of [`ACCUMULATION_HEADER_BYTES`], then `size.x * size.y`
+    /// [`GpuAccumulatedPixel`]s.
     pub buffer: Buffer,
     pub size: UVec2,
     /// Samples per pixel in `buffer` once this frame's dispatch (if any) has run.
@@ -147,6 +157,10 @@ pub struct ViewAccumulation {
     /// Restarts since this view started path tracing.
     pub resets: u32,
     pub converged: bool,
+    /// This frame's dispatch draws a motion preview (see `MotionPreview`).
+    pub previewing: bool,
+    /// Side of the pixel blocks this frame's dispatch traces as one.
+    pub pixel_size: u32,
     pub trace_bind_group: BindGroup,
     pub resolve_bind_group: BindGroup,
     /// Format of the view target the resolve pass writes.
@@ -296,7 +310,20 @@ pub fn prepare_accumulation(
                 &state.environment,
             );
         }
-        if settings.reset || state.key != key || state.scene_generation != scene.generation {
+        let camera_moved = state.key.world_from_clip != key.world_from_clip
+            || state.key.size != key.size
+            || state.key.origin != key.origin;
+        let preview = settings.preview;
+        let previewing = preview.enabled
+            && camera_moved
+            && (preview.pixel_size > 1 || preview.max_bounces < settings.max_bounces);
+        // Leaving a preview restarts at full quality: preview samples never join the image.
+        let leaving_preview = state.previewing && !previewing;
+        if settings.reset
+            || state.key != key
+            || state.scene_generation != scene.generation
+            || leaving_preview
+        {
             state.samples = 0;
             state.resets += 1;
             state.key = key;
@@ -313,10 +340,20 @@ pub fn prepare_accumulation(
             0 => u32::MAX,
             max => max.saturating_sub(state.samples),
         };
-        let dispatch = if ready {
-            settings.samples_per_frame.max(1).min(remaining)
+        let dispatch = match (ready, settings.paused, previewing) {
+            (false, _, _) | (_, true, _) => 0,
+            // The next frame restarts anyway (the camera moves, or it stops and full quality
+            // begins), so one sample is all a preview frame is worth.
+            (true, false, true) => remaining.min(1),
+            (true, false, false) => settings.samples_per_frame.max(1).min(remaining),
+        };
+        let (pixel_size, max_bounces) = if previewing {
+            (
+                preview.pixel_size.clamp(1, 64),
+                preview.max_bounces.min(settings.max_bounces),
+            )
         } else {
-            0
+            (1, settings.max_bounces)
         };
         let gpu_view = GpuView {
             world_from_clip: world_from_clip.to_cols_array_2d(),
@@ -326,7 +363,7 @@ pub fn prepare_accumulation(
             exposure: camera.exposure,
             sample_base: state.samples,
             sample_count: dispatch,
-            max_bounces: settings.max_bounces,
+            max_bounces,
             seed: 0,
             light_sampling: match settings.light_sampling {
                 LightSampling::Mis => LIGHT_SAMPLING_MIS,
@@ -335,10 +372,12 @@ pub fn prepare_accumulation(
             },
             russian_roulette_depth: settings.russian_roulette_depth,
             firefly_clamp: key.firefly_clamp,
-            _pad: 0,
+            pixel_size,
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         state.dispatch_samples = dispatch;
+        state.previewing = previewing;
+        state.pixel_size = pixel_size;
         state.samples += dispatch;
         state.converged = settings.max_samples != 0 && state.samples >= settings.max_samples;
     }
@@ -379,8 +418,9 @@ fn create_accumulation(
 ) -> ViewAccumulation {
     let buffer = device.create_buffer(&BufferDescriptor {
         label: Some("path_tracer_accumulation"),
-        size: (size.x as u64) * (size.y as u64) * size_of::<GpuAccumulatedPixel>() as u64,
-        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+        size: accumulation_bytes(size),
+        // COPY_DST: the ray counters in the header are cleared with `clear_buffer`.
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC | BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
     let uniform = device.create_buffer(&BufferDescriptor {
@@ -409,6 +449,8 @@ fn create_accumulation(
         dispatch_samples: 0,
         resets,
         converged: false,
+        previewing: false,
+        pixel_size: 1,
         trace_bind_group,
         resolve_bind_group,
         target_format,

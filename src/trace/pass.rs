@@ -1,6 +1,7 @@
 //! Pipelines and the `Core3d` system that traces a view and writes it over the raster image.
 
-use super::accumulate::ViewAccumulation;
+use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
+use crate::readback::{ReadbackRequest, RenderReadbacks};
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{
@@ -18,9 +19,12 @@ use bevy::render::{
         CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
         ComputePipelineDescriptor, FragmentState, LoadOp, Operations, PipelineCache,
         RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor,
-        ShaderStages, StoreOp, TextureFormat, TextureSampleType, binding_types::texture_2d,
+        ShaderStages, StoreOp, TextureFormat, TextureSampleType,
+        binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
     },
+    diagnostic::RecordDiagnostics,
     renderer::{RenderContext, ViewQuery},
+    sync_world::MainEntity,
     view::ViewTarget,
 };
 
@@ -146,6 +150,11 @@ impl PathTracePipelines {
     }
 }
 
+/// The smallest accumulation buffer a shader accepts: the ray-counter header and one pixel.
+fn accumulation_min_size() -> Option<std::num::NonZeroU64> {
+    std::num::NonZeroU64::new(ACCUMULATION_HEADER_BYTES + size_of::<GpuAccumulatedPixel>() as u64)
+}
+
 /// Queues the path tracer's pipelines.
 pub fn init_path_trace_pipelines(
     mut commands: Commands,
@@ -160,7 +169,7 @@ pub fn init_path_trace_pipelines(
             ShaderStages::COMPUTE,
             (
                 uniform::<GpuView>(),
-                read_write_storage::<GpuAccumulatedPixel>(),
+                storage_buffer_sized(false, accumulation_min_size()),
                 uniform::<GpuEnvironment>(),
                 texture_2d(TextureSampleType::Float { filterable: false }),
                 texture_2d(TextureSampleType::Float { filterable: false }),
@@ -173,7 +182,7 @@ pub fn init_path_trace_pipelines(
             ShaderStages::FRAGMENT,
             (
                 uniform::<GpuView>(),
-                read_only_storage::<GpuAccumulatedPixel>(),
+                storage_buffer_read_only_sized(false, accumulation_min_size()),
             ),
         ),
     );
@@ -218,13 +227,20 @@ pub fn init_path_trace_pipelines(
 /// exposure) over the view's raster colour, before tonemapping. Until the first samples exist
 /// the raster image stays, so a view never flashes black while shaders compile.
 pub fn path_trace(
-    view: ViewQuery<(&ViewAccumulation, &ViewTarget, &ExtractedCamera)>,
+    view: ViewQuery<(
+        &ViewAccumulation,
+        &ViewTarget,
+        &ExtractedCamera,
+        &MainEntity,
+        Has<ReadbackRequest>,
+    )>,
+    readbacks: Res<RenderReadbacks>,
     pipelines: Res<PathTracePipelines>,
     pipeline_cache: Res<PipelineCache>,
     scene: Res<GpuScene>,
     mut ctx: RenderContext,
 ) {
-    let (accumulation, target, camera) = view.into_inner();
+    let (accumulation, target, camera, main_entity, read) = view.into_inner();
     if accumulation.samples == 0 {
         return;
     }
@@ -238,20 +254,39 @@ pub fn path_trace(
     ) else {
         return;
     };
+    let device = ctx.render_device().clone();
+    let recorder = ctx.diagnostic_recorder();
+    let diagnostics = recorder.as_deref();
     let encoder = ctx.command_encoder();
     if accumulation.dispatch_samples > 0 {
+        if accumulation.samples == accumulation.dispatch_samples {
+            // The first dispatch since a reset: the ray count starts over.
+            encoder.clear_buffer(&accumulation.buffer, 0, Some(ACCUMULATION_HEADER_BYTES));
+        }
         let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
             label: Some("path_tracer_trace"),
             timestamp_writes: None,
         });
+        let span = diagnostics.pass_span(&mut pass, "path_tracer/trace");
         pass.set_pipeline(trace);
         pass.set_bind_group(0, scene_bind_group, &[]);
         pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
+        let blocks = (accumulation.size + accumulation.pixel_size.max(1) - 1) / accumulation.pixel_size.max(1);
         pass.dispatch_workgroups(
-            accumulation.size.x.div_ceil(TRACE_WORKGROUP),
-            accumulation.size.y.div_ceil(TRACE_WORKGROUP),
+            blocks.x.div_ceil(TRACE_WORKGROUP),
+            blocks.y.div_ceil(TRACE_WORKGROUP),
             1,
         );
+        span.end(&mut pass);
+        drop(pass);
+        // The running ray total, read back by Bevy's render diagnostics where they are on.
+        for (word, name) in [(0, "path_tracer/rays_low"), (1, "path_tracer/rays_high")] {
+            let offset = word * 4;
+            diagnostics.record_u32(encoder, &accumulation.buffer.slice(offset..offset + 4), name);
+        }
+    }
+    if read {
+        readbacks.record(&device, encoder, main_entity.id(), accumulation);
     }
     let attachment = target.get_unsampled_color_attachment();
     let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {

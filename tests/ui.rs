@@ -1,0 +1,315 @@
+//! Interactive use, headless: the panel's actions, saving images, the motion preview, the ray
+//! counter, and opening scene files that are missing or broken.
+
+use crate::common::{GPU, TestApp, assert_finite, test_app_with};
+use bevy::prelude::*;
+use bevy_path_tracer::offline::{read_accumulation, read_image_target, spawn_gltf};
+use bevy_path_tracer::output::read_exr;
+use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scene_file::{SceneFileError, check_scene_path};
+use bevy_path_tracer::scenes::CornellBox;
+use bevy_path_tracer::ui::{ImageSaved, PathTracerUi};
+use std::path::PathBuf;
+
+fn stats(t: &TestApp) -> PathTracerStats {
+    t.app.world().get::<PathTracerStats>(t.camera).cloned().unwrap()
+}
+
+fn tracer(t: &TestApp) -> PathTracer {
+    t.app.world().get::<PathTracer>(t.camera).cloned().unwrap()
+}
+
+fn run_until(t: &mut TestApp, what: &str, done: impl Fn(&PathTracerStats) -> bool) -> PathTracerStats {
+    for _ in 0..2000 {
+        t.app.update();
+        let s = stats(t);
+        if done(&s) {
+            return s;
+        }
+    }
+    panic!("{what} never happened: {:?}", stats(t));
+}
+
+/// The Cornell box seen through its published camera, `size` pixels, with the panel's
+/// actions (no panel).
+fn cornell(size: UVec2, tracer: PathTracer) -> TestApp {
+    let mut t = test_app_with(size, Vec3::ZERO, Vec3::Z, tracer, PathTracerUiPlugin::headless());
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    let world = t.app.world_mut();
+    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
+        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
+            let mut commands = world.commands();
+            CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
+        });
+    });
+    world.flush();
+    world
+        .entity_mut(t.camera)
+        .insert((CornellBox::camera_transform(), CornellBox::projection()));
+    t
+}
+
+fn act(t: &mut TestApp, action: PathTracerAction) {
+    t.app.world_mut().write_message(action);
+}
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bevy_path_tracer_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn panel_actions_toggle_reset_pause_and_save() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = cornell(
+        UVec2::new(24, 16),
+        PathTracer {
+            max_bounces: 2,
+            max_samples: 0,
+            ..default()
+        },
+    );
+    let dir = scratch_dir("save");
+    {
+        let mut ui = t.app.world_mut().resource_mut::<PathTracerUi>();
+        ui.save_directory = dir.clone();
+        ui.file_stem = "cornell".into();
+    }
+    run_until(&mut t, "tracing", |s| s.samples >= 3);
+
+    // Toggle: raster, then path traced again from zero.
+    act(&mut t, PathTracerAction::ToggleMode);
+    t.app.update();
+    assert!(!tracer(&t).enabled);
+    run_until(&mut t, "raster", |s| s.samples == 0);
+    act(&mut t, PathTracerAction::ToggleMode);
+    t.app.update();
+    assert!(tracer(&t).enabled);
+    let s = run_until(&mut t, "tracing again", |s| s.samples >= 3);
+
+    // Reset: one more restart, and the count starts over.
+    act(&mut t, PathTracerAction::Reset);
+    let after = run_until(&mut t, "the reset", |a| a.resets > s.resets);
+    assert_eq!(after.resets, s.resets + 1);
+    assert!(after.samples < s.samples, "{s:?} → {after:?}");
+
+    // Pause holds the count; resume lets it grow.
+    run_until(&mut t, "tracing", |s| s.samples >= 2);
+    act(&mut t, PathTracerAction::TogglePause);
+    t.app.update();
+    assert!(tracer(&t).paused);
+    t.app.update();
+    let held = stats(&t).samples;
+    for _ in 0..5 {
+        t.app.update();
+    }
+    assert_eq!(stats(&t).samples, held, "paused tracing went on");
+
+    // Save while paused: the EXR holds exactly the accumulated radiance, the PNG exactly the
+    // displayed pixels, and both names carry the sample count.
+    let expected = read_accumulation(&mut t.app, t.camera).unwrap();
+    let (size, displayed) = read_image_target(&mut t.app, &t.target).unwrap();
+    let mut cursor = t.app.world().resource::<Messages<ImageSaved>>().get_cursor();
+    act(&mut t, PathTracerAction::SaveImage);
+    let mut saved = None;
+    for _ in 0..100 {
+        t.app.update();
+        let messages = t.app.world().resource::<Messages<ImageSaved>>();
+        if let Some(m) = cursor.read(messages).last() {
+            saved = Some(m.clone());
+            break;
+        }
+    }
+    let saved = saved.expect("no ImageSaved message");
+    let files = saved.result.expect("the save failed");
+    let stem = format!("cornell_{:05}spp", held);
+    assert_eq!(
+        files,
+        vec![dir.join(format!("{stem}.exr")), dir.join(format!("{stem}.png"))]
+    );
+    let (exr_size, exr) = read_exr(&files[0]).unwrap();
+    assert_eq!(exr_size, expected.size);
+    assert_eq!(exr, expected.radiance, "the EXR differs from the accumulation");
+    assert!(exr.iter().any(|c| c.max_element() > 0.0), "the EXR is black");
+    let png = image::open(&files[1]).unwrap().to_rgb8();
+    assert_eq!(UVec2::new(png.width(), png.height()), size);
+    let displayed_rgb: Vec<u8> = displayed
+        .chunks_exact(4)
+        .flat_map(|p| [p[0], p[1], p[2]])
+        .collect();
+    assert_eq!(png.into_raw(), displayed_rgb, "the PNG differs from the display");
+    assert!(
+        t.app.world().resource::<PathTracerUi>().status.as_deref().unwrap().contains(&stem),
+        "the panel's status line does not name the file"
+    );
+
+    // A second save does not overwrite the first.
+    act(&mut t, PathTracerAction::SaveImage);
+    let mut second = None;
+    for _ in 0..100 {
+        t.app.update();
+        let messages = t.app.world().resource::<Messages<ImageSaved>>();
+        if let Some(m) = cursor.read(messages).last() {
+            second = Some(m.clone());
+            break;
+        }
+    }
+    let second = second.unwrap().result.unwrap();
+    assert_eq!(second[0], dir.join(format!("{stem}_2.exr")));
+
+    act(&mut t, PathTracerAction::TogglePause);
+    t.app.update();
+    assert!(!tracer(&t).paused);
+    run_until(&mut t, "resumed tracing", |s| s.samples > held);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn motion_preview_is_coarse_then_hands_back_to_full_accumulation() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let preview = MotionPreview {
+        enabled: true,
+        pixel_size: 4,
+        max_bounces: 1,
+    };
+    let size = UVec2::new(30, 22);
+    let mut t = cornell(
+        size,
+        PathTracer {
+            max_bounces: 4,
+            max_samples: 0,
+            preview,
+            ..default()
+        },
+    );
+    run_until(&mut t, "tracing", |s| s.samples >= 2);
+    let still = stats(&t);
+    assert!(!still.previewing);
+
+    // Move the camera every frame: each frame is a one-sample preview.
+    for i in 0..4 {
+        t.app
+            .world_mut()
+            .get_mut::<Transform>(t.camera)
+            .unwrap()
+            .translation
+            .x += 0.01 * (i + 1) as f32;
+        t.app.update();
+    }
+    let moving = stats(&t);
+    // Stats lag a frame: the last frame published moved too.
+    assert!(moving.previewing, "{moving:?}");
+    assert_eq!(moving.samples, 1);
+    let image = read_accumulation(&mut t.app, t.camera).unwrap();
+    assert_eq!(image.size, size);
+    assert_eq!(image.radiance.len(), (size.x * size.y) as usize);
+    assert_finite(image.radiance.iter().copied(), "preview");
+    // Blocks of 4×4 pixels (clipped at the edges) share one value.
+    for y in 0..size.y {
+        for x in 0..size.x {
+            let corner = (y / 4 * 4) * size.x + x / 4 * 4;
+            assert_eq!(
+                image.radiance[(y * size.x + x) as usize],
+                image.radiance[corner as usize],
+                "pixel ({x}, {y}) differs from its block"
+            );
+        }
+    }
+    assert!(image.radiance.iter().any(|c| c.max_element() > 0.0), "the preview is black");
+
+    // The camera holds still: full quality restarts, and the count grows from there.
+    let handed_back = run_until(&mut t, "the hand-back", |s| !s.previewing);
+    assert!(handed_back.resets > moving.resets, "{moving:?} → {handed_back:?}");
+    let later = run_until(&mut t, "accumulation", |s| s.samples >= handed_back.samples + 3);
+    assert_eq!(later.resets, handed_back.resets, "it kept restarting");
+    let full = read_accumulation(&mut t.app, t.camera).unwrap();
+    // A block in the middle of the box, where every pixel sees lit walls.
+    let block = (8..12)
+        .flat_map(|y| (12..16).map(move |x| (y * size.x + x) as usize))
+        .map(|i| full.radiance[i])
+        .collect::<Vec<_>>();
+    assert!(block.iter().all(|c| c.max_element() > 0.0), "{block:?}");
+    assert!(
+        block.windows(2).any(|w| w[0] != w[1]),
+        "full quality still shows blocks"
+    );
+
+    // Switched off: moving the camera keeps full-resolution frames.
+    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().preview.enabled = false;
+    t.app.world_mut().get_mut::<Transform>(t.camera).unwrap().translation.x += 0.02;
+    t.app.update();
+    t.app.update();
+    assert!(!stats(&t).previewing);
+}
+
+#[test]
+fn rays_are_counted_exactly() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    // With no bounces, a path is its camera ray alone: one ray per pixel per sample.
+    let size = UVec2::new(20, 12);
+    let mut t = cornell(
+        size,
+        PathTracer {
+            max_bounces: 0,
+            ..default()
+        },
+    );
+    let image = bevy_path_tracer::offline::render(&mut t.app, t.camera, 5).unwrap();
+    assert_eq!(image.samples, 5);
+    assert_eq!(image.rays, (size.x * size.y * 5) as u64);
+    // With bounces, every path adds bounce and shadow rays; the count restarts with the image.
+    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().max_bounces = 3;
+    let image = bevy_path_tracer::offline::render(&mut t.app, t.camera, 2).unwrap();
+    let camera_rays = (size.x * size.y * 2) as u64;
+    assert!(
+        image.rays > 2 * camera_rays && image.rays <= camera_rays * 8,
+        "{} rays for {camera_rays} camera rays at 3 bounces",
+        image.rays
+    );
+}
+
+#[test]
+fn scene_files_that_cannot_be_opened_say_why() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir("files");
+    let missing = dir.join("nowhere.glb");
+    assert_eq!(
+        check_scene_path(&missing),
+        Err(SceneFileError::Missing(missing.clone()))
+    );
+    assert!(check_scene_path(&missing).unwrap_err().to_string().contains("no such file"));
+    assert_eq!(check_scene_path(&dir), Err(SceneFileError::NotAFile(dir.clone())));
+    let text = dir.join("notes.txt");
+    std::fs::write(&text, "not a scene").unwrap();
+    assert_eq!(check_scene_path(&text), Err(SceneFileError::NotGltf(text.clone())));
+
+    let mut app = bevy_path_tracer::offline::headless_app();
+    assert!(matches!(spawn_gltf(&mut app, &missing), Err(SceneFileError::Missing(_))));
+    for (name, bytes) in [
+        ("corrupt.glb", b"glTF\x02\x00\x00\x00garbage that is no binary glTF".to_vec()),
+        ("corrupt.gltf", b"{ \"asset\": { \"version\": \"2.0\" }, \"scenes\": [ { \"nodes\": [ 7 ] } ".to_vec()),
+        ("missing_buffer.gltf", br#"{"asset":{"version":"2.0"},"buffers":[{"uri":"gone.bin","byteLength":12}],"scenes":[{"nodes":[]}]}"#.to_vec()),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        match spawn_gltf(&mut app, &path) {
+            Err(e @ SceneFileError::Load { .. }) => {
+                let message = e.to_string();
+                assert!(message.contains(name), "{name}: {message}");
+                assert!(message.len() > name.len() + 20, "{name}: no reason given: {message}");
+            }
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+
+    // And a real file opens, with its meshes, from outside the asset folder.
+    let cornell = PathBuf::from("../shared/scenes/cornell-box-gltf/CornellBox.glb");
+    if cornell.exists() {
+        spawn_gltf(&mut app, &cornell).unwrap();
+        let mut meshes = app.world_mut().query::<&Mesh3d>();
+        assert!(meshes.iter(app.world()).count() > 0, "no meshes spawned");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
