@@ -1,132 +1,263 @@
-//! What every demo shares: the raster ⇄ path traced toggle, the window title with the samples
-//! so far, stand-ins that only the raster view shows, and `--screenshot FILE --samples N`.
+//! What every demo shares: a window with the path tracer's panel, the orbit camera, the built-in
+//! scenes, raster stand-ins, and `--screenshot FILE --samples N [--panel]`.
+
+pub mod camera;
+pub mod scenes;
 
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::view::screenshot::{Screenshot, save_to_disk};
+use bevy::window::WindowResolution;
+use bevy_egui::{EguiContexts, EguiPrimaryContextPass, egui};
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::ui::PathTracerUi;
+use camera::{OrbitCamera, OrbitCameraPlugin};
+use scenes::{DemoScene, SceneView, spawn_scene};
 
 /// Lights that make the raster view resemble the traced one where raster cannot do what the
 /// tracer does (area lights, sky light). Shown only while the view is raster.
 #[derive(Component)]
 pub struct RasterStandIn;
 
-/// Bevy's ambient light used as a raster stand-in for sky light; zero while path tracing, where
-/// the environment itself lights the scene.
-#[derive(Resource, Clone, Copy)]
-pub struct RasterAmbient(pub f32);
+/// The demo camera.
+#[derive(Component)]
+pub struct DemoCamera;
 
-/// Demo controls: Space toggles raster ⇄ path traced, R restarts accumulation.
-pub struct DemoPlugin {
-    pub title: &'static str,
-}
-
+/// The scene shown and its raster ambient stand-in for sky light.
 #[derive(Resource)]
-struct Demo {
-    title: &'static str,
+pub struct Demo {
+    pub scene: DemoScene,
+    raster_ambient: f32,
+    switchable: bool,
     screenshot: Option<String>,
     samples: u32,
+    keep_panel: bool,
     taken: bool,
 }
 
-/// Parses `--screenshot FILE --samples N` (and nothing else) and returns the sample count
-/// the camera should stop at.
-fn parse_args() -> (Option<String>, u32) {
+/// Parses `--screenshot FILE --samples N --panel --scene NAME` (and nothing else).
+fn parse_args(demo: &mut Demo) {
     let mut args = std::env::args().skip(1);
-    let (mut screenshot, mut samples) = (None, 1024);
     while let Some(arg) = args.next() {
         match arg.as_str() {
-            "--screenshot" => screenshot = args.next(),
-            "--samples" => samples = args.next().and_then(|s| s.parse().ok()).unwrap_or(samples),
+            "--screenshot" => demo.screenshot = args.next(),
+            "--samples" => {
+                demo.samples = args.next().and_then(|s| s.parse().ok()).unwrap_or(demo.samples)
+            }
+            "--panel" => demo.keep_panel = true,
+            "--scene" if demo.switchable => {
+                let name = args.next().unwrap_or_default();
+                match DemoScene::ALL
+                    .into_iter()
+                    .find(|s| s.name().replace(' ', "_").eq_ignore_ascii_case(&name))
+                {
+                    Some(scene) => demo.scene = scene,
+                    None => {
+                        eprintln!(
+                            "unknown scene {name}; one of {}",
+                            DemoScene::ALL.map(|s| s.name().replace(' ', "_")).join(", ")
+                        );
+                        std::process::exit(2);
+                    }
+                }
+            }
             other => {
-                eprintln!("unknown argument {other}; use --screenshot FILE --samples N");
+                eprintln!(
+                    "unknown argument {other}; use --screenshot FILE --samples N [--panel]{}",
+                    if demo.switchable { " [--scene NAME]" } else { "" }
+                );
                 std::process::exit(2);
             }
         }
     }
-    (screenshot, samples)
 }
 
-impl Plugin for DemoPlugin {
-    fn build(&self, app: &mut App) {
-        let (screenshot, samples) = parse_args();
-        app.insert_resource(Demo {
-            title: self.title,
-            screenshot,
-            samples,
-            taken: false,
-        })
-        .add_systems(PostStartup, apply_sample_limit)
-        .add_systems(Update, (toggle, show_samples, screenshot_when_done));
+/// A windowed app showing `scene`; with `switchable`, a window lets the user pick any
+/// built-in scene.
+pub fn app(scene: DemoScene, switchable: bool) -> App {
+    let mut demo = Demo {
+        scene,
+        raster_ambient: 0.0,
+        switchable,
+        screenshot: None,
+        samples: 1024,
+        keep_panel: false,
+        taken: false,
+    };
+    parse_args(&mut demo);
+    let size = demo.scene.resolution();
+    let title = if switchable {
+        "bevy_path_tracer showcase"
+    } else {
+        demo.scene.name()
+    };
+    let mut app = App::new();
+    app.add_plugins((
+        DefaultPlugins.set(WindowPlugin {
+            primary_window: Some(Window {
+                title: title.into(),
+                resolution: WindowResolution::new(size.x, size.y),
+                ..default()
+            }),
+            ..default()
+        }),
+        PathTracerPlugin,
+        PathTracerUiPlugin::default(),
+        OrbitCameraPlugin,
+    ))
+    .insert_resource(demo)
+    .insert_resource(GlobalAmbientLight {
+        brightness: 0.0,
+        ..default()
+    })
+    .add_systems(Startup, setup)
+    .add_systems(Update, (sync_stand_ins, screenshot_when_done));
+    if switchable {
+        app.add_systems(EguiPrimaryContextPass, scene_picker);
     }
+    app
 }
 
-fn apply_sample_limit(demo: Res<Demo>, mut tracers: Query<&mut PathTracer>) {
-    for mut tracer in &mut tracers {
-        tracer.max_samples = demo.samples.max(1);
-    }
+fn setup(
+    mut commands: Commands,
+    mut demo: ResMut<Demo>,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut materials: ResMut<Assets<StandardMaterial>>,
+    mut images: ResMut<Assets<Image>>,
+    mut ui: ResMut<PathTracerUi>,
+) {
+    ui.help = camera::HELP
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    // A screenshot shows the image alone unless the panel is asked for.
+    ui.show_panel = demo.screenshot.is_none() || demo.keep_panel;
+    let view = spawn_scene(
+        demo.scene,
+        &mut commands,
+        &mut meshes,
+        &mut materials,
+        &mut images,
+    );
+    ui.file_stem = demo.scene.name().to_lowercase().replace(' ', "_");
+    let mut camera = commands.spawn((
+        DemoCamera,
+        Camera3d::default(),
+        Msaa::Off,
+        PathTracer {
+            max_samples: demo.samples.max(1),
+            max_bounces: view.max_bounces,
+            ..default()
+        },
+    ));
+    apply_view(&mut camera, &view, &mut demo);
 }
 
-fn toggle(
-    keys: Res<ButtonInput<KeyCode>>,
-    mut tracers: Query<&mut PathTracer>,
+/// Puts `view` on the demo camera and in the app's resources.
+fn apply_view(camera: &mut EntityCommands, view: &SceneView, demo: &mut Demo) {
+    demo.raster_ambient = view.raster_ambient;
+    let environment = view.environment.clone();
+    let clear = view.clear_color;
+    camera.insert((
+        view.transform,
+        view.projection.clone(),
+        view.exposure,
+        OrbitCamera::looking_at(&view.transform, view.focus),
+    ));
+    match environment {
+        Some(image) => camera.insert(PathTracedEnvironment {
+            image,
+            ..default()
+        }),
+        None => camera.remove::<PathTracedEnvironment>(),
+    };
+    camera.commands().insert_resource(ClearColor(clear));
+}
+
+/// Shows the raster stand-ins (and the ambient light standing in for the sky) only while the
+/// view is raster.
+fn sync_stand_ins(
+    demo: Res<Demo>,
+    tracers: Query<&PathTracer, With<DemoCamera>>,
     mut stand_ins: Query<&mut Visibility, With<RasterStandIn>>,
-    raster_ambient: Option<Res<RasterAmbient>>,
     mut ambient: ResMut<GlobalAmbientLight>,
 ) {
-    for mut tracer in &mut tracers {
-        if keys.just_pressed(KeyCode::Space) {
-            tracer.enabled = !tracer.enabled;
-        }
-        if keys.just_pressed(KeyCode::KeyR) {
-            tracer.reset = true;
-        }
-        let wanted = if tracer.enabled {
-            Visibility::Hidden
-        } else {
-            Visibility::Visible
-        };
-        for mut visibility in &mut stand_ins {
-            visibility.set_if_neq(wanted);
-        }
-        if let Some(raster_ambient) = &raster_ambient {
-            let brightness = if tracer.enabled {
-                0.0
-            } else {
-                raster_ambient.0
-            };
-            if ambient.brightness != brightness {
-                ambient.brightness = brightness;
-            }
-        }
+    let Ok(tracer) = tracers.single() else {
+        return;
+    };
+    let wanted = if tracer.enabled {
+        Visibility::Hidden
+    } else {
+        Visibility::Visible
+    };
+    for mut visibility in &mut stand_ins {
+        visibility.set_if_neq(wanted);
+    }
+    let brightness = if tracer.enabled {
+        0.0
+    } else {
+        demo.raster_ambient
+    };
+    if ambient.brightness != brightness {
+        ambient.brightness = brightness;
     }
 }
 
-fn show_samples(
-    demo: Res<Demo>,
-    cameras: Query<(&PathTracer, &PathTracerStats)>,
-    mut windows: Query<&mut Window>,
-) {
-    let (Ok((tracer, stats)), Ok(mut window)) = (cameras.single(), windows.single_mut()) else {
-        return;
-    };
-    let title = if tracer.enabled {
-        format!(
-            "{}: path traced, {} spp (Space: raster, R: restart)",
-            demo.title, stats.samples
-        )
-    } else {
-        format!("{}: raster (Space: path traced)", demo.title)
-    };
-    if window.title != title {
-        window.title = title;
+/// The showcase's scene list: switching despawns the scene's meshes and lights and spawns the
+/// next, with its own view.
+#[allow(clippy::too_many_arguments)]
+fn scene_picker(
+    mut contexts: EguiContexts,
+    mut commands: Commands,
+    mut demo: ResMut<Demo>,
+    ui: Res<PathTracerUi>,
+    mut camera: Query<(Entity, &mut PathTracer), With<DemoCamera>>,
+    scene_entities: Query<
+        Entity,
+        Or<(
+            With<Mesh3d>,
+            With<PointLight>,
+            With<SpotLight>,
+            With<DirectionalLight>,
+        )>,
+    >,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut materials: ResMut<Assets<StandardMaterial>>,
+    mut images: ResMut<Assets<Image>>,
+    mut path_tracer_ui: ResMut<PathTracerUi>,
+) -> Result {
+    if !ui.show_panel {
+        return Ok(());
     }
+    let mut chosen = demo.scene;
+    egui::Window::new("Scenes")
+        .default_pos([12.0, 460.0])
+        .resizable(false)
+        .show(contexts.ctx_mut()?, |ui| {
+            for scene in DemoScene::ALL {
+                ui.radio_value(&mut chosen, scene, scene.name());
+            }
+        });
+    if chosen == demo.scene {
+        return Ok(());
+    }
+    for entity in &scene_entities {
+        commands.entity(entity).despawn();
+    }
+    demo.scene = chosen;
+    let view = spawn_scene(chosen, &mut commands, &mut meshes, &mut materials, &mut images);
+    path_tracer_ui.file_stem = chosen.name().to_lowercase().replace(' ', "_");
+    if let Ok((camera, mut tracer)) = camera.single_mut() {
+        tracer.max_bounces = view.max_bounces;
+        apply_view(&mut commands.entity(camera), &view, &mut demo);
+    }
+    Ok(())
 }
 
 fn screenshot_when_done(
     mut commands: Commands,
     mut demo: ResMut<Demo>,
-    cameras: Query<&PathTracerStats>,
+    cameras: Query<&PathTracerStats, With<DemoCamera>>,
     mut frames_since: Local<u32>,
     mut exit: MessageWriter<AppExit>,
 ) {
