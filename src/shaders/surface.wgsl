@@ -143,10 +143,17 @@ fn resolve_surface(hit: RayHit, ray_direction: vec3<f32>) -> Surface {
 /// Wächter & Binder, "A Fast and Robust Method for Avoiding Self-Intersection", Ray Tracing Gems
 /// ch. 6: move the origin off the surface by a few ulps of the position along the geometric
 /// normal, so that the offset scales with the magnitude of the coordinates.
+///
+/// Their fixed offset for components near zero (2⁻¹⁶) assumes a scene of unit scale: a hit
+/// point rebuilt from vertices at ±500 (a scene in millimetres) carries an error of several
+/// ulps of 500 in every component, so a floor at y = 0 shadowed itself. Here the small
+/// components move by as many ulps of the point's largest component as the others move of
+/// their own (256), and by at least 2⁻¹⁶.
 fn offset_ray_origin(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
     let origin = 1.0 / 32.0;
-    let float_scale = 1.0 / 65536.0;
     let int_scale = 256.0;
+    let largest = max(max(abs(p.x), abs(p.y)), abs(p.z));
+    let float_scale = max(1.0 / 65536.0, largest * (int_scale / 8388608.0));
     let of_i = vec3<i32>(int_scale * n);
     let p_i = bitcast<vec3<f32>>(bitcast<vec3<i32>>(p) + select(of_i, -of_i, p < vec3(0.0)));
     return select(p_i, p + float_scale * n, abs(p) < vec3(origin));
