@@ -114,6 +114,10 @@ pub const INSTANCE_MATERIAL_MASK: u32 = 0x0fff_ffff;
 pub const INSTANCE_ALPHA: u32 = 0x1000_0000;
 /// `Instance::material`: the material culls faces.
 pub const INSTANCE_CULL: u32 = 0x2000_0000;
+/// `Instance::material` flag: the instance's transform mirrors (negative determinant), so the
+/// winding raster calls front-facing is the object-space back face (Bevy's raster culls in
+/// screen space; its glTF loader gives mirrored nodes `cull_mode: Front` for that reason).
+pub const INSTANCE_MIRRORED: u32 = 0x4000_0000;
 
 /// `Material::flags`: emits its base colour and scatters nothing.
 pub const MATERIAL_UNLIT: u32 = 1;

@@ -9,7 +9,7 @@ use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
     GpuBvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights, GpuSceneInfo,
-    GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, MATERIAL_ALPHA_BLEND,
+    GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, MATERIAL_ALPHA_BLEND,
     MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, SPECULAR_ALBEDO_SIZE,
     TEXTURE_PRESENT,
 };
@@ -324,7 +324,11 @@ pub fn prepare_scene(
                     node_offset: offsets.node,
                     triangle_offset: offsets.triangle,
                     vertex_offset: offsets.vertex,
-                    material: slot | instance_flags(&materials[slot as usize]),
+                    material: slot
+                        | instance_flags(
+                            &materials[slot as usize],
+                            world_from_object.determinant() < 0.0,
+                        ),
                 },
             ));
         }
@@ -417,14 +421,17 @@ pub fn prepare_scene(
     gpu.generation = scene.generation + punctual.generation;
 }
 
-/// The `INSTANCE_*` flags traversal needs from an instance's material.
-fn instance_flags(m: &GpuMaterial) -> u32 {
+/// The `INSTANCE_*` flags traversal needs from an instance's material and transform.
+fn instance_flags(m: &GpuMaterial, mirrored: bool) -> u32 {
     let mut flags = 0;
     if m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND) != 0 {
         flags |= INSTANCE_ALPHA;
     }
     if m.flags & (MATERIAL_CULL_BACK | MATERIAL_CULL_FRONT) != 0 {
         flags |= INSTANCE_CULL;
+        if mirrored {
+            flags |= INSTANCE_MIRRORED;
+        }
     }
     flags
 }

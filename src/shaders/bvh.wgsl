@@ -1,7 +1,7 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::rng::pcg_hash
 
@@ -195,7 +195,8 @@ fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>
     let m = materials[inst.material & INSTANCE_MATERIAL_MASK];
 #ifdef CULLING
     if cull {
-        let front = dot(d, cross(tri.b - tri.a, tri.c - tri.a)) < 0.0;
+        // Raster decides facing by screen-space winding, which a mirroring transform flips.
+        let front = (dot(d, cross(tri.b - tri.a, tri.c - tri.a)) < 0.0) != ((inst.material & INSTANCE_MIRRORED) != 0u);
         if (front && (m.flags & MATERIAL_CULL_FRONT) != 0u) || (!front && (m.flags & MATERIAL_CULL_BACK) != 0u) {
             return false;
         }

@@ -106,6 +106,8 @@ const INSTANCE_MATERIAL_MASK: u32 = 0x0fffffffu;
 const INSTANCE_ALPHA: u32 = 0x10000000u;
 /// The instance's material culls faces.
 const INSTANCE_CULL: u32 = 0x20000000u;
+/// The instance's transform mirrors: raster's front face is the object-space back face.
+const INSTANCE_MIRRORED: u32 = 0x40000000u;
 
 const MATERIAL_UNLIT: u32 = 1u;
 const MATERIAL_ALPHA_MASK: u32 = 2u;
