@@ -41,6 +41,10 @@ pub struct PathTracer {
     /// very bright samples ("fireflies") early in a render. Biased: the image converges to a
     /// darker one than the true mean wherever the cap bites. 0 (the default) turns it off.
     pub firefly_clamp: f32,
+    /// Chooses the random sequence: images traced with different seeds are statistically
+    /// independent (for error estimates over several renders). Changing it keeps the samples,
+    /// which stay independent of the new ones.
+    pub seed: u32,
     /// Keep the image accumulated so far on screen and trace nothing more until unpaused. A
     /// change that invalidates the image still discards it (the raster view shows until
     /// tracing resumes).
@@ -99,6 +103,7 @@ impl Default for PathTracer {
             light_sampling: LightSampling::Mis,
             russian_roulette_depth: 3,
             firefly_clamp: 0.0,
+            seed: 0,
             paused: false,
             preview: MotionPreview::default(),
         }

@@ -460,7 +460,7 @@ fn panel(
                 ui.small(status);
             }
 
-            ui.collapsing("Statistics", |ui| {
+            egui::CollapsingHeader::new("Statistics").default_open(true).show(ui, |ui| {
                 egui::Grid::new("stats").num_columns(2).show(ui, |ui| {
                     let row = |ui: &mut egui::Ui, k: &str, v: String| {
                         ui.label(k);

@@ -9,6 +9,7 @@ mod environment;
 mod layout;
 mod lights;
 mod materials;
+mod reference;
 mod reset;
 mod shaders;
 mod traversal;

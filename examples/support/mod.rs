@@ -210,7 +210,6 @@ fn scene_picker(
     mut contexts: EguiContexts,
     mut commands: Commands,
     mut demo: ResMut<Demo>,
-    ui: Res<PathTracerUi>,
     mut camera: Query<(Entity, &mut PathTracer), With<DemoCamera>>,
     scene_entities: Query<
         Entity,
@@ -226,12 +225,12 @@ fn scene_picker(
     mut images: ResMut<Assets<Image>>,
     mut path_tracer_ui: ResMut<PathTracerUi>,
 ) -> Result {
-    if !ui.show_panel {
+    if !path_tracer_ui.show_panel {
         return Ok(());
     }
     let mut chosen = demo.scene;
     egui::Window::new("Scenes")
-        .default_pos([12.0, 460.0])
+        .anchor(egui::Align2::RIGHT_TOP, [-12.0, 12.0])
         .resizable(false)
         .show(contexts.ctx_mut()?, |ui| {
             for scene in DemoScene::ALL {

@@ -364,7 +364,7 @@ pub fn prepare_accumulation(
             sample_base: state.samples,
             sample_count: dispatch,
             max_bounces,
-            seed: 0,
+            seed: settings.seed,
             light_sampling: match settings.light_sampling {
                 LightSampling::Mis => LIGHT_SAMPLING_MIS,
                 LightSampling::Lights => LIGHT_SAMPLING_LIGHTS,

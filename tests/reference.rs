@@ -1,0 +1,325 @@
+//! Against Mitsuba 3: the glTF Cornell box rendered here and by `tools/reference` (the tracer's
+//! own material and light model in Mitsuba, 65 536 samples per pixel; see that folder's README)
+//! must agree within what both images' noise allows, and the error must fall as 1/spp.
+//! Also the headless CLI (`examples/render.rs`): it renders, and rejects bad input.
+
+use crate::common::GPU;
+use bevy::camera::RenderTarget;
+use bevy::light::GlobalAmbientLight;
+use bevy::prelude::*;
+use bevy_path_tracer::offline::{
+    RenderedImage, headless_app, image_target, luminance, read_accumulation, run_until_samples,
+    spawn_gltf,
+};
+use bevy_path_tracer::output::read_exr;
+use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scene_file::{CameraSource, scene_view};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const CORNELL: &str = "../shared/scenes/cornell-box-gltf/CornellBox.glb";
+const FIXTURES: &str = "tests/fixtures/reference";
+
+/// The reference image, and each pixel's luminance variance of the mean. The variance file
+/// holds per-channel variances; luminance mixes correlated channels, so its variance is bounded
+/// by assuming perfect correlation: Var(Σ wᵢ Xᵢ) ≤ (Σ wᵢ σᵢ)².
+fn reference(name: &str) -> (UVec2, Vec<f32>, Vec<f32>) {
+    let (size, mean) = read_exr(&Path::new(FIXTURES).join(format!("{name}.exr"))).unwrap();
+    let (var_size, var) = read_exr(&Path::new(FIXTURES).join(format!("{name}_var.exr"))).unwrap();
+    assert_eq!(size, var_size);
+    let w = Vec3::new(0.2126, 0.7152, 0.0722);
+    let variance = var
+        .iter()
+        .map(|v| w.dot(v.max(Vec3::ZERO).map(f32::sqrt)).powi(2))
+        .collect();
+    (size, mean.iter().map(|c| luminance(*c)).collect(), variance)
+}
+
+/// A headless app showing `file` from the view `tools/reference` uses (the file's first camera
+/// or the fallback), at `size`, depth `max_bounces`, black background, no ambient light.
+fn gltf_app(file: &str, size: UVec2, max_bounces: u32) -> (App, Entity) {
+    let mut app = headless_app();
+    app.insert_resource(GlobalAmbientLight {
+        brightness: 0.0,
+        ..default()
+    })
+    .insert_resource(ClearColor(Color::BLACK));
+    let root = spawn_gltf(&mut app, Path::new(file)).unwrap();
+    let (transform, projection, source) =
+        scene_view(app.world_mut(), root, None, size.x as f32 / size.y as f32).unwrap();
+    if file.ends_with("CornellBox.glb") {
+        assert_eq!(source, CameraSource::Fallback);
+    }
+    let target = image_target(&mut app, size);
+    let camera = app
+        .world_mut()
+        .spawn((
+            Camera3d::default(),
+            RenderTarget::Image(target.into()),
+            transform,
+            projection,
+            Msaa::Off,
+            PathTracer {
+                max_bounces,
+                max_samples: 0,
+                preview: MotionPreview {
+                    enabled: false,
+                    ..default()
+                },
+                ..default()
+            },
+        ))
+        .id();
+    (app, camera)
+}
+
+/// relMSE of the luminance, mean((I − R)² / (R² + 0.01)), and the value and standard deviation
+/// that unbiased images with these per-pixel variances predict: E[(I − R)²] = Var I + Var R,
+/// and with Gaussian errors each term has variance 2 E².
+fn rel_mse(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f64, f64, f64) {
+    rel_mse_over(image, reference, reference_var, &vec![true; reference.len()])
+}
+
+/// [`rel_mse`] over the pixels where `keep` holds.
+fn rel_mse_over(
+    image: &RenderedImage,
+    reference: &[f32],
+    reference_var: &[f32],
+    keep: &[bool],
+) -> (f64, f64, f64) {
+    let n = keep.iter().filter(|&&k| k).count() as f64;
+    let (mut measured, mut predicted, mut spread) = (0.0, 0.0, 0.0);
+    for (p, &r) in reference.iter().enumerate() {
+        if !keep[p] {
+            continue;
+        }
+        let i = luminance(image.radiance[p]) as f64;
+        let denominator = (r as f64).powi(2) + 0.01;
+        let var_i = image.luminance_variance(p) as f64 / image.samples as f64;
+        let e = (var_i + reference_var[p] as f64) / denominator;
+        measured += (i - r as f64).powi(2) / denominator;
+        predicted += e;
+        spread += 2.0 * e * e;
+    }
+    (measured / n, predicted / n, spread.sqrt() / n)
+}
+
+#[test]
+fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
+    if !Path::new(CORNELL).exists() {
+        panic!("{CORNELL} is missing: the shared scenes must sit beside the checkout");
+    }
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (size, reference, reference_var) = reference("cornell_box_64");
+    let (mut app, camera) = gltf_app(CORNELL, size, 8);
+    // This box's light hangs 0.89 mm below the ceiling and lights it from behind: on the
+    // ceiling around the light, light sampling's geometry term grows as d⁻⁴, so a few very
+    // bright samples dominate those pixels' error for many samples (they are unbiased; the
+    // full-image bound below includes them). The slope is fitted to the mean over independent
+    // renders of the relMSE below the ceiling: the rows under the light's image plus a margin
+    // of a quarter of the image.
+    const RUNS: u32 = 4;
+    let light_rows = (0..size.y)
+        .filter(|&y| (0..size.x).any(|x| reference[(y * size.x + x) as usize] > 10.0))
+        .max()
+        .expect("the reference shows the light");
+    let first_row = light_rows + size.y / 4;
+    let keep: Vec<bool> = (0..reference.len())
+        .map(|p| p as u32 / size.x >= first_row)
+        .collect();
+    let checkpoints = [16, 32, 64, 128, 256];
+    let mut curve = vec![(0.0, 0.0, 0.0, 0.0); checkpoints.len()];
+    let mut image = None;
+    for seed in 0..RUNS {
+        {
+            let mut tracer = app.world_mut().get_mut::<PathTracer>(camera).unwrap();
+            tracer.seed = seed;
+            tracer.reset = true;
+        }
+        app.update();
+        for (i, &spp) in checkpoints.iter().enumerate() {
+            run_until_samples(&mut app, camera, spp).unwrap();
+            let img = read_accumulation(&mut app, camera).unwrap();
+            assert_eq!(img.size, size);
+            let (measured, predicted, spread) = rel_mse(&img, &reference, &reference_var);
+            let away = rel_mse_over(&img, &reference, &reference_var, &keep).0;
+            let n = RUNS as f64;
+            curve[i].0 += img.samples as f64 / n;
+            curve[i].3 += away / n;
+            curve[i].1 += measured / n;
+            curve[i].2 += predicted / n;
+            if seed == 0 && i == checkpoints.len() - 1 {
+                image = Some((img, measured, predicted, spread));
+            }
+        }
+    }
+    let (image, measured, predicted, spread) = image.unwrap();
+    // The bound the noise predicts: the expected relMSE plus four of its standard deviations.
+    let bound = predicted + 4.0 * spread;
+    assert!(
+        measured <= bound,
+        "relMSE {measured:.3e} at {} spp exceeds the {bound:.3e} that the images' variances \
+         allow (expected {predicted:.3e}); curve {curve:?}",
+        image.samples
+    );
+    // Bias would hide in the relMSE at this noise level; the mean over the image is 64² times
+    // more precise.
+    let n = reference.len() as f64;
+    let ours: f64 = image.radiance.iter().map(|c| luminance(*c) as f64).sum::<f64>() / n;
+    let theirs: f64 = reference.iter().map(|&r| r as f64).sum::<f64>() / n;
+    let sigma = ((0..reference.len())
+        .map(|p| image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64)
+        .sum::<f64>())
+    .sqrt()
+        / n;
+    assert!(
+        (ours - theirs).abs() <= 4.0 * sigma,
+        "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+    );
+    // Unbiased and converging: relMSE ∝ spp⁻¹ (least-squares slope in log–log). `curve` holds
+    // (spp, relMSE, its prediction, relMSE away from the light), each a mean over the runs.
+    let points: Vec<(f64, f64)> = curve.iter().map(|c| (c.0.ln(), c.3.ln())).collect();
+    let mx = points.iter().map(|p| p.0).sum::<f64>() / points.len() as f64;
+    let my = points.iter().map(|p| p.1).sum::<f64>() / points.len() as f64;
+    let slope = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
+        / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    eprintln!("relMSE slope {slope:.3}; curve {curve:?}");
+    assert!(
+        (-1.15..=-0.85).contains(&slope),
+        "log–log slope {slope:.3} of relMSE against spp; curve {curve:?}"
+    );
+}
+
+#[test]
+fn one_triangle_lands_on_the_same_pixels_as_in_mitsuba() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (size, reference, reference_var) = reference("one_triangle_64");
+    let file = format!("{FIXTURES}/one_triangle.gltf");
+    let (mut app, camera) = gltf_app(&file, size, 0);
+    run_until_samples(&mut app, camera, 256).unwrap();
+    let image = read_accumulation(&mut app, camera).unwrap();
+    // Covered pixels (any sample on the triangle) must match exactly in extent.
+    let covered = |v: f32| v > 0.0;
+    for p in 0..reference.len() {
+        let (x, y) = (p as u32 % size.x, p as u32 / size.x);
+        let ours = luminance(image.radiance[p]);
+        assert_eq!(
+            covered(ours),
+            covered(reference[p]),
+            "pixel ({x}, {y}): ours {ours}, Mitsuba {}",
+            reference[p]
+        );
+    }
+    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+    assert!(
+        measured <= predicted + 4.0 * spread,
+        "relMSE {measured:.3e}, expected {predicted:.3e} ± {spread:.1e}"
+    );
+}
+
+/// The `render` example, built by `cargo test` beside this binary.
+fn render_cli() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap().join("examples");
+    let cli = dir.join("render");
+    assert!(cli.exists(), "{} is missing (cargo test builds it)", cli.display());
+    cli
+}
+
+#[test]
+fn cli_renders_exr_and_png_and_rejects_bad_input() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let cli = render_cli();
+    let dir = std::env::temp_dir().join(format!("bevy_path_tracer_cli_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (exr, png, stats) = (dir.join("t.exr"), dir.join("t.png"), dir.join("t.json"));
+    let triangle = format!("{FIXTURES}/one_triangle.gltf");
+    let out = Command::new(&cli)
+        .args([&triangle, "--spp", "4", "--size", "40x30", "--max-bounces", "0", "--out"])
+        .arg(&exr)
+        .arg("--out")
+        .arg(&png)
+        .arg("--stats")
+        .arg(&stats)
+        .env("XDG_RUNTIME_DIR", "/tmp")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "render failed: {stderr}");
+    let (size, pixels) = read_exr(&exr).unwrap();
+    assert_eq!(size, UVec2::new(40, 30));
+    // The triangle emits (2, 1, 0.5): covered pixels are that times their coverage.
+    let brightest = pixels.iter().map(|c| c.x).fold(0.0, f32::max);
+    assert!((brightest - 2.0).abs() < 1e-4, "brightest red {brightest}");
+    assert!(pixels.iter().all(|c| (c.y - c.x * 0.5).abs() < 1e-5 && c.is_finite()));
+    let png = image::open(&png).unwrap();
+    assert_eq!((png.width(), png.height()), (40, 30));
+    let json = std::fs::read_to_string(&stats).unwrap();
+    for key in ["\"samples\": 4", "\"rays\": 4800", "\"adapter\"", "\"gpu_seconds\"", "\"wall_seconds\""] {
+        assert!(json.contains(key), "{key} missing from {json}");
+    }
+
+    let corrupt = dir.join("corrupt.glb");
+    std::fs::write(&corrupt, b"glTF\x02\x00\x00\x00 not really").unwrap();
+    let corrupt = corrupt.to_string_lossy().into_owned();
+    let exr = exr.to_string_lossy().into_owned();
+    for (args, says) in [
+        (vec!["/nowhere/scene.glb", "--out", &exr], "no such file"),
+        (vec![corrupt.as_str(), "--out", &exr], "corrupt.glb"),
+        (vec![triangle.as_str(), "--size", "0x64", "--out", &exr], "at least 1"),
+        (vec![triangle.as_str(), "--size", "64", "--out", &exr], "not WxH"),
+        (vec![triangle.as_str(), "--frobnicate", "--out", &exr], "unknown option --frobnicate"),
+        (vec![triangle.as_str(), "--spp", "many", "--out", &exr], "--spp"),
+        (vec![triangle.as_str(), "--camera", "3", "--out", &exr], "camera 3"),
+        (vec![triangle.as_str(), "--out", "image.jpg"], ".exr or .png"),
+        (vec![triangle.as_str()], "nothing to write"),
+    ] {
+        let out = Command::new(&cli)
+            .args(&args)
+            .env("XDG_RUNTIME_DIR", "/tmp")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            out.status.code().is_some(),
+            "{args:?} died from a signal: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: expected {says:?} in {stderr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn images_do_not_depend_on_the_scene_scale() {
+    // The glTF Cornell box is in millimetres; the same box scaled to metres must render the
+    // same image (ray-origin offsets once made a floor at y = 0 shadow itself at ±500).
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(16, 16);
+    let mut means = Vec::new();
+    for scale in [1.0f32, 0.001] {
+        let (mut app, camera) = gltf_app(CORNELL, size, 2);
+        let mut roots = app
+            .world_mut()
+            .query_filtered::<Entity, With<bevy::world_serialization::WorldAssetRoot>>();
+        let root = roots.single(app.world()).unwrap();
+        app.world_mut()
+            .entity_mut(root)
+            .insert(Transform::from_scale(Vec3::splat(scale)));
+        let mut transform = *app.world().get::<Transform>(camera).unwrap();
+        transform.translation *= scale;
+        app.world_mut().entity_mut(camera).insert(transform);
+        if let Some(Projection::Perspective(p)) = app.world_mut().get_mut::<Projection>(camera).as_deref_mut() {
+            p.near *= scale;
+        }
+        let image = bevy_path_tracer::offline::render(&mut app, camera, 64).unwrap();
+        means.push(image.mean_luminance());
+    }
+    let ((a, sa), (b, sb)) = (means[0], means[1]);
+    assert!(
+        (a - b).abs() <= 4.0 * (sa * sa + sb * sb).sqrt(),
+        "millimetres {a} ± {sa}, metres {b} ± {sb}"
+    );
+}
