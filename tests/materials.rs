@@ -500,7 +500,7 @@ fn alpha_and_culling_let_the_camera_see_through() {
             TextureFormat::Rgba8Unorm,
         ),
     );
-    let (_, material) = spawn_mesh(
+    let (quad, material) = spawn_mesh(
         &mut t.app,
         Rectangle::new(2.0, 2.0).mesh().build(),
         StandardMaterial {
@@ -561,6 +561,26 @@ fn alpha_and_culling_let_the_camera_see_through() {
     assert!(
         image.radiance.iter().all(|l| l.x == 0.0),
         "the front face of a back-culled quad is not opaque"
+    );
+
+    // A mirroring transform flips the winding raster sees on screen, and with it the face it
+    // culls (which is why Bevy's glTF loader gives mirrored nodes `cull_mode: Front`).
+    t.app.world_mut().get_mut::<Transform>(quad).unwrap().scale.x = -1.0;
+    let image = render(&mut t.app, t.camera, 4).unwrap();
+    assert!(
+        image.radiance.iter().all(|l| l.x == 1.0),
+        "a mirrored back-culled quad still blocks the camera"
+    );
+    t.app
+        .world_mut()
+        .resource_mut::<Assets<StandardMaterial>>()
+        .get_mut(&material)
+        .unwrap()
+        .cull_mode = Some(Face::Front);
+    let image = render(&mut t.app, t.camera, 4).unwrap();
+    assert!(
+        image.radiance.iter().all(|l| l.x == 0.0),
+        "a mirrored front-culled quad is not opaque"
     );
 }
 
