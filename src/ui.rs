@@ -14,6 +14,8 @@ use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;
+use wgpu_types::DeviceType;
+use bevy::render::renderer::RenderAdapterInfo;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy::window::WindowRef;
 use bevy_egui::{EguiContexts, EguiPlugin, EguiPrimaryContextPass, egui};
@@ -116,6 +118,8 @@ struct Progress {
     resets: u32,
     started: Option<Instant>,
     elapsed: Duration,
+    /// Wall-clock seconds per frame, smoothed.
+    frame_seconds: f32,
 }
 
 impl Plugin for PathTracerUiPlugin {
@@ -317,25 +321,27 @@ fn write_save(
 
 fn track_progress(
     mut progress: ResMut<Progress>,
+    time: Res<Time>,
     cameras: Query<(&Camera, (Entity, &PathTracer, &PathTracerStats))>,
 ) {
+    let dt = time.delta_secs();
+    progress.frame_seconds += (dt - progress.frame_seconds) * 0.1;
     let Some((entity, tracer, stats)) = controlled(cameras.iter()) else {
         return;
     };
     let restarted = progress.camera != Some(entity) || progress.resets != stats.resets;
     if restarted || !tracer.enabled || stats.samples == 0 {
-        *progress = Progress {
-            camera: Some(entity),
-            resets: stats.resets,
-            started: (tracer.enabled && stats.samples > 0).then(Instant::now),
-            elapsed: Duration::ZERO,
-        };
+        progress.camera = Some(entity);
+        progress.resets = stats.resets;
+        progress.started = None;
+        progress.elapsed = Duration::ZERO;
+    }
+    if !tracer.enabled || stats.samples == 0 {
         return;
     }
-    if let Some(started) = progress.started
-        && !stats.converged
-        && !tracer.paused
-    {
+    // The clock starts with the first sample and stops at convergence or pause.
+    let started = *progress.started.get_or_insert_with(Instant::now);
+    if !stats.converged && !tracer.paused {
         progress.elapsed = started.elapsed();
     }
 }
@@ -345,9 +351,8 @@ fn latest(store: &DiagnosticsStore, path: &'static str) -> Option<f64> {
     store.get(&DiagnosticPath::const_new(path))?.value()
 }
 
-/// Rays per second of GPU time in the last measured frame: the difference of the two latest
-/// running totals over the trace pass's GPU time.
-fn rays_per_second(store: &DiagnosticsStore, gpu_ms: f64) -> Option<f64> {
+/// Rays traced in the last measured frame: the difference of the two latest running totals.
+fn rays_last_frame(store: &DiagnosticsStore) -> Option<f64> {
     let low = store.get(&DiagnosticPath::const_new("render/path_tracer/rays_low"))?;
     let high = store.get(&DiagnosticPath::const_new("render/path_tracer/rays_high"))?;
     let totals: Vec<f64> = low
@@ -359,8 +364,7 @@ fn rays_per_second(store: &DiagnosticsStore, gpu_ms: f64) -> Option<f64> {
         return None;
     };
     // After a reset the total starts again from this frame's rays.
-    let frame = if now >= before { now - before } else { now };
-    (gpu_ms > 0.0).then(|| frame / (gpu_ms * 1e-3))
+    Some(if now >= before { now - before } else { now })
 }
 
 fn human(value: f64, unit: &str) -> String {
@@ -408,6 +412,7 @@ fn panel(
         ),
     )>,
     diagnostics: Option<Res<DiagnosticsStore>>,
+    adapter: Option<Res<RenderAdapterInfo>>,
     progress: Res<Progress>,
     mut actions: MessageWriter<PathTracerAction>,
     mut commands: Commands,
@@ -477,23 +482,34 @@ fn panel(
                     };
                     row(ui, "state", state.into());
                     row(ui, "time", format!("{:.1} s", progress.elapsed.as_secs_f32()));
-                    let gpu_ms = diagnostics
-                        .as_deref()
-                        .and_then(|d| latest(d, "render/path_tracer/trace/elapsed_gpu"));
                     let per_frame = if stats.previewing {
                         1
                     } else {
                         settings.samples_per_frame.max(1)
-                    };
+                    } as f64;
+                    // A CPU adapter's timestamps (lavapipe's) do not time its work.
+                    let gpu_ms = diagnostics
+                        .as_deref()
+                        .and_then(|d| latest(d, "render/path_tracer/trace/elapsed_gpu"))
+                        .filter(|_| adapter.as_deref().is_none_or(|a| a.device_type != DeviceType::Cpu));
+                    let tracing = settings.enabled && !stats.converged && !settings.paused;
+                    let frame_ms = progress.frame_seconds as f64 * 1e3;
+                    if tracing {
+                        row(ui, "ms / sample (frame)", format!("{:.2}", frame_ms / per_frame));
+                    }
                     match gpu_ms {
-                        Some(ms) => {
-                            row(ui, "GPU ms / sample", format!("{:.2}", ms / per_frame as f64));
-                            let rays = diagnostics
-                                .as_deref()
-                                .and_then(|d| rays_per_second(d, ms));
-                            row(ui, "rays / s", rays.map_or("–".into(), |r| human(r, "")));
+                        Some(ms) if tracing => {
+                            row(ui, "GPU ms / sample", format!("{:.2}", ms / per_frame))
                         }
-                        None => row(ui, "GPU time", "n/a (no timestamp queries)".into()),
+                        Some(_) => {}
+                        None => row(ui, "GPU time", "n/a (no trusted timestamps)".into()),
+                    }
+                    let rays = diagnostics.as_deref().and_then(rays_last_frame);
+                    if let (true, Some(rays)) = (tracing, rays) {
+                        let seconds = gpu_ms.unwrap_or(frame_ms) * 1e-3;
+                        let rate = if seconds > 0.0 { rays / seconds } else { 0.0 };
+                        let basis = if gpu_ms.is_some() { "GPU" } else { "frame" };
+                        row(ui, &format!("rays / s ({basis} time)"), human(rate, ""));
                     }
                     row(ui, "triangles", human(stats.triangles as f64, ""));
                     row(ui, "instances", stats.instances.to_string());

@@ -271,7 +271,12 @@ fn screenshot_when_done(
         }
         return;
     }
+    // A few frames after convergence, so the panel's text (drawn with --panel) has settled.
     if cameras.single().is_ok_and(|s| s.converged) {
+        *frames_since += 1;
+    }
+    if *frames_since > 5 {
+        *frames_since = 0;
         commands
             .spawn(Screenshot::primary_window())
             .observe(save_to_disk(path));

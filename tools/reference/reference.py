@@ -80,18 +80,13 @@ def build_parser():
     return p
 
 
-def main(argv=None):
-    argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(argv)
-    if args.variant.startswith("llvm") and "DRJIT_LIBLLVM_PATH" not in os.environ and os.path.exists(DEFAULT_LLVM):
-        os.environ["DRJIT_LIBLLVM_PATH"] = DEFAULT_LLVM
+def build_scene(args):
+    """Sets the Mitsuba variant and builds the scene (integrator, sensor, shapes) that `main`
+    renders, from parsed `build_parser()` arguments. Returns a namespace with `scene` (for
+    `mi.render`), `scene_desc`, `cam`, `width`, `height`, `max_depth`, `lo`, `hi`, `near_clip`,
+    `far_clip` and `t_load` (seconds). Also used by convergence.py."""
+    import types
 
-    if args.variant.startswith("scalar"):
-        sys.exit("error: scalar_rgb cannot run this tool: its BSDF and integrator are Python, which a "
-                 "scalar variant calls once per sample with Python float semantics (a division by zero "
-                 "in a lobe that is computed and then discarded raises instead of giving inf), and "
-                 "Mitsuba itself warns that Python integrators perform terribly there. Use llvm_ad_rgb "
-                 "(or cuda_ad_rgb).")
     import numpy as np
     import drjit as dr
     import mitsuba as mi
@@ -240,6 +235,33 @@ def main(argv=None):
     scene_dict.update(shapes)
     scene = mi.load_dict(scene_dict)
     t_load = time.time() - t_load
+
+
+    return types.SimpleNamespace(scene=scene, scene_desc=scene_desc, cam=cam, width=width, height=height,
+                                 max_depth=max_depth, lo=lo, hi=hi, near_clip=near_clip,
+                                 far_clip=far_clip, t_load=t_load)
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(argv)
+    if args.variant.startswith("llvm") and "DRJIT_LIBLLVM_PATH" not in os.environ and os.path.exists(DEFAULT_LLVM):
+        os.environ["DRJIT_LIBLLVM_PATH"] = DEFAULT_LLVM
+
+    if args.variant.startswith("scalar"):
+        sys.exit("error: scalar_rgb cannot run this tool: its BSDF and integrator are Python, which a "
+                 "scalar variant calls once per sample with Python float semantics (a division by zero "
+                 "in a lobe that is computed and then discarded raises instead of giving inf), and "
+                 "Mitsuba itself warns that Python integrators perform terribly there. Use llvm_ad_rgb "
+                 "(or cuda_ad_rgb).")
+    import numpy as np
+    import drjit as dr
+    import mitsuba as mi
+
+    b = build_scene(args)
+    scene_desc, cam, scene, t_load = b.scene_desc, b.cam, b.scene, b.t_load
+    width, height, max_depth = b.width, b.height, b.max_depth
+    lo, hi, near_clip, far_clip = b.lo, b.hi, b.near_clip, b.far_clip
 
     # -- render -------------------------------------------------------------------------
     passes = args.passes
