@@ -1,7 +1,8 @@
 //! Opens any glTF file (`.gltf` or `.glb`) given on the command line or dropped on the window,
 //! frames it (or looks through the file's first camera) and path traces it, with the panel.
 //!
-//! `cargo run --release --example gltf_viewer -- [scene.glb] [--env sky.hdr]`
+//! `cargo run --release --example gltf_viewer -- [scene.glb] [--env sky.hdr]
+//! [--screenshot FILE --samples N]`
 //!
 //! Without `--env` a procedural sky lights the scene. Space toggles raster ⇄ path traced; the
 //! panel's Controls section lists the other keys. A file that cannot be opened shows its error
@@ -22,7 +23,7 @@ use bevy::window::{FileDragAndDrop, WindowResolution};
 use bevy_egui::{EguiContexts, EguiPrimaryContextPass, egui};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scene_file::{
-    framing_transform, load_scene, main_scene, scene_load_state, world_bounds,
+    load_scene, main_scene, scene_load_state, scene_view, vertex_bounds,
 };
 use bevy_path_tracer::ui::PathTracerUi;
 use std::path::PathBuf;
@@ -36,6 +37,10 @@ struct Viewer {
     /// Frames since the scene was spawned, until it is framed.
     waiting: Option<u32>,
     error: Option<String>,
+    /// `--screenshot FILE`: saved once the image has `samples` samples, or once an error has
+    /// been on screen for a moment; then the app exits.
+    screenshot: Option<String>,
+    samples: u32,
 }
 
 #[derive(Component)]
@@ -44,9 +49,12 @@ struct ViewerCamera;
 fn main() {
     let mut args = std::env::args().skip(1);
     let (mut file, mut env) = (None, None);
+    let (mut screenshot, mut samples) = (None, 4096u32);
     while let Some(arg) = args.next() {
         match arg.as_str() {
             "--env" => env = args.next().map(PathBuf::from),
+            "--screenshot" => screenshot = args.next(),
+            "--samples" => samples = args.next().and_then(|s| s.parse().ok()).unwrap_or(samples),
             a if a.starts_with("--") => {
                 eprintln!("unknown option {a}; usage: gltf_viewer [scene.gltf|.glb] [--env sky.hdr]");
                 std::process::exit(2);
@@ -76,6 +84,8 @@ fn main() {
         ))
         .insert_resource(Viewer {
             path: file,
+            screenshot,
+            samples,
             ..default()
         })
         .insert_resource(GlobalAmbientLight {
@@ -83,13 +93,20 @@ fn main() {
             ..default()
         })
         .insert_resource(ClearColor(Color::BLACK))
-        .add_systems(Startup, move |commands: Commands,
-                                    assets: Res<AssetServer>,
-                                    images: ResMut<Assets<Image>>,
-                                    ui: ResMut<PathTracerUi>| {
-            setup(commands, assets, images, ui, env.clone())
-        })
-        .add_systems(Update, (drop_files, open_file, spawn_loaded, frame_scene).chain())
+        .add_systems(
+            Startup,
+            move |commands: Commands,
+                  assets: Res<AssetServer>,
+                  images: ResMut<Assets<Image>>,
+                  ui: ResMut<PathTracerUi>,
+                  viewer: Res<Viewer>| {
+                setup(commands, assets, images, ui, viewer, env.clone())
+            },
+        )
+        .add_systems(
+            Update,
+            (drop_files, open_file, spawn_loaded, frame_scene, screenshot_when_done).chain(),
+        )
         .add_systems(EguiPrimaryContextPass, show_error)
         .run();
 }
@@ -99,6 +116,7 @@ fn setup(
     assets: Res<AssetServer>,
     mut images: ResMut<Assets<Image>>,
     mut ui: ResMut<PathTracerUi>,
+    viewer: Res<Viewer>,
     env: Option<PathBuf>,
 ) {
     ui.help = support::camera::HELP
@@ -130,7 +148,10 @@ fn setup(
         OrbitCamera::looking_at(&transform, Vec3::ZERO),
         Exposure::SUNLIGHT,
         Msaa::Off,
-        PathTracer::default(),
+        PathTracer {
+            max_samples: viewer.samples.max(1),
+            ..default()
+        },
         PathTracedEnvironment {
             image: environment,
             ..default()
@@ -197,58 +218,51 @@ fn spawn_loaded(
 }
 
 /// Once the new scene's meshes have bounds: looks through the file's first camera if it has
-/// one (switching the file's own cameras off), else frames everything.
-fn frame_scene(
-    mut viewer: ResMut<Viewer>,
-    mut ours: Query<(&mut Transform, &mut Projection, &mut OrbitCamera), With<ViewerCamera>>,
-    mut theirs: Query<
-        (&mut Camera, &GlobalTransform, &Projection),
-        (Without<ViewerCamera>, Without<Camera2d>),
-    >,
-    meshes: Query<(&Aabb, &GlobalTransform), With<Mesh3d>>,
-) {
-    let Some(frames) = viewer.waiting.as_mut() else {
+/// one (switching the file's own cameras off), else frames the scene as `render` does
+/// (`scene_file::fallback_camera`: from the front, the bounding box filling the view).
+fn frame_scene(world: &mut World) {
+    let (Some(root), Some(frames)) = ({
+        let v = world.resource::<Viewer>();
+        (v.root, v.waiting)
+    }) else {
         return;
     };
-    *frames += 1;
-    let Some((min, max)) = world_bounds(meshes.iter()) else {
-        if *frames > 120 {
+    let loaded = world
+        .query_filtered::<(), (With<Mesh3d>, With<Aabb>)>()
+        .iter(world)
+        .next()
+        .is_some();
+    if !loaded {
+        let mut viewer = world.resource_mut::<Viewer>();
+        viewer.waiting = Some(frames + 1);
+        if frames > 120 {
             viewer.waiting = None;
             viewer.error = Some("the scene has no meshes to show".into());
         }
         return;
-    };
-    viewer.waiting = None;
-    let Ok((mut transform, mut projection, mut orbit)) = ours.single_mut() else {
+    }
+    world.resource_mut::<Viewer>().waiting = None;
+    let aspect = world
+        .query::<&Window>()
+        .iter(world)
+        .next()
+        .map_or(1.6, |w| w.width() / w.height().max(1.0));
+    let bounds = vertex_bounds(world, root);
+    let view = scene_view(world, root, None, aspect);
+    let Ok((transform, projection, _)) = view else {
+        world.resource_mut::<Viewer>().error = view.err();
         return;
     };
-    let center = (min + max) * 0.5;
-    let mut file_camera = None;
-    for (mut camera, global, their_projection) in &mut theirs {
-        if file_camera.is_none() {
-            file_camera = Some((global.compute_transform(), their_projection.clone()));
-        }
-        camera.is_active = false;
-    }
-    match file_camera {
-        Some((t, p)) => {
-            *transform = t;
-            *projection = p;
-            let focus = t.translation + t.forward() * (center - t.translation).length();
-            *orbit = OrbitCamera::looking_at(&t, focus);
-        }
-        None => {
-            let fov = match &*projection {
-                Projection::Perspective(p) => p.fov,
-                _ => std::f32::consts::FRAC_PI_4,
-            };
-            *transform = framing_transform(min, max, fov);
-            *orbit = OrbitCamera::looking_at(&transform, center);
-            if let Projection::Perspective(p) = &mut *projection {
-                // Near and far planes that keep the whole scene.
-                p.near = ((max - min).length() * 1e-4).max(1e-4);
-            }
-        }
+    let centre = bounds.map_or(Vec3::ZERO, |(lo, hi)| (lo + hi) * 0.5);
+    let focus = transform.translation
+        + transform.forward() * (centre - transform.translation).length();
+    let mut ours = world.query_filtered::<Entity, With<ViewerCamera>>();
+    if let Some(camera) = ours.iter(world).next() {
+        world.entity_mut(camera).insert((
+            transform,
+            projection,
+            OrbitCamera::looking_at(&transform, focus),
+        ));
     }
 }
 
@@ -259,6 +273,7 @@ fn show_error(mut contexts: EguiContexts, mut viewer: ResMut<Viewer>) -> Result 
     let mut open = true;
     egui::Window::new("Cannot open the file")
         .open(&mut open)
+        .default_width(420.0)
         .anchor(egui::Align2::CENTER_CENTER, [0.0, 0.0])
         .show(contexts.ctx_mut()?, |ui| {
             ui.colored_label(egui::Color32::from_rgb(255, 120, 100), message);
@@ -268,4 +283,30 @@ fn show_error(mut contexts: EguiContexts, mut viewer: ResMut<Viewer>) -> Result 
         viewer.error = None;
     }
     Ok(())
+}
+
+fn screenshot_when_done(
+    mut commands: Commands,
+    viewer: Res<Viewer>,
+    stats: Query<&PathTracerStats, With<ViewerCamera>>,
+    mut frames: Local<u32>,
+    mut exit: MessageWriter<AppExit>,
+) {
+    let Some(path) = viewer.screenshot.clone() else {
+        return;
+    };
+    let done = stats.single().is_ok_and(|s| s.converged) || viewer.error.is_some();
+    if done || *frames > 0 {
+        *frames += 1;
+    }
+    // Frames for the window's pipelines and the panel (or the error) to settle, then a few for
+    // the capture.
+    if *frames == 60 {
+        commands
+            .spawn(bevy::render::view::screenshot::Screenshot::primary_window())
+            .observe(bevy::render::view::screenshot::save_to_disk(path));
+    }
+    if *frames > 70 {
+        exit.write(AppExit::Success);
+    }
 }

@@ -2,7 +2,6 @@
 //! they contain.
 
 use bevy::asset::{LoadState, RecursiveDependencyLoadState};
-use bevy::camera::primitives::Aabb;
 use bevy::gltf::Gltf;
 use bevy::world_serialization::WorldAsset;
 use bevy::prelude::*;
@@ -77,17 +76,27 @@ pub fn scene_load_state(
     if let Some(LoadState::Failed(e)) = assets.get_load_state(handle.id()) {
         return Err(SceneFileError::Load {
             path: path(),
-            reason: e.to_string(),
+            reason: first_line(&e.to_string()),
         });
     }
     match assets.get_recursive_dependency_load_state(handle.id()) {
         Some(RecursiveDependencyLoadState::Loaded) => Ok(true),
         Some(RecursiveDependencyLoadState::Failed(e)) => Err(SceneFileError::Load {
             path: path(),
-            reason: e.to_string(),
+            reason: first_line(&e.to_string()),
         }),
         _ => Ok(false),
     }
+}
+
+/// The message of a load error without the backtrace Bevy appends when `RUST_BACKTRACE` is set.
+fn first_line(message: &str) -> String {
+    message
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .unwrap_or("unknown error")
+        .to_string()
 }
 
 /// The scene to spawn from a loaded glTF: its default scene, else its first.
@@ -95,45 +104,6 @@ pub fn main_scene(gltf: &Gltf) -> Option<Handle<WorldAsset>> {
     gltf.default_scene
         .clone()
         .or_else(|| gltf.scenes.first().cloned())
-}
-
-/// The world-space bounding box of every mesh entity with a computed `Aabb`, as (min, max).
-pub fn world_bounds<'a>(
-    meshes: impl IntoIterator<Item = (&'a Aabb, &'a GlobalTransform)>,
-) -> Option<(Vec3, Vec3)> {
-    let mut bounds: Option<(Vec3, Vec3)> = None;
-    for (aabb, transform) in meshes {
-        let (center, half) = (Vec3::from(aabb.center), Vec3::from(aabb.half_extents));
-        for i in 0..8 {
-            let corner = center
-                + half
-                    * Vec3::new(
-                        if i & 1 == 0 { -1.0 } else { 1.0 },
-                        if i & 2 == 0 { -1.0 } else { 1.0 },
-                        if i & 4 == 0 { -1.0 } else { 1.0 },
-                    );
-            let p = transform.transform_point(corner);
-            if !p.is_finite() {
-                continue;
-            }
-            bounds = Some(match bounds {
-                Some((lo, hi)) => (lo.min(p), hi.max(p)),
-                None => (p, p),
-            });
-        }
-    }
-    bounds
-}
-
-/// A camera transform that frames the box `(min, max)` for a vertical field of view `fov_y`:
-/// looking at its centre from the front (+Z) and a little above, far enough back that the
-/// bounding sphere fits.
-pub fn framing_transform(min: Vec3, max: Vec3, fov_y: f32) -> Transform {
-    let center = (min + max) * 0.5;
-    let radius = ((max - min).length() * 0.5).max(1e-3);
-    let distance = radius / (fov_y * 0.5).sin().max(1e-3);
-    let direction = Vec3::new(0.0, 0.35, 1.0).normalize();
-    Transform::from_translation(center + direction * distance).looking_at(center, Vec3::Y)
 }
 
 /// The perspective cameras under `root`, in depth-first node order (the order the glTF file

@@ -372,7 +372,7 @@ fn human(value: f64, unit: &str) -> String {
         v if v >= 1e9 => (v / 1e9, "G"),
         v if v >= 1e6 => (v / 1e6, "M"),
         v if v >= 1e3 => (v / 1e3, "k"),
-        v => (v, ""),
+        v => return format!("{v:.0} {unit}").trim_end().to_string(),
     };
     format!("{scaled:.2} {prefix}{unit}")
 }
