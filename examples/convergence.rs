@@ -4,7 +4,8 @@
 //!
 //! ```text
 //! cargo run --release --example convergence -- [--scene FILE.glb] [--reference REF.exr]
-//!     [--max-bounces B] [--max-spp N] [--out-dir DIR] [--mitsuba MITSUBA.csv]
+//!     [--max-bounces B] [--max-spp N] [--rr-depth D] [--label NAME] [--out-dir DIR]
+//!     [--mitsuba MITSUBA.csv]
 //! ```
 //!
 //! Defaults: the glTF Cornell box of `../shared/scenes` against
@@ -90,6 +91,8 @@ fn main() {
     let mut scene = PathBuf::from("../shared/scenes/cornell-box-gltf/CornellBox.glb");
     let mut reference = PathBuf::from("tests/fixtures/reference/cornell_box_64.exr");
     let (mut max_bounces, mut max_spp) = (8u32, 1024u32);
+    let mut roulette = PathTracer::default().russian_roulette_depth;
+    let mut label = "bevy_path_tracer".to_string();
     let mut out_dir = PathBuf::from("docs/data");
     let mut mitsuba = None;
     while let Some(arg) = args.next() {
@@ -110,6 +113,8 @@ fn main() {
             "--max-spp" => max_spp = number(&value).max(1),
             "--out-dir" => out_dir = value.into(),
             "--mitsuba" => mitsuba = Some(PathBuf::from(value)),
+            "--rr-depth" => roulette = number(&value),
+            "--label" => label = value,
             other => {
                 eprintln!("convergence: unknown option {other}");
                 std::process::exit(2);
@@ -149,6 +154,7 @@ fn main() {
                 max_bounces,
                 max_samples: 1,
                 samples_per_frame: 16,
+                russian_roulette_depth: roulette,
                 seed: 7,
                 preview: MotionPreview {
                     enabled: false,
@@ -223,7 +229,7 @@ fn main() {
             nv_flip::DEFAULT_PIXELS_PER_DEGREE,
         );
         rows.push(Row {
-            renderer: "bevy_path_tracer".into(),
+            renderer: label.clone(),
             spp: image.samples,
             seconds: clock.as_secs_f64(),
             gpu_seconds: gpu_measured.then_some(gpu),
@@ -247,7 +253,7 @@ fn main() {
             csv,
             "{},{name},{},{},{:.6},{},{:.6e},{}",
             r.renderer,
-            if r.renderer == "bevy_path_tracer" { adapter.as_str() } else { "" },
+            if r.renderer == label { adapter.as_str() } else { "" },
             r.spp,
             r.seconds,
             opt(r.gpu_seconds),
