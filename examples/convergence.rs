@@ -16,17 +16,15 @@
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
 //! reference's mean luminance at 0.18, then sRGB.
 
-use bevy::camera::RenderTarget;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
-    RenderedImage, headless_app_with, image_target, luminance, read_accumulation, spawn_gltf,
+    RenderedImage, gltf_camera, headless_app_with, luminance, read_accumulation, spawn_gltf,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scene_file::scene_view;
 use plotters::element::{Circle as Dot, PathElement};
 use plotters::prelude::{
     BLACK, BitMapBackend, ChartBuilder, FontStyle, IntoDrawingArea, IntoLogRange, LineSeries,
@@ -139,31 +137,18 @@ fn main() {
         eprintln!("convergence: {e}");
         std::process::exit(1)
     });
-    let (transform, projection, _) =
-        scene_view(app.world_mut(), root, None, size.x as f32 / size.y as f32).unwrap();
-    let target = image_target(&mut app, size);
-    let camera = app
-        .world_mut()
-        .spawn((
-            Camera3d::default(),
-            RenderTarget::Image(target.into()),
-            transform,
-            projection,
-            Msaa::Off,
-            PathTracer {
-                max_bounces,
-                max_samples: 1,
-                samples_per_frame: 16,
-                russian_roulette_depth: roulette,
-                seed: 7,
-                preview: MotionPreview {
-                    enabled: false,
-                    ..default()
-                },
-                ..default()
-            },
-        ))
-        .id();
+    let tracer = PathTracer {
+        max_bounces,
+        max_samples: 1,
+        samples_per_frame: 16,
+        russian_roulette_depth: roulette,
+        seed: 7,
+        ..default()
+    };
+    let (camera, _, _) = gltf_camera(&mut app, root, None, size, tracer).unwrap_or_else(|e| {
+        eprintln!("convergence: {e}");
+        std::process::exit(1)
+    });
     let adapter = app
         .sub_app(RenderApp)
         .world()

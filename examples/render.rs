@@ -13,17 +13,17 @@
 //! `scene_file::fallback_camera`. Bevy's ambient light is off. Bad input exits non-zero with a
 //! message, never a panic.
 
-use bevy::camera::{Exposure, RenderTarget};
+use bevy::camera::Exposure;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
-    headless_app_with, image_target, read_accumulation, read_image_target, spawn_gltf,
+    gltf_camera, headless_app_with, read_accumulation, read_image_target, spawn_gltf,
 };
 use bevy_path_tracer::output::write_exr;
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scene_file::{CameraSource, check_scene_path, scene_view};
+use bevy_path_tracer::scene_file::{CameraSource, check_scene_path};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -173,27 +173,16 @@ fn run(o: &Options) -> Result<(), String> {
         o.background.z,
     )));
     let root = spawn_gltf(&mut app, &o.scene).map_err(|e| e.to_string())?;
-    let aspect = o.size.x as f32 / o.size.y as f32;
-    let (transform, projection, source) = scene_view(app.world_mut(), root, o.camera, aspect)
+    let tracer = PathTracer {
+        max_bounces: o.max_bounces,
+        max_samples: o.spp,
+        samples_per_frame: 1,
+        ..default()
+    };
+    let (camera, target, source) = gltf_camera(&mut app, root, o.camera, o.size, tracer)
         .map_err(|e| format!("{}: {e}", o.scene.display()))?;
-    let target = image_target(&mut app, o.size);
-    let mut camera = app.world_mut().spawn((
-        Camera3d::default(),
-        RenderTarget::Image(target.clone().into()),
-        transform,
-        projection,
-        Msaa::Off,
-        PathTracer {
-            max_bounces: o.max_bounces,
-            max_samples: o.spp,
-            samples_per_frame: 1,
-            preview: MotionPreview {
-                enabled: false,
-                ..default()
-            },
-            ..default()
-        },
-    ));
+    let transform = *app.world().get::<Transform>(camera).unwrap();
+    let mut camera = app.world_mut().entity_mut(camera);
     if let Some(ev100) = o.exposure {
         camera.insert(Exposure { ev100 });
     }

@@ -10,7 +10,8 @@ use crate::gpu_types::{
 use crate::scene::gpu::GpuScene;
 use crate::trace::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation, accumulation_bytes};
 use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
-use crate::{PathTracer, PathTracerPlugin, PathTracerStats};
+use crate::{MotionPreview, PathTracer, PathTracerPlugin, PathTracerStats};
+use bevy::camera::RenderTarget;
 use bevy::app::{PluginGroupBuilder, Plugins};
 use bevy::prelude::*;
 use bevy::render::{
@@ -29,7 +30,9 @@ use bevy::render::{
 };
 use bevy::shader::ShaderCacheError;
 use bevy::window::ExitCondition;
-use crate::scene_file::{SceneFileError, load_scene, main_scene, scene_load_state};
+use crate::scene_file::{
+    CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
+};
 use bevy::asset::UnapprovedPathMode;
 use bevy::gltf::Gltf;
 use bevy::world_serialization::WorldAssetRoot;
@@ -107,6 +110,40 @@ pub fn spawn_gltf(app: &mut App, path: &Path) -> Result<Entity, SceneFileError> 
         app.update();
     }
     Ok(root)
+}
+
+/// A headless camera on a spawned glTF scene: the file's camera `index` (default 0) or the
+/// fallback view (see [`scene_view`]), rendering `size` pixels to a new [`image_target`] with
+/// `tracer` (its motion preview switched off: nothing moves in an offline render). Returns the
+/// camera, its target image and where its view came from.
+pub fn gltf_camera(
+    app: &mut App,
+    root: Entity,
+    index: Option<usize>,
+    size: UVec2,
+    tracer: PathTracer,
+) -> Result<(Entity, Handle<Image>, CameraSource), String> {
+    let aspect = size.x as f32 / size.y.max(1) as f32;
+    let (transform, projection, source) = scene_view(app.world_mut(), root, index, aspect)?;
+    let target = image_target(app, size);
+    let camera = app
+        .world_mut()
+        .spawn((
+            Camera3d::default(),
+            RenderTarget::Image(target.clone().into()),
+            transform,
+            projection,
+            Msaa::Off,
+            PathTracer {
+                preview: MotionPreview {
+                    enabled: false,
+                    ..tracer.preview
+                },
+                ..tracer
+            },
+        ))
+        .id();
+    Ok((camera, target, source))
 }
 
 /// An 8-bit sRGB image a camera can render to, as `RenderTarget::Image(handle.into())`.

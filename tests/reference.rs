@@ -4,16 +4,15 @@
 //! Also the headless CLI (`examples/render.rs`): it renders, and rejects bad input.
 
 use crate::common::GPU;
-use bevy::camera::RenderTarget;
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{
-    RenderedImage, headless_app, image_target, luminance, read_accumulation, run_until_samples,
+    RenderedImage, gltf_camera, headless_app, luminance, read_accumulation, run_until_samples,
     spawn_gltf,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scene_file::{CameraSource, scene_view};
+use bevy_path_tracer::scene_file::CameraSource;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -45,31 +44,15 @@ fn gltf_app(file: &str, size: UVec2, max_bounces: u32) -> (App, Entity) {
     })
     .insert_resource(ClearColor(Color::BLACK));
     let root = spawn_gltf(&mut app, Path::new(file)).unwrap();
-    let (transform, projection, source) =
-        scene_view(app.world_mut(), root, None, size.x as f32 / size.y as f32).unwrap();
+    let tracer = PathTracer {
+        max_bounces,
+        max_samples: 0,
+        ..default()
+    };
+    let (camera, _, source) = gltf_camera(&mut app, root, None, size, tracer).unwrap();
     if file.ends_with("CornellBox.glb") {
         assert_eq!(source, CameraSource::Fallback);
     }
-    let target = image_target(&mut app, size);
-    let camera = app
-        .world_mut()
-        .spawn((
-            Camera3d::default(),
-            RenderTarget::Image(target.into()),
-            transform,
-            projection,
-            Msaa::Off,
-            PathTracer {
-                max_bounces,
-                max_samples: 0,
-                preview: MotionPreview {
-                    enabled: false,
-                    ..default()
-                },
-                ..default()
-            },
-        ))
-        .id();
     (app, camera)
 }
 

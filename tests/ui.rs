@@ -53,6 +53,20 @@ fn act(t: &mut TestApp, action: PathTracerAction) {
     t.app.world_mut().write_message(action);
 }
 
+/// Sends `SaveImage` and runs frames until its `ImageSaved` arrives.
+fn save(t: &mut TestApp) -> Result<Vec<PathBuf>, String> {
+    let mut cursor = t.app.world().resource::<Messages<ImageSaved>>().get_cursor_current();
+    act(t, PathTracerAction::SaveImage);
+    for _ in 0..100 {
+        t.app.update();
+        let messages = t.app.world().resource::<Messages<ImageSaved>>();
+        if let Some(m) = cursor.read(messages).last() {
+            return m.result.clone();
+        }
+    }
+    panic!("no ImageSaved message");
+}
+
 fn scratch_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("bevy_path_tracer_{name}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -111,19 +125,7 @@ fn panel_actions_toggle_reset_pause_and_save() {
     // displayed pixels, and both names carry the sample count.
     let expected = read_accumulation(&mut t.app, t.camera).unwrap();
     let (size, displayed) = read_image_target(&mut t.app, &t.target).unwrap();
-    let mut cursor = t.app.world().resource::<Messages<ImageSaved>>().get_cursor();
-    act(&mut t, PathTracerAction::SaveImage);
-    let mut saved = None;
-    for _ in 0..100 {
-        t.app.update();
-        let messages = t.app.world().resource::<Messages<ImageSaved>>();
-        if let Some(m) = cursor.read(messages).last() {
-            saved = Some(m.clone());
-            break;
-        }
-    }
-    let saved = saved.expect("no ImageSaved message");
-    let files = saved.result.expect("the save failed");
+    let files = save(&mut t).expect("the save failed");
     let stem = format!("cornell_{:05}spp", held);
     assert_eq!(
         files,
@@ -146,17 +148,7 @@ fn panel_actions_toggle_reset_pause_and_save() {
     );
 
     // A second save does not overwrite the first.
-    act(&mut t, PathTracerAction::SaveImage);
-    let mut second = None;
-    for _ in 0..100 {
-        t.app.update();
-        let messages = t.app.world().resource::<Messages<ImageSaved>>();
-        if let Some(m) = cursor.read(messages).last() {
-            second = Some(m.clone());
-            break;
-        }
-    }
-    let second = second.unwrap().result.unwrap();
+    let second = save(&mut t).unwrap();
     assert_eq!(second[0], dir.join(format!("{stem}_2.exr")));
 
     act(&mut t, PathTracerAction::TogglePause);
