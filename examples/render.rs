@@ -10,7 +10,8 @@
 //! tonemapping. The PNG is what the camera displays: exposure (Bevy's default EV100 9.7 unless
 //! `--exposure`), Bevy's default tonemapping, sRGB. `--camera K` picks the file's K-th
 //! perspective camera in node order (default 0); a file without cameras is seen from
-//! `scene_file::fallback_camera`. Bevy's ambient light is off. Bad input exits non-zero with a
+//! `scene_file::fallback_camera`. Bevy's ambient light is off. `--stats` gives `gpu_seconds`
+//! from timestamp queries, or `null` where the adapter has none or is a CPU driver. Bad input exits non-zero with a
 //! message, never a panic.
 
 use bevy::camera::Exposure;
@@ -272,11 +273,11 @@ fn run(o: &Options) -> Result<(), String> {
         eprintln!("render: wrote {}", path.display());
     }
     if let Some(path) = &o.stats {
-        let adapter = app
-            .sub_app(RenderApp)
-            .world()
-            .get_resource::<RenderAdapterInfo>()
-            .map_or("unknown".to_string(), |a| a.name.clone());
+        let info = app.sub_app(RenderApp).world().get_resource::<RenderAdapterInfo>();
+        let adapter = info.map_or("unknown".to_string(), |a| a.name.clone());
+        // A CPU adapter's timestamps (lavapipe's) do not time its work: report none.
+        let cpu = info.is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu);
+        let gpu_seconds = gpu_seconds.filter(|_| !cpu);
         let json = format!(
             "{{\n  \"scene\": {:?},\n  \"size\": [{}, {}],\n  \"samples\": {},\n  \"max_bounces\": {},\n  \
              \"wall_seconds\": {wall:.6},\n  \"trace_seconds\": {:.6},\n  \"gpu_seconds\": {},\n  \"rays\": {},\n  \
