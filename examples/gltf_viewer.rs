@@ -4,7 +4,8 @@
 //! `cargo run --release --example gltf_viewer -- [scene.glb] [--env sky.hdr]
 //! [--screenshot FILE --samples N]`
 //!
-//! Without `--env` a procedural sky lights the scene. Space toggles raster ⇄ path traced; the
+//! Without `--env` a procedural sky lights the scene. Once a scene has a few samples its
+//! exposure is set from the image (X does it again). Space toggles raster ⇄ path traced; the
 //! panel's Controls section lists the other keys. A file that cannot be opened shows its error
 //! in the window.
 
@@ -41,6 +42,8 @@ struct Viewer {
     /// been on screen for a moment; then the app exits.
     screenshot: Option<String>,
     samples: u32,
+    /// Set the exposure from the image once a newly framed scene has a few samples.
+    expose: bool,
 }
 
 #[derive(Component)]
@@ -105,7 +108,15 @@ fn main() {
         )
         .add_systems(
             Update,
-            (drop_files, open_file, spawn_loaded, frame_scene, screenshot_when_done).chain(),
+            (
+                drop_files,
+                open_file,
+                spawn_loaded,
+                frame_scene,
+                expose_once,
+                screenshot_when_done,
+            )
+                .chain(),
         )
         .add_systems(EguiPrimaryContextPass, show_error)
         .run();
@@ -241,7 +252,11 @@ fn frame_scene(world: &mut World) {
         }
         return;
     }
-    world.resource_mut::<Viewer>().waiting = None;
+    {
+        let mut viewer = world.resource_mut::<Viewer>();
+        viewer.waiting = None;
+        viewer.expose = true;
+    }
     let aspect = world
         .query::<&Window>()
         .iter(world)
@@ -283,6 +298,19 @@ fn show_error(mut contexts: EguiContexts, mut viewer: ResMut<Viewer>) -> Result 
         viewer.error = None;
     }
     Ok(())
+}
+
+/// A scene's brightness is unknown until it is traced (a sunlit yard or a box lit by a few
+/// nits): expose the first image for middle grey, once, after a few samples.
+fn expose_once(
+    mut viewer: ResMut<Viewer>,
+    stats: Query<&PathTracerStats, With<ViewerCamera>>,
+    mut actions: MessageWriter<PathTracerAction>,
+) {
+    if viewer.expose && stats.single().is_ok_and(|s| s.samples >= 4) {
+        viewer.expose = false;
+        actions.write(PathTracerAction::AutoExposure);
+    }
 }
 
 fn screenshot_when_done(

@@ -22,14 +22,36 @@ use bevy_egui::{EguiContexts, EguiPlugin, EguiPrimaryContextPass, egui};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+/// A camera waiting for a copy of its image to set its exposure from.
+#[derive(Component)]
+struct PendingAutoExposure;
+
+/// The EV100 at which an image of log-average luminance `key` shows as middle grey: Bevy's
+/// exposure is 1 / (1.2 · 2^EV100), so 0.18 = key / (1.2 · 2^EV100).
+pub fn auto_ev100(image: &RenderedImage) -> Option<f32> {
+    let n = image.radiance.len();
+    if n == 0 {
+        return None;
+    }
+    // Black pixels (escaping rays, shadows) would drag a plain log-average to zero.
+    let log_sum: f64 = image
+        .radiance
+        .iter()
+        .map(|c| (crate::offline::luminance(*c).max(0.0) as f64 + 1e-4).ln())
+        .sum();
+    let key = (log_sum / n as f64).exp() as f32;
+    let ev100 = (key / (0.18 * 1.2)).log2();
+    ev100.is_finite().then_some(ev100)
+}
+
 /// Frames a save may wait for its two images before it is reported as failed.
 const SAVE_TIMEOUT_FRAMES: u32 = 300;
 
 /// The panel and the actions behind it, for the first active camera with a [`PathTracer`].
 ///
 /// Shortcuts (unless [`PathTracerUi::key_bindings`] is off, and never while egui has the
-/// keyboard): Space toggles raster ⇄ path traced, R restarts accumulation, P pauses, F12 saves
-/// the image, H hides the panel.
+/// keyboard): Space toggles raster ⇄ path traced, R restarts accumulation, P pauses, X sets the
+/// exposure from the image, F12 saves the image, H hides the panel.
 pub struct PathTracerUiPlugin {
     /// Draw the egui panel (`false`: handle [`PathTracerAction`]s and shortcuts only).
     pub panel: bool,
@@ -57,6 +79,9 @@ pub enum PathTracerAction {
     Reset,
     /// Stop or resume tracing, keeping the image.
     TogglePause,
+    /// Set the camera's exposure from the image traced so far, so that its log-average
+    /// luminance shows as middle grey (0.18).
+    AutoExposure,
     /// Write the image: linear f32 EXR of the accumulated radiance (path traced only) and a PNG
     /// of what the camera displays, both named with the sample count (see [`ImageSaved`]).
     SaveImage,
@@ -132,6 +157,7 @@ impl Plugin for PathTracerUiPlugin {
             .add_message::<PathTracerAction>()
             .add_message::<ImageSaved>()
             .add_observer(store_accumulation)
+            .add_observer(apply_auto_exposure)
             .add_systems(
                 Update,
                 (shortcuts, apply_actions, finish_saves, track_progress).chain(),
@@ -165,6 +191,7 @@ fn shortcuts(
         (KeyCode::KeyR, PathTracerAction::Reset),
         (KeyCode::KeyP, PathTracerAction::TogglePause),
         (KeyCode::F12, PathTracerAction::SaveImage),
+        (KeyCode::KeyX, PathTracerAction::AutoExposure),
     ] {
         if keys.just_pressed(key) {
             actions.write(action);
@@ -198,6 +225,14 @@ fn apply_actions(
             PathTracerAction::ToggleMode => tracer.enabled = !tracer.enabled,
             PathTracerAction::Reset => tracer.reset = true,
             PathTracerAction::TogglePause => tracer.paused = !tracer.paused,
+            PathTracerAction::AutoExposure if tracer.enabled => {
+                commands
+                    .entity(entity)
+                    .insert((ReadAccumulation, PendingAutoExposure));
+            }
+            PathTracerAction::AutoExposure => {
+                warn!("path tracer UI: auto exposure needs the path-traced image");
+            }
             PathTracerAction::SaveImage if saving => {}
             PathTracerAction::SaveImage => {
                 let screenshot = match target.cloned().unwrap_or_default() {
@@ -233,6 +268,24 @@ fn apply_actions(
                 );
             }
         }
+    }
+}
+
+fn apply_auto_exposure(
+    read: On<AccumulationRead>,
+    mut commands: Commands,
+    pending: Query<(), With<PendingAutoExposure>>,
+) {
+    if pending.get(read.entity).is_err() {
+        return;
+    }
+    let mut camera = commands.entity(read.entity);
+    camera.remove::<PendingAutoExposure>();
+    match auto_ev100(&read.image) {
+        Some(ev100) => {
+            camera.insert(Exposure { ev100 });
+        }
+        None => warn!("path tracer UI: the image is empty; exposure unchanged"),
     }
 }
 
@@ -388,10 +441,11 @@ const TONEMAPPERS: [(Tonemapping, &str); 8] = [
     (Tonemapping::BlenderFilmic, "Blender Filmic"),
 ];
 
-const SHORTCUTS: [(&str, &str); 5] = [
+const SHORTCUTS: [(&str, &str); 6] = [
     ("Space", "raster ⇄ path traced"),
     ("R", "restart accumulation"),
     ("P", "pause / resume"),
+    ("X", "auto exposure"),
     ("F12", "save image (EXR + PNG)"),
     ("H", "hide / show this panel"),
 ];
@@ -592,7 +646,12 @@ fn panel(
                     None => {}
                 }
                 let mut ev100 = exposure.as_deref().map_or(Exposure::default().ev100, |e| e.ev100);
-                ui.add(egui::Slider::new(&mut ev100, -8.0..=20.0).text("exposure (EV100)"));
+                ui.horizontal(|ui| {
+                    ui.add(egui::Slider::new(&mut ev100, -8.0..=20.0).text("EV100"));
+                    if ui.button("Auto").clicked() {
+                        actions.write(PathTracerAction::AutoExposure);
+                    }
+                });
                 match exposure {
                     Some(mut e) if e.ev100 != ev100 => e.ev100 = ev100,
                     None if ev100 != Exposure::default().ev100 => {

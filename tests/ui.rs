@@ -305,3 +305,37 @@ fn scene_files_that_cannot_be_opened_say_why() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn auto_exposure_puts_the_log_average_at_middle_grey() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = cornell(
+        UVec2::new(16, 16),
+        PathTracer {
+            max_bounces: 2,
+            max_samples: 4,
+            ..default()
+        },
+    );
+    run_until(&mut t, "convergence", |s| s.converged);
+    let image = read_accumulation(&mut t.app, t.camera).unwrap();
+    let expected = bevy_path_tracer::ui::auto_ev100(&image).unwrap();
+    // The box's light is a few nits: far below the sunlit default of EV100 9.7.
+    assert!(expected < 5.0, "EV100 {expected}");
+    act(&mut t, PathTracerAction::AutoExposure);
+    for _ in 0..20 {
+        t.app.update();
+    }
+    let ev100 = t.app.world().get::<bevy::camera::Exposure>(t.camera).map(|e| e.ev100);
+    assert_eq!(ev100, Some(expected));
+    // And the log-average luminance, exposed, is middle grey.
+    let exposure = 1.0 / (1.2 * 2f32.powf(expected));
+    let log_average = (image
+        .radiance
+        .iter()
+        .map(|c| (bevy_path_tracer::offline::luminance(*c).max(0.0) as f64 + 1e-4).ln())
+        .sum::<f64>()
+        / image.radiance.len() as f64)
+        .exp() as f32;
+    assert!((log_average * exposure - 0.18).abs() < 1e-4);
+}
