@@ -76,9 +76,11 @@ fn main() {
                     }),
                     ..default()
                 })
-                // The file and its environment may lie anywhere on disk.
+                // The file, the textures it refers to and the environment may lie anywhere on
+                // disk. (With `Deny`, Bevy 0.19's glTF loader panics on a texture outside the
+                // asset folder, since its own requests for them are not exempt.)
                 .set(AssetPlugin {
-                    unapproved_path_mode: UnapprovedPathMode::Deny,
+                    unapproved_path_mode: UnapprovedPathMode::Allow,
                     ..default()
                 }),
             PathTracerPlugin,

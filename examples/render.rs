@@ -11,7 +11,8 @@
 //! `--exposure`), Bevy's default tonemapping, sRGB. `--camera K` picks the file's K-th
 //! perspective camera in node order (default 0); a file without cameras is seen from
 //! `scene_file::fallback_camera`. Bevy's ambient light is off. `--stats` gives `gpu_seconds`
-//! from timestamp queries, or `null` where the adapter has none or is a CPU driver. Bad input exits non-zero with a
+//! from timestamp queries, or `null` where the adapter has none or is a CPU driver, with the
+//! exact ray count, the triangle and instance counts and the BLAS build time. Bad input exits non-zero with a
 //! message, never a panic.
 
 use bevy::camera::Exposure;
@@ -273,6 +274,7 @@ fn run(o: &Options) -> Result<(), String> {
         eprintln!("render: wrote {}", path.display());
     }
     if let Some(path) = &o.stats {
+        let stats = app.world().get::<PathTracerStats>(camera).cloned().unwrap_or_default();
         let info = app.sub_app(RenderApp).world().get_resource::<RenderAdapterInfo>();
         let adapter = info.map_or("unknown".to_string(), |a| a.name.clone());
         // A CPU adapter's timestamps (lavapipe's) do not time its work: report none.
@@ -281,7 +283,7 @@ fn run(o: &Options) -> Result<(), String> {
         let json = format!(
             "{{\n  \"scene\": {:?},\n  \"size\": [{}, {}],\n  \"samples\": {},\n  \"max_bounces\": {},\n  \
              \"wall_seconds\": {wall:.6},\n  \"trace_seconds\": {:.6},\n  \"gpu_seconds\": {},\n  \"rays\": {},\n  \
-             \"adapter\": {:?}\n}}\n",
+             \"triangles\": {},\n  \"instances\": {},\n  \"blas_build_seconds\": {:.6},\n  \"adapter\": {:?}\n}}\n",
             o.scene.display().to_string(),
             o.size.x,
             o.size.y,
@@ -290,6 +292,9 @@ fn run(o: &Options) -> Result<(), String> {
             trace_started.elapsed().as_secs_f64(),
             gpu_seconds.map_or("null".to_string(), |s| format!("{s:.6}")),
             image.rays,
+            stats.triangles,
+            stats.instances,
+            stats.blas_build_seconds,
             adapter,
         );
         std::fs::write(path, json).map_err(|e| format!("writing {}: {e}", path.display()))?;

@@ -55,9 +55,10 @@ pub fn headless_plugins() -> PluginGroupBuilder {
             close_when_requested: false,
             ..default()
         })
-        // Scenes and environments may be opened from anywhere on disk (see `scene_file`).
+        // Scenes and environments may be opened from anywhere on disk (see `scene_file`), and
+        // so may the textures they refer to, which the glTF loader requests itself.
         .set(AssetPlugin {
-            unapproved_path_mode: UnapprovedPathMode::Deny,
+            unapproved_path_mode: UnapprovedPathMode::Allow,
             ..default()
         })
         .disable::<PipelinedRenderingPlugin>();

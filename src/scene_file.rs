@@ -52,8 +52,9 @@ pub fn check_scene_path(path: &Path) -> Result<PathBuf, SceneFileError> {
 }
 
 /// Starts loading the glTF file at `path`, which may lie outside the app's asset folder. The
-/// app's `AssetPlugin` must allow that with `UnapprovedPathMode::Deny` (as
-/// [`offline::headless_plugins`](crate::offline::headless_plugins) sets) or `Allow`.
+/// app's `AssetPlugin` must allow that with `UnapprovedPathMode::Allow` (as
+/// [`offline::headless_plugins`](crate::offline::headless_plugins) sets): the glTF loader asks
+/// for the file's textures itself, and Bevy 0.19 panics in the loader when `Deny` refuses them.
 pub fn load_scene(assets: &AssetServer, path: &Path) -> Result<Handle<Gltf>, SceneFileError> {
     let path = check_scene_path(path)?;
     Ok(assets

@@ -339,3 +339,35 @@ fn auto_exposure_puts_the_log_average_at_middle_grey() {
         .exp() as f32;
     assert!((log_average * exposure - 0.18).abs() < 1e-4);
 }
+
+#[test]
+fn textured_gltf_files_open_from_outside_the_asset_folder() {
+    // External PNG textures beside a .gltf, and JPEG textures inside a .glb: the glTF loader
+    // requests them itself, from outside the asset folder.
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    for file in [
+        "../shared/scenes/flight-helmet/FlightHelmet.gltf",
+        "../shared/scenes/damaged-helmet/DamagedHelmet.glb",
+    ] {
+        let mut app = bevy_path_tracer::offline::headless_app();
+        spawn_gltf(&mut app, std::path::Path::new(file)).unwrap_or_else(|e| panic!("{e}"));
+        let world = app.world_mut();
+        let handles: Vec<Handle<StandardMaterial>> = world
+            .query::<&MeshMaterial3d<StandardMaterial>>()
+            .iter(world)
+            .map(|m| m.0.clone())
+            .collect();
+        assert!(!handles.is_empty(), "{file}: no materials");
+        let materials = world.resource::<Assets<StandardMaterial>>();
+        let images = world.resource::<Assets<Image>>();
+        let textures: Vec<_> = handles
+            .iter()
+            .filter_map(|h| materials.get(h)?.base_color_texture.clone())
+            .collect();
+        assert!(!textures.is_empty(), "{file}: no base colour textures");
+        for t in &textures {
+            let image = images.get(t).unwrap_or_else(|| panic!("{file}: a texture did not load"));
+            assert!(image.width() > 1 && image.height() > 1);
+        }
+    }
+}
