@@ -24,6 +24,7 @@ pub struct ReadAccumulation;
 pub struct AccumulationRead {
     /// The camera.
     pub entity: Entity,
+    /// Its accumulated image at the frame the copy was made.
     pub image: RenderedImage,
 }
 

@@ -18,7 +18,12 @@ pub enum SceneFileError {
     /// The file is not `.gltf` or `.glb`.
     NotGltf(PathBuf),
     /// Bevy's glTF loader (or the loader of a file it refers to) rejected it.
-    Load { path: PathBuf, reason: String },
+    Load {
+        /// The file.
+        path: PathBuf,
+        /// The loader's message (its first line: no backtrace).
+        reason: String,
+    },
 }
 
 impl fmt::Display for SceneFileError {

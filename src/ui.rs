@@ -90,6 +90,7 @@ pub enum PathTracerAction {
 /// The outcome of a [`PathTracerAction::SaveImage`].
 #[derive(Message, Clone, Debug, PartialEq)]
 pub struct ImageSaved {
+    /// The camera whose image was saved.
     pub camera: Entity,
     /// The files written, or why nothing was.
     pub result: Result<Vec<PathBuf>, String>,
