@@ -140,7 +140,8 @@ pub const ACCUMULATION_HEADER_BYTES: u64 = size_of::<GpuAccumulatedPixel>() as u
 
 /// Bytes of the accumulation buffer of a view of `size` pixels.
 pub fn accumulation_bytes(size: UVec2) -> u64 {
-    ACCUMULATION_HEADER_BYTES + (size.x as u64) * (size.y as u64) * ACCUMULATION_HEADER_BYTES
+    ACCUMULATION_HEADER_BYTES
+        + (size.x as u64) * (size.y as u64) * size_of::<GpuAccumulatedPixel>() as u64
 }
 
 /// A view's accumulated samples and the GPU objects that hold them.

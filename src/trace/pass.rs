@@ -254,7 +254,8 @@ pub fn path_trace(
     ) else {
         return;
     };
-    let device = ctx.render_device().clone();
+    // Only a frame that copies the image out needs the device beside the encoder.
+    let device = read.then(|| ctx.render_device().clone());
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
     let encoder = ctx.command_encoder();
@@ -285,7 +286,7 @@ pub fn path_trace(
             diagnostics.record_u32(encoder, &accumulation.buffer.slice(offset..offset + 4), name);
         }
     }
-    if read {
+    if let Some(device) = device {
         readbacks.record(&device, encoder, main_entity.id(), accumulation);
     }
     let attachment = target.get_unsampled_color_attachment();
