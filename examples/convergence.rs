@@ -81,7 +81,9 @@ fn time_to(rows: &[&Row], target: f64) -> Option<f64> {
             return Some((a.seconds.ln() + t * (b.seconds.ln() - a.seconds.ln())).exp());
         }
     }
-    rows.first().filter(|r| r.rel_mse <= target).map(|r| r.seconds)
+    rows.first()
+        .filter(|r| r.rel_mse <= target)
+        .map(|r| r.seconds)
 }
 
 fn main() {
@@ -155,7 +157,12 @@ fn main() {
         .resource::<RenderAdapterInfo>()
         .name
         .clone();
-    eprintln!("convergence: {} on {adapter}, {}x{}, depth {max_bounces}", scene.display(), size.x, size.y);
+    eprintln!(
+        "convergence: {} on {adapter}, {}x{}, depth {max_bounces}",
+        scene.display(),
+        size.x,
+        size.y
+    );
 
     // Warm up: pipelines compile and the scene uploads before the clock starts.
     bevy_path_tracer::offline::render(&mut app, camera, 1).unwrap();
@@ -188,8 +195,9 @@ fn main() {
         let image: RenderedImage = loop {
             app.update();
             if let Some(store) = app.world().get_resource::<DiagnosticsStore>()
-                && let Some(d) =
-                    store.get(&DiagnosticPath::const_new("render/path_tracer/trace/elapsed_gpu"))
+                && let Some(d) = store.get(&DiagnosticPath::const_new(
+                    "render/path_tracer/trace/elapsed_gpu",
+                ))
             {
                 for m in d.measurements() {
                     if seen.is_none_or(|s| m.time > s) {
@@ -210,7 +218,11 @@ fn main() {
         };
         let flip = nv_flip::flip(
             nv_flip::FlipImageRgb8::with_data(size.x, size.y, &reference_ldr),
-            nv_flip::FlipImageRgb8::with_data(size.x, size.y, &tonemapped(&image.radiance, exposure)),
+            nv_flip::FlipImageRgb8::with_data(
+                size.x,
+                size.y,
+                &tonemapped(&image.radiance, exposure),
+            ),
             nv_flip::DEFAULT_PIXELS_PER_DEGREE,
         );
         rows.push(Row {
@@ -238,7 +250,11 @@ fn main() {
             csv,
             "{},{name},{},{},{:.6},{},{:.6e},{}",
             r.renderer,
-            if r.renderer == label { adapter.as_str() } else { "" },
+            if r.renderer == label {
+                adapter.as_str()
+            } else {
+                ""
+            },
             r.spp,
             r.seconds,
             opt(r.gpu_seconds),
@@ -286,9 +302,12 @@ fn read_mitsuba(csv: &str) -> Vec<Row> {
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let column = |name: &str| header.iter().position(|h| h.trim() == name);
-    let (Some(variant), Some(spp), Some(seconds), Some(relmse)) =
-        (column("variant"), column("spp"), column("seconds"), column("relmse"))
-    else {
+    let (Some(variant), Some(spp), Some(seconds), Some(relmse)) = (
+        column("variant"),
+        column("spp"),
+        column("seconds"),
+        column("relmse"),
+    ) else {
         eprintln!("convergence: the Mitsuba CSV lacks variant/spp/seconds/relmse columns");
         return Vec::new();
     };
@@ -314,8 +333,12 @@ fn plot(path: &Path, rows: &[Row], title: &str) -> Result<(), Box<dyn std::error
         .iter()
         .find_map(|f| std::fs::read(f).ok())
         .ok_or("no DejaVuSans.ttf for the labels")?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(font.into_boxed_slice()))
-        .map_err(|_| "the font did not load")?;
+    plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        Box::leak(font.into_boxed_slice()),
+    )
+    .map_err(|_| "the font did not load")?;
     let (w, h) = (1200u32, 500u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     {
@@ -325,10 +348,21 @@ fn plot(path: &Path, rows: &[Row], title: &str) -> Result<(), Box<dyn std::error
         let panels = root.split_evenly((1, 2));
         let mut renderers: Vec<&str> = rows.iter().map(|r| r.renderer.as_str()).collect();
         renderers.dedup();
-        let lo = rows.iter().map(|r| r.rel_mse).fold(f64::MAX, f64::min).max(1e-8) * 0.5;
+        let lo = rows
+            .iter()
+            .map(|r| r.rel_mse)
+            .fold(f64::MAX, f64::min)
+            .max(1e-8)
+            * 0.5;
         let hi = rows.iter().map(|r| r.rel_mse).fold(0.0, f64::max) * 2.0;
         for (panel, by_time) in panels.iter().zip([true, false]) {
-            let x = |r: &Row| if by_time { r.seconds.max(1e-4) } else { r.spp as f64 };
+            let x = |r: &Row| {
+                if by_time {
+                    r.seconds.max(1e-4)
+                } else {
+                    r.spp as f64
+                }
+            };
             let x_lo = rows.iter().map(x).fold(f64::MAX, f64::min) * 0.7;
             let x_hi = rows.iter().map(x).fold(0.0, f64::max) * 1.4;
             let mut chart = ChartBuilder::on(panel)
@@ -338,7 +372,11 @@ fn plot(path: &Path, rows: &[Row], title: &str) -> Result<(), Box<dyn std::error
                 .build_cartesian_2d((x_lo..x_hi).log_scale(), (lo..hi).log_scale())?;
             chart
                 .configure_mesh()
-                .x_desc(if by_time { "seconds" } else { "samples per pixel" })
+                .x_desc(if by_time {
+                    "seconds"
+                } else {
+                    "samples per pixel"
+                })
                 .y_desc("relMSE")
                 .label_style(("sans-serif", 14))
                 .draw()?;

@@ -17,10 +17,10 @@ use bevy::asset::UnapprovedPathMode;
 use bevy::camera::Exposure;
 use bevy::camera::primitives::Aabb;
 use bevy::gltf::Gltf;
-use bevy::world_serialization::WorldAssetRoot;
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::window::{FileDragAndDrop, WindowResolution};
+use bevy::world_serialization::WorldAssetRoot;
 use bevy_egui::{EguiContexts, EguiPrimaryContextPass, egui};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scene_file::{
@@ -59,7 +59,9 @@ fn main() {
             "--screenshot" => screenshot = args.next(),
             "--samples" => samples = args.next().and_then(|s| s.parse().ok()).unwrap_or(samples),
             a if a.starts_with("--") => {
-                eprintln!("unknown option {a}; usage: gltf_viewer [scene.gltf|.glb] [--env sky.hdr]");
+                eprintln!(
+                    "unknown option {a}; usage: gltf_viewer [scene.gltf|.glb] [--env sky.hdr]"
+                );
                 std::process::exit(2);
             }
             _ => file = Some(PathBuf::from(arg)),
@@ -142,7 +144,10 @@ fn setup(
         Some(path) => {
             let path = std::path::absolute(&path).unwrap_or(path);
             if !path.is_file() {
-                error!("--env {}: no such file; using the procedural sky", path.display());
+                error!(
+                    "--env {}: no such file; using the procedural sky",
+                    path.display()
+                );
                 images.add(support::scenes::sky_image())
             } else {
                 assets
@@ -271,8 +276,8 @@ fn frame_scene(world: &mut World) {
         return;
     };
     let centre = bounds.map_or(Vec3::ZERO, |(lo, hi)| (lo + hi) * 0.5);
-    let focus = transform.translation
-        + transform.forward() * (centre - transform.translation).length();
+    let focus =
+        transform.translation + transform.forward() * (centre - transform.translation).length();
     let mut ours = world.query_filtered::<Entity, With<ViewerCamera>>();
     if let Some(camera) = ours.iter(world).next() {
         world.entity_mut(camera).insert((

@@ -80,7 +80,10 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<Options, String> {
                 let (w, h) = v
                     .split_once('x')
                     .ok_or(format!("--size: {v:?} is not WxH"))?;
-                o.size = UVec2::new(parse("--size width", Some(w.into()))?, parse("--size height", Some(h.into()))?);
+                o.size = UVec2::new(
+                    parse("--size width", Some(w.into()))?,
+                    parse("--size height", Some(h.into()))?,
+                );
             }
             "--camera" => o.camera = Some(parse(&arg, args.next())?),
             "--max-bounces" => o.max_bounces = parse(&arg, args.next())?,
@@ -95,17 +98,29 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<Options, String> {
                 };
                 o.background = Vec3::new(r, g, b);
                 if !o.background.is_finite() || o.background.min_element() < 0.0 {
-                    return Err(format!("--background: {v:?} must be finite and non-negative"));
+                    return Err(format!(
+                        "--background: {v:?} must be finite and non-negative"
+                    ));
                 }
             }
             "--env" => o.env = Some(parse(&arg, args.next())?),
             "--exposure" => o.exposure = Some(parse(&arg, args.next())?),
             "--out" => {
                 let path: PathBuf = parse(&arg, args.next())?;
-                match path.extension().and_then(|e| e.to_str()).map(str::to_lowercase).as_deref() {
+                match path
+                    .extension()
+                    .and_then(|e| e.to_str())
+                    .map(str::to_lowercase)
+                    .as_deref()
+                {
                     Some("exr") => o.exr = Some(path),
                     Some("png") => o.png = Some(path),
-                    _ => return Err(format!("--out {}: the name must end in .exr or .png", path.display())),
+                    _ => {
+                        return Err(format!(
+                            "--out {}: the name must end in .exr or .png",
+                            path.display()
+                        ));
+                    }
                 }
             }
             "--stats" => o.stats = Some(parse(&arg, args.next())?),
@@ -116,7 +131,10 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<Options, String> {
     }
     o.scene = scene.ok_or("no scene file given")?;
     if o.size.x == 0 || o.size.y == 0 {
-        return Err(format!("--size {}x{}: both sides must be at least 1", o.size.x, o.size.y));
+        return Err(format!(
+            "--size {}x{}: both sides must be at least 1",
+            o.size.x, o.size.y
+        ));
     }
     if o.spp == 0 {
         return Err("--spp must be at least 1".into());
@@ -149,8 +167,9 @@ fn main() -> ExitCode {
 
 /// Sums the trace pass's GPU time over measurements newer than `seen`.
 fn gpu_time(store: &DiagnosticsStore, seen: &mut Option<Instant>, total: &mut Option<f64>) {
-    let Some(d) = store.get(&DiagnosticPath::const_new("render/path_tracer/trace/elapsed_gpu"))
-    else {
+    let Some(d) = store.get(&DiagnosticPath::const_new(
+        "render/path_tracer/trace/elapsed_gpu",
+    )) else {
         return;
     };
     for m in d.measurements() {
@@ -201,7 +220,11 @@ fn run(o: &Options) -> Result<(), String> {
             .override_unapproved()
             .load(path.to_string_lossy().into_owned());
         loop {
-            match app.world().resource::<AssetServer>().get_load_state(image.id()) {
+            match app
+                .world()
+                .resource::<AssetServer>()
+                .get_load_state(image.id())
+            {
                 Some(bevy::asset::LoadState::Loaded) => break,
                 Some(bevy::asset::LoadState::Failed(e)) => {
                     return Err(format!("--env {}: {e}", env.display()));
@@ -209,10 +232,9 @@ fn run(o: &Options) -> Result<(), String> {
                 _ => app.update(),
             }
         }
-        app.world_mut().entity_mut(camera).insert(PathTracedEnvironment {
-            image,
-            ..default()
-        });
+        app.world_mut()
+            .entity_mut(camera)
+            .insert(PathTracedEnvironment { image, ..default() });
     }
     match source {
         CameraSource::File(k) => eprintln!("render: {}: the file's camera {k}", o.scene.display()),
@@ -230,7 +252,11 @@ fn run(o: &Options) -> Result<(), String> {
     let trace_started = Instant::now();
     while samples < o.spp {
         app.update();
-        let stats = app.world().get::<PathTracerStats>(camera).cloned().unwrap_or_default();
+        let stats = app
+            .world()
+            .get::<PathTracerStats>(camera)
+            .cloned()
+            .unwrap_or_default();
         if let Some(store) = app.world().get_resource::<DiagnosticsStore>() {
             gpu_time(store, &mut seen, &mut gpu_seconds);
         }
@@ -274,8 +300,15 @@ fn run(o: &Options) -> Result<(), String> {
         eprintln!("render: wrote {}", path.display());
     }
     if let Some(path) = &o.stats {
-        let stats = app.world().get::<PathTracerStats>(camera).cloned().unwrap_or_default();
-        let info = app.sub_app(RenderApp).world().get_resource::<RenderAdapterInfo>();
+        let stats = app
+            .world()
+            .get::<PathTracerStats>(camera)
+            .cloned()
+            .unwrap_or_default();
+        let info = app
+            .sub_app(RenderApp)
+            .world()
+            .get_resource::<RenderAdapterInfo>();
         let adapter = info.map_or("unknown".to_string(), |a| a.name.clone());
         // A CPU adapter's timestamps (lavapipe's) do not time its work: report none.
         let cpu = info.is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu);

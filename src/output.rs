@@ -48,9 +48,9 @@ pub fn read_exr(path: &Path) -> io::Result<(UVec2, Vec<Vec3>)> {
 
 /// Writes an image a camera displayed (for example a `Screenshot` capture) as an 8-bit RGB PNG.
 pub fn write_png(path: &Path, image: Image) -> io::Result<()> {
-    let dynamic = image
-        .try_into_dynamic()
-        .map_err(|e| io::Error::other(format!("converting the image for {}: {e}", path.display())))?;
+    let dynamic = image.try_into_dynamic().map_err(|e| {
+        io::Error::other(format!("converting the image for {}: {e}", path.display()))
+    })?;
     dynamic
         .to_rgb8()
         .save_with_format(path, image::ImageFormat::Png)

@@ -3,8 +3,8 @@
 
 use bevy::asset::{LoadState, RecursiveDependencyLoadState};
 use bevy::gltf::Gltf;
-use bevy::world_serialization::WorldAsset;
 use bevy::prelude::*;
+use bevy::world_serialization::WorldAsset;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -119,7 +119,8 @@ pub fn scene_cameras(world: &World, root: Entity) -> Vec<Entity> {
     let mut stack = vec![root];
     while let Some(entity) = stack.pop() {
         let e = world.entity(entity);
-        if e.contains::<Camera>() && matches!(e.get::<Projection>(), Some(Projection::Perspective(_)))
+        if e.contains::<Camera>()
+            && matches!(e.get::<Projection>(), Some(Projection::Perspective(_)))
         {
             found.push(entity);
         }

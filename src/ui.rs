@@ -14,13 +14,13 @@ use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;
-use wgpu_types::DeviceType;
 use bevy::render::renderer::RenderAdapterInfo;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy::window::WindowRef;
 use bevy_egui::{EguiContexts, EguiPlugin, EguiPrimaryContextPass, egui};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use wgpu_types::DeviceType;
 
 /// A camera waiting for a copy of its image to set its exposure from.
 #[derive(Component)]
@@ -437,7 +437,10 @@ const TONEMAPPERS: [(Tonemapping, &str); 8] = [
     (Tonemapping::ReinhardLuminance, "Reinhard (luminance)"),
     (Tonemapping::AcesFitted, "ACES fitted"),
     (Tonemapping::AgX, "AgX"),
-    (Tonemapping::SomewhatBoringDisplayTransform, "Somewhat boring"),
+    (
+        Tonemapping::SomewhatBoringDisplayTransform,
+        "Somewhat boring",
+    ),
     (Tonemapping::TonyMcMapface, "TonyMcMapface"),
     (Tonemapping::BlenderFilmic, "Blender Filmic"),
 ];
@@ -520,62 +523,80 @@ fn panel(
                 ui.small(status);
             }
 
-            egui::CollapsingHeader::new("Statistics").default_open(true).show(ui, |ui| {
-                egui::Grid::new("stats").num_columns(2).show(ui, |ui| {
-                    let row = |ui: &mut egui::Ui, k: &str, v: String| {
-                        ui.label(k);
-                        ui.label(v);
-                        ui.end_row();
-                    };
-                    row(ui, "samples", stats.samples.to_string());
-                    row(ui, "restarts", stats.resets.to_string());
-                    let state = match (stats.converged, settings.paused, stats.previewing) {
-                        (true, _, _) => "converged",
-                        (_, true, _) => "paused",
-                        (_, _, true) => "motion preview",
-                        _ => "accumulating",
-                    };
-                    row(ui, "state", state.into());
-                    row(ui, "time", format!("{:.1} s", progress.elapsed.as_secs_f32()));
-                    let per_frame = if stats.previewing {
-                        1
-                    } else {
-                        settings.samples_per_frame.max(1)
-                    } as f64;
-                    // A CPU adapter's timestamps (lavapipe's) do not time its work.
-                    let gpu_ms = diagnostics
-                        .as_deref()
-                        .and_then(|d| latest(d, "render/path_tracer/trace/elapsed_gpu"))
-                        .filter(|_| adapter.as_deref().is_none_or(|a| a.device_type != DeviceType::Cpu));
-                    let tracing = settings.enabled && !stats.converged && !settings.paused;
-                    let frame_ms = progress.frame_seconds as f64 * 1e3;
-                    if tracing {
-                        row(ui, "ms / sample (frame)", format!("{:.2}", frame_ms / per_frame));
-                    }
-                    match gpu_ms {
-                        Some(ms) if tracing => {
-                            row(ui, "GPU ms / sample", format!("{:.2}", ms / per_frame))
+            egui::CollapsingHeader::new("Statistics")
+                .default_open(true)
+                .show(ui, |ui| {
+                    egui::Grid::new("stats").num_columns(2).show(ui, |ui| {
+                        let row = |ui: &mut egui::Ui, k: &str, v: String| {
+                            ui.label(k);
+                            ui.label(v);
+                            ui.end_row();
+                        };
+                        row(ui, "samples", stats.samples.to_string());
+                        row(ui, "restarts", stats.resets.to_string());
+                        let state = match (stats.converged, settings.paused, stats.previewing) {
+                            (true, _, _) => "converged",
+                            (_, true, _) => "paused",
+                            (_, _, true) => "motion preview",
+                            _ => "accumulating",
+                        };
+                        row(ui, "state", state.into());
+                        row(
+                            ui,
+                            "time",
+                            format!("{:.1} s", progress.elapsed.as_secs_f32()),
+                        );
+                        let per_frame = if stats.previewing {
+                            1
+                        } else {
+                            settings.samples_per_frame.max(1)
+                        } as f64;
+                        // A CPU adapter's timestamps (lavapipe's) do not time its work.
+                        let gpu_ms = diagnostics
+                            .as_deref()
+                            .and_then(|d| latest(d, "render/path_tracer/trace/elapsed_gpu"))
+                            .filter(|_| {
+                                adapter
+                                    .as_deref()
+                                    .is_none_or(|a| a.device_type != DeviceType::Cpu)
+                            });
+                        let tracing = settings.enabled && !stats.converged && !settings.paused;
+                        let frame_ms = progress.frame_seconds as f64 * 1e3;
+                        if tracing {
+                            row(
+                                ui,
+                                "ms / sample (frame)",
+                                format!("{:.2}", frame_ms / per_frame),
+                            );
                         }
-                        Some(_) => {}
-                        None => row(ui, "GPU time", "n/a (no trusted timestamps)".into()),
-                    }
-                    let rays = diagnostics.as_deref().and_then(rays_last_frame);
-                    if let (true, Some(rays)) = (tracing, rays) {
-                        let seconds = gpu_ms.unwrap_or(frame_ms) * 1e-3;
-                        let rate = if seconds > 0.0 { rays / seconds } else { 0.0 };
-                        let basis = if gpu_ms.is_some() { "GPU" } else { "frame" };
-                        row(ui, &format!("rays / s ({basis} time)"), human(rate, ""));
-                    }
-                    row(ui, "triangles", human(stats.triangles as f64, ""));
-                    row(ui, "instances", stats.instances.to_string());
-                    row(ui, "emissive triangles", stats.emissive_triangles.to_string());
-                    row(
-                        ui,
-                        "BVH build",
-                        format!("{:.1} ms", stats.blas_build_seconds * 1e3),
-                    );
+                        match gpu_ms {
+                            Some(ms) if tracing => {
+                                row(ui, "GPU ms / sample", format!("{:.2}", ms / per_frame))
+                            }
+                            Some(_) => {}
+                            None => row(ui, "GPU time", "n/a (no trusted timestamps)".into()),
+                        }
+                        let rays = diagnostics.as_deref().and_then(rays_last_frame);
+                        if let (true, Some(rays)) = (tracing, rays) {
+                            let seconds = gpu_ms.unwrap_or(frame_ms) * 1e-3;
+                            let rate = if seconds > 0.0 { rays / seconds } else { 0.0 };
+                            let basis = if gpu_ms.is_some() { "GPU" } else { "frame" };
+                            row(ui, &format!("rays / s ({basis} time)"), human(rate, ""));
+                        }
+                        row(ui, "triangles", human(stats.triangles as f64, ""));
+                        row(ui, "instances", stats.instances.to_string());
+                        row(
+                            ui,
+                            "emissive triangles",
+                            stats.emissive_triangles.to_string(),
+                        );
+                        row(
+                            ui,
+                            "BVH build",
+                            format!("{:.1} ms", stats.blas_build_seconds * 1e3),
+                        );
+                    });
                 });
-            });
 
             ui.collapsing("Settings", |ui| {
                 ui.add(egui::Slider::new(&mut settings.max_bounces, 0..=32).text("max bounces"));
@@ -646,7 +667,9 @@ fn panel(
                     }
                     None => {}
                 }
-                let mut ev100 = exposure.as_deref().map_or(Exposure::default().ev100, |e| e.ev100);
+                let mut ev100 = exposure
+                    .as_deref()
+                    .map_or(Exposure::default().ev100, |e| e.ev100);
                 ui.horizontal(|ui| {
                     ui.add(egui::Slider::new(&mut ev100, -8.0..=20.0).text("EV100"));
                     if ui.button("Auto").clicked() {

@@ -565,7 +565,12 @@ fn alpha_and_culling_let_the_camera_see_through() {
 
     // A mirroring transform flips the winding raster sees on screen, and with it the face it
     // culls (which is why Bevy's glTF loader gives mirrored nodes `cull_mode: Front`).
-    t.app.world_mut().get_mut::<Transform>(quad).unwrap().scale.x = -1.0;
+    t.app
+        .world_mut()
+        .get_mut::<Transform>(quad)
+        .unwrap()
+        .scale
+        .x = -1.0;
     let image = render(&mut t.app, t.camera, 4).unwrap();
     assert!(
         image.radiance.iter().all(|l| l.x == 1.0),

@@ -60,7 +60,12 @@ fn gltf_app(file: &str, size: UVec2, max_bounces: u32) -> (App, Entity) {
 /// that unbiased images with these per-pixel variances predict: E[(I − R)²] = Var I + Var R,
 /// and with Gaussian errors each term has variance 2 E².
 fn rel_mse(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f64, f64, f64) {
-    rel_mse_over(image, reference, reference_var, &vec![true; reference.len()])
+    rel_mse_over(
+        image,
+        reference,
+        reference_var,
+        &vec![true; reference.len()],
+    )
 }
 
 /// [`rel_mse`] over the pixels where `keep` holds.
@@ -148,10 +153,17 @@ fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
     // Bias would hide in the relMSE at this noise level; the mean over the image is 64² times
     // more precise.
     let n = reference.len() as f64;
-    let ours: f64 = image.radiance.iter().map(|c| luminance(*c) as f64).sum::<f64>() / n;
+    let ours: f64 = image
+        .radiance
+        .iter()
+        .map(|c| luminance(*c) as f64)
+        .sum::<f64>()
+        / n;
     let theirs: f64 = reference.iter().map(|&r| r as f64).sum::<f64>() / n;
     let sigma = ((0..reference.len())
-        .map(|p| image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64)
+        .map(|p| {
+            image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64
+        })
         .sum::<f64>())
     .sqrt()
         / n;
@@ -205,7 +217,11 @@ fn render_cli() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let dir = exe.parent().unwrap().parent().unwrap().join("examples");
     let cli = dir.join("render");
-    assert!(cli.exists(), "{} is missing (cargo test builds it)", cli.display());
+    assert!(
+        cli.exists(),
+        "{} is missing (cargo test builds it)",
+        cli.display()
+    );
     cli
 }
 
@@ -219,7 +235,16 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
     let (exr, png, stats) = (dir.join("t.exr"), dir.join("t.png"), dir.join("t.json"));
     let triangle = format!("{FIXTURES}/one_triangle.gltf");
     let out = Command::new(&cli)
-        .args([&triangle, "--spp", "4", "--size", "40x30", "--max-bounces", "0", "--out"])
+        .args([
+            &triangle,
+            "--spp",
+            "4",
+            "--size",
+            "40x30",
+            "--max-bounces",
+            "0",
+            "--out",
+        ])
         .arg(&exr)
         .arg("--out")
         .arg(&png)
@@ -235,11 +260,21 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
     // The triangle emits (2, 1, 0.5): covered pixels are that times their coverage.
     let brightest = pixels.iter().map(|c| c.x).fold(0.0, f32::max);
     assert!((brightest - 2.0).abs() < 1e-4, "brightest red {brightest}");
-    assert!(pixels.iter().all(|c| (c.y - c.x * 0.5).abs() < 1e-5 && c.is_finite()));
+    assert!(
+        pixels
+            .iter()
+            .all(|c| (c.y - c.x * 0.5).abs() < 1e-5 && c.is_finite())
+    );
     let png = image::open(&png).unwrap();
     assert_eq!((png.width(), png.height()), (40, 30));
     let json = std::fs::read_to_string(&stats).unwrap();
-    for key in ["\"samples\": 4", "\"rays\": 4800", "\"adapter\"", "\"gpu_seconds\"", "\"wall_seconds\""] {
+    for key in [
+        "\"samples\": 4",
+        "\"rays\": 4800",
+        "\"adapter\"",
+        "\"gpu_seconds\"",
+        "\"wall_seconds\"",
+    ] {
         assert!(json.contains(key), "{key} missing from {json}");
     }
 
@@ -250,12 +285,30 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
     for (args, says) in [
         (vec!["/nowhere/scene.glb", "--out", &exr], "no such file"),
         (vec![corrupt.as_str(), "--out", &exr], "corrupt.glb"),
-        (vec![triangle.as_str(), "--size", "0x64", "--out", &exr], "at least 1"),
-        (vec![triangle.as_str(), "--size", "64", "--out", &exr], "not WxH"),
-        (vec![triangle.as_str(), "--frobnicate", "--out", &exr], "unknown option --frobnicate"),
-        (vec![triangle.as_str(), "--spp", "many", "--out", &exr], "--spp"),
-        (vec![triangle.as_str(), "--camera", "3", "--out", &exr], "camera 3"),
-        (vec![triangle.as_str(), "--out", "image.jpg"], ".exr or .png"),
+        (
+            vec![triangle.as_str(), "--size", "0x64", "--out", &exr],
+            "at least 1",
+        ),
+        (
+            vec![triangle.as_str(), "--size", "64", "--out", &exr],
+            "not WxH",
+        ),
+        (
+            vec![triangle.as_str(), "--frobnicate", "--out", &exr],
+            "unknown option --frobnicate",
+        ),
+        (
+            vec![triangle.as_str(), "--spp", "many", "--out", &exr],
+            "--spp",
+        ),
+        (
+            vec![triangle.as_str(), "--camera", "3", "--out", &exr],
+            "camera 3",
+        ),
+        (
+            vec![triangle.as_str(), "--out", "image.jpg"],
+            ".exr or .png",
+        ),
         (vec![triangle.as_str()], "nothing to write"),
     ] {
         let out = Command::new(&cli)
@@ -270,7 +323,10 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
             "{args:?} died from a signal: {stderr}"
         );
         assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
-        assert!(stderr.contains(says), "{args:?}: expected {says:?} in {stderr}");
+        assert!(
+            stderr.contains(says),
+            "{args:?}: expected {says:?} in {stderr}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -294,7 +350,9 @@ fn images_do_not_depend_on_the_scene_scale() {
         let mut transform = *app.world().get::<Transform>(camera).unwrap();
         transform.translation *= scale;
         app.world_mut().entity_mut(camera).insert(transform);
-        if let Some(Projection::Perspective(p)) = app.world_mut().get_mut::<Projection>(camera).as_deref_mut() {
+        if let Some(Projection::Perspective(p)) =
+            app.world_mut().get_mut::<Projection>(camera).as_deref_mut()
+        {
             p.near *= scale;
         }
         let image = bevy_path_tracer::offline::render(&mut app, camera, 64).unwrap();

@@ -12,14 +12,22 @@ use bevy_path_tracer::ui::{ImageSaved, PathTracerUi};
 use std::path::PathBuf;
 
 fn stats(t: &TestApp) -> PathTracerStats {
-    t.app.world().get::<PathTracerStats>(t.camera).cloned().unwrap()
+    t.app
+        .world()
+        .get::<PathTracerStats>(t.camera)
+        .cloned()
+        .unwrap()
 }
 
 fn tracer(t: &TestApp) -> PathTracer {
     t.app.world().get::<PathTracer>(t.camera).cloned().unwrap()
 }
 
-fn run_until(t: &mut TestApp, what: &str, done: impl Fn(&PathTracerStats) -> bool) -> PathTracerStats {
+fn run_until(
+    t: &mut TestApp,
+    what: &str,
+    done: impl Fn(&PathTracerStats) -> bool,
+) -> PathTracerStats {
     for _ in 0..2000 {
         t.app.update();
         let s = stats(t);
@@ -33,7 +41,13 @@ fn run_until(t: &mut TestApp, what: &str, done: impl Fn(&PathTracerStats) -> boo
 /// The Cornell box seen through its published camera, `size` pixels, with the panel's
 /// actions (no panel).
 fn cornell(size: UVec2, tracer: PathTracer) -> TestApp {
-    let mut t = test_app_with(size, Vec3::ZERO, Vec3::Z, tracer, PathTracerUiPlugin::headless());
+    let mut t = test_app_with(
+        size,
+        Vec3::ZERO,
+        Vec3::Z,
+        tracer,
+        PathTracerUiPlugin::headless(),
+    );
     t.app.insert_resource(ClearColor(Color::BLACK));
     let world = t.app.world_mut();
     world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
@@ -55,7 +69,11 @@ fn act(t: &mut TestApp, action: PathTracerAction) {
 
 /// Sends `SaveImage` and runs frames until its `ImageSaved` arrives.
 fn save(t: &mut TestApp) -> Result<Vec<PathBuf>, String> {
-    let mut cursor = t.app.world().resource::<Messages<ImageSaved>>().get_cursor_current();
+    let mut cursor = t
+        .app
+        .world()
+        .resource::<Messages<ImageSaved>>()
+        .get_cursor_current();
     act(t, PathTracerAction::SaveImage);
     for _ in 0..100 {
         t.app.update();
@@ -129,21 +147,40 @@ fn panel_actions_toggle_reset_pause_and_save() {
     let stem = format!("cornell_{:05}spp", held);
     assert_eq!(
         files,
-        vec![dir.join(format!("{stem}.exr")), dir.join(format!("{stem}.png"))]
+        vec![
+            dir.join(format!("{stem}.exr")),
+            dir.join(format!("{stem}.png"))
+        ]
     );
     let (exr_size, exr) = read_exr(&files[0]).unwrap();
     assert_eq!(exr_size, expected.size);
-    assert_eq!(exr, expected.radiance, "the EXR differs from the accumulation");
-    assert!(exr.iter().any(|c| c.max_element() > 0.0), "the EXR is black");
+    assert_eq!(
+        exr, expected.radiance,
+        "the EXR differs from the accumulation"
+    );
+    assert!(
+        exr.iter().any(|c| c.max_element() > 0.0),
+        "the EXR is black"
+    );
     let png = image::open(&files[1]).unwrap().to_rgb8();
     assert_eq!(UVec2::new(png.width(), png.height()), size);
     let displayed_rgb: Vec<u8> = displayed
         .chunks_exact(4)
         .flat_map(|p| [p[0], p[1], p[2]])
         .collect();
-    assert_eq!(png.into_raw(), displayed_rgb, "the PNG differs from the display");
+    assert_eq!(
+        png.into_raw(),
+        displayed_rgb,
+        "the PNG differs from the display"
+    );
     assert!(
-        t.app.world().resource::<PathTracerUi>().status.as_deref().unwrap().contains(&stem),
+        t.app
+            .world()
+            .resource::<PathTracerUi>()
+            .status
+            .as_deref()
+            .unwrap()
+            .contains(&stem),
         "the panel's status line does not name the file"
     );
 
@@ -209,12 +246,20 @@ fn motion_preview_is_coarse_then_hands_back_to_full_accumulation() {
             );
         }
     }
-    assert!(image.radiance.iter().any(|c| c.max_element() > 0.0), "the preview is black");
+    assert!(
+        image.radiance.iter().any(|c| c.max_element() > 0.0),
+        "the preview is black"
+    );
 
     // The camera holds still: full quality restarts, and the count grows from there.
     let handed_back = run_until(&mut t, "the hand-back", |s| !s.previewing);
-    assert!(handed_back.resets > moving.resets, "{moving:?} → {handed_back:?}");
-    let later = run_until(&mut t, "accumulation", |s| s.samples >= handed_back.samples + 3);
+    assert!(
+        handed_back.resets > moving.resets,
+        "{moving:?} → {handed_back:?}"
+    );
+    let later = run_until(&mut t, "accumulation", |s| {
+        s.samples >= handed_back.samples + 3
+    });
     assert_eq!(later.resets, handed_back.resets, "it kept restarting");
     let full = read_accumulation(&mut t.app, t.camera).unwrap();
     // A block in the middle of the box, where every pixel sees lit walls.
@@ -229,8 +274,18 @@ fn motion_preview_is_coarse_then_hands_back_to_full_accumulation() {
     );
 
     // Switched off: moving the camera keeps full-resolution frames.
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().preview.enabled = false;
-    t.app.world_mut().get_mut::<Transform>(t.camera).unwrap().translation.x += 0.02;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .preview
+        .enabled = false;
+    t.app
+        .world_mut()
+        .get_mut::<Transform>(t.camera)
+        .unwrap()
+        .translation
+        .x += 0.02;
     t.app.update();
     t.app.update();
     assert!(!stats(&t).previewing);
@@ -252,7 +307,11 @@ fn rays_are_counted_exactly() {
     assert_eq!(image.samples, 5);
     assert_eq!(image.rays, (size.x * size.y * 5) as u64);
     // With bounces, every path adds bounce and shadow rays; the count restarts with the image.
-    t.app.world_mut().get_mut::<PathTracer>(t.camera).unwrap().max_bounces = 3;
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .max_bounces = 3;
     let image = bevy_path_tracer::offline::render(&mut t.app, t.camera, 2).unwrap();
     let camera_rays = (size.x * size.y * 2) as u64;
     assert!(
@@ -271,14 +330,28 @@ fn scene_files_that_cannot_be_opened_say_why() {
         check_scene_path(&missing),
         Err(SceneFileError::Missing(missing.clone()))
     );
-    assert!(check_scene_path(&missing).unwrap_err().to_string().contains("no such file"));
-    assert_eq!(check_scene_path(&dir), Err(SceneFileError::NotAFile(dir.clone())));
+    assert!(
+        check_scene_path(&missing)
+            .unwrap_err()
+            .to_string()
+            .contains("no such file")
+    );
+    assert_eq!(
+        check_scene_path(&dir),
+        Err(SceneFileError::NotAFile(dir.clone()))
+    );
     let text = dir.join("notes.txt");
     std::fs::write(&text, "not a scene").unwrap();
-    assert_eq!(check_scene_path(&text), Err(SceneFileError::NotGltf(text.clone())));
+    assert_eq!(
+        check_scene_path(&text),
+        Err(SceneFileError::NotGltf(text.clone()))
+    );
 
     let mut app = bevy_path_tracer::offline::headless_app();
-    assert!(matches!(spawn_gltf(&mut app, &missing), Err(SceneFileError::Missing(_))));
+    assert!(matches!(
+        spawn_gltf(&mut app, &missing),
+        Err(SceneFileError::Missing(_))
+    ));
     for (name, bytes) in [
         ("corrupt.glb", b"glTF\x02\x00\x00\x00garbage that is no binary glTF".to_vec()),
         ("corrupt.gltf", b"{ \"asset\": { \"version\": \"2.0\" }, \"scenes\": [ { \"nodes\": [ 7 ] } ".to_vec()),
@@ -326,7 +399,11 @@ fn auto_exposure_puts_the_log_average_at_middle_grey() {
     for _ in 0..20 {
         t.app.update();
     }
-    let ev100 = t.app.world().get::<bevy::camera::Exposure>(t.camera).map(|e| e.ev100);
+    let ev100 = t
+        .app
+        .world()
+        .get::<bevy::camera::Exposure>(t.camera)
+        .map(|e| e.ev100);
     assert_eq!(ev100, Some(expected));
     // And the log-average luminance, exposed, is middle grey.
     let exposure = 1.0 / (1.2 * 2f32.powf(expected));
@@ -366,7 +443,9 @@ fn textured_gltf_files_open_from_outside_the_asset_folder() {
             .collect();
         assert!(!textures.is_empty(), "{file}: no base colour textures");
         for t in &textures {
-            let image = images.get(t).unwrap_or_else(|| panic!("{file}: a texture did not load"));
+            let image = images
+                .get(t)
+                .unwrap_or_else(|| panic!("{file}: a texture did not load"));
             assert!(image.width() > 1 && image.height() > 1);
         }
     }

@@ -118,7 +118,8 @@ fn orbit(
                 (o.focus, o.distance, o.yaw, o.pitch) = o.home;
             }
         }
-        if (o.focus, o.distance, o.yaw, o.pitch) != (orbit.focus, orbit.distance, orbit.yaw, orbit.pitch)
+        if (o.focus, o.distance, o.yaw, o.pitch)
+            != (orbit.focus, orbit.distance, orbit.yaw, orbit.pitch)
         {
             *orbit = o;
             *transform = o.transform();

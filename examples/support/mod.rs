@@ -42,7 +42,10 @@ fn parse_args(demo: &mut Demo) {
         match arg.as_str() {
             "--screenshot" => demo.screenshot = args.next(),
             "--samples" => {
-                demo.samples = args.next().and_then(|s| s.parse().ok()).unwrap_or(demo.samples)
+                demo.samples = args
+                    .next()
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(demo.samples)
             }
             "--panel" => demo.keep_panel = true,
             "--scene" if demo.switchable => {
@@ -55,7 +58,9 @@ fn parse_args(demo: &mut Demo) {
                     None => {
                         eprintln!(
                             "unknown scene {name}; one of {}",
-                            DemoScene::ALL.map(|s| s.name().replace(' ', "_")).join(", ")
+                            DemoScene::ALL
+                                .map(|s| s.name().replace(' ', "_"))
+                                .join(", ")
                         );
                         std::process::exit(2);
                     }
@@ -64,7 +69,11 @@ fn parse_args(demo: &mut Demo) {
             other => {
                 eprintln!(
                     "unknown argument {other}; use --screenshot FILE --samples N [--panel]{}",
-                    if demo.switchable { " [--scene NAME]" } else { "" }
+                    if demo.switchable {
+                        " [--scene NAME]"
+                    } else {
+                        ""
+                    }
                 );
                 std::process::exit(2);
             }
@@ -165,10 +174,7 @@ fn apply_view(camera: &mut EntityCommands, view: &SceneView, demo: &mut Demo) {
         OrbitCamera::looking_at(&view.transform, view.focus),
     ));
     match environment {
-        Some(image) => camera.insert(PathTracedEnvironment {
-            image,
-            ..default()
-        }),
+        Some(image) => camera.insert(PathTracedEnvironment { image, ..default() }),
         None => camera.remove::<PathTracedEnvironment>(),
     };
     camera.commands().insert_resource(ClearColor(clear));
@@ -244,7 +250,13 @@ fn scene_picker(
         commands.entity(entity).despawn();
     }
     demo.scene = chosen;
-    let view = spawn_scene(chosen, &mut commands, &mut meshes, &mut materials, &mut images);
+    let view = spawn_scene(
+        chosen,
+        &mut commands,
+        &mut meshes,
+        &mut materials,
+        &mut images,
+    );
     path_tracer_ui.file_stem = chosen.name().to_lowercase().replace(' ', "_");
     if let Ok((camera, mut tracer)) = camera.single_mut() {
         tracer.max_bounces = view.max_bounces;

@@ -153,15 +153,20 @@ pub fn spawn_scene(
         DemoScene::Materials => {
             materials_scene(commands, meshes, materials, images);
             sun(commands, Vec3::new(-0.4, -0.75, -0.5));
-            let camera = Transform::from_xyz(0.0, 3.6, 5.2)
-                .looking_at(Vec3::new(0.0, 0.2, -1.0), Vec3::Y);
-            SceneView::sky(camera, Vec3::new(0.0, 0.2, -1.0), images.add(sky_image()), 12)
+            let camera =
+                Transform::from_xyz(0.0, 3.6, 5.2).looking_at(Vec3::new(0.0, 0.2, -1.0), Vec3::Y);
+            SceneView::sky(
+                camera,
+                Vec3::new(0.0, 0.2, -1.0),
+                images.add(sky_image()),
+                12,
+            )
         }
         DemoScene::Outdoor => {
             outdoor_scene(commands, meshes, materials);
             sun(commands, Vec3::new(-0.5, -0.8, -0.35));
-            let camera = Transform::from_xyz(0.5, 2.2, 7.5)
-                .looking_at(Vec3::new(0.0, 0.6, 0.0), Vec3::Y);
+            let camera =
+                Transform::from_xyz(0.5, 2.2, 7.5).looking_at(Vec3::new(0.0, 0.6, 0.0), Vec3::Y);
             SceneView::sky(camera, Vec3::new(0.0, 0.6, 0.0), images.add(sky_image()), 8)
         }
         DemoScene::Glass => {
@@ -345,7 +350,6 @@ fn materials_scene(
                 .with_rotation(Quat::from_rotation_y(0.6)),
         ));
     }
-
 }
 
 /// Diffuse spheres and boxes on diffuse ground.
@@ -415,7 +419,8 @@ fn glass_scene(
         })),
     ));
     let glass = |ior: f32, roughness: f32, tint: Option<(Color, f32)>| {
-        let (attenuation_color, attenuation_distance) = tint.unwrap_or((Color::WHITE, f32::INFINITY));
+        let (attenuation_color, attenuation_distance) =
+            tint.unwrap_or((Color::WHITE, f32::INFINITY));
         StandardMaterial {
             specular_transmission: 1.0,
             perceptual_roughness: roughness,
@@ -436,11 +441,7 @@ fn glass_scene(
     }
     commands.spawn((
         Mesh3d(meshes.add(Cuboid::new(0.7, 0.7, 0.7).mesh().build())),
-        MeshMaterial3d(materials.add(glass(
-            1.5,
-            0.02,
-            Some((Color::srgb(0.95, 0.45, 0.2), 0.5)),
-        ))),
+        MeshMaterial3d(materials.add(glass(1.5, 0.02, Some((Color::srgb(0.95, 0.45, 0.2), 0.5))))),
         Transform::from_xyz(-0.7, 0.35, -1.3).with_rotation(Quat::from_rotation_y(0.5)),
     ));
     commands.spawn((
