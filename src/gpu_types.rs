@@ -269,6 +269,28 @@ pub struct GpuCastHit {
     pub barycentrics: [f32; 2],
 }
 
+/// See `ThroughputView` in `types.wgsl`. 64 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuThroughputView {
+    pub eye: [f32; 3],
+    pub seed: u32,
+    pub forward: [f32; 3],
+    pub width: u32,
+    pub right: [f32; 3],
+    pub height: u32,
+    pub up: [f32; 3],
+    pub _pad: u32,
+}
+
+/// See `ThroughputHit` in `types.wgsl`. 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuThroughputHit {
+    pub origin: [f32; 3],
+    pub normal: u32,
+}
+
 /// See `ShadingMaterial` in `types.wgsl`. 80 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -351,6 +373,8 @@ const _: () = assert!(size_of::<GpuSceneInfo>() == 16);
 const _: () = assert!(size_of::<GpuAccumulatedPixel>() == 32);
 const _: () = assert!(size_of::<GpuCastRay>() == 32);
 const _: () = assert!(size_of::<GpuCastHit>() == 24);
+const _: () = assert!(size_of::<GpuThroughputView>() == 64);
+const _: () = assert!(size_of::<GpuThroughputHit>() == 16);
 
 /// Every shared struct's WGSL name and Rust size, for the layout test.
 pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
@@ -369,6 +393,8 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("AccumulatedPixel", size_of::<GpuAccumulatedPixel>()),
     ("CastRay", size_of::<GpuCastRay>()),
     ("CastHit", size_of::<GpuCastHit>()),
+    ("ThroughputView", size_of::<GpuThroughputView>()),
+    ("ThroughputHit", size_of::<GpuThroughputHit>()),
     ("ShadingMaterial", size_of::<GpuShadingMaterial>()),
     ("ProbeQuery", size_of::<GpuProbeQuery>()),
     ("ProbeResult", size_of::<GpuProbeResult>()),

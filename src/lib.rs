@@ -29,6 +29,7 @@ pub mod scene;
 pub mod scene_file;
 pub mod scenes;
 mod settings;
+pub mod throughput;
 pub mod trace;
 #[cfg(feature = "ui")]
 pub mod ui;
@@ -39,12 +40,12 @@ pub use trace::environment::PathTracedEnvironment;
 
 /// The types most apps need.
 pub mod prelude {
+    #[cfg(feature = "ui")]
+    pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
     pub use crate::{
         LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerPlugin,
         PathTracerStats, SunDisc,
     };
-    #[cfg(feature = "ui")]
-    pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
 }
 
 use bevy::asset::AssetEvent;
@@ -59,12 +60,12 @@ use bevy::render::{
     sync_world::RenderEntity,
 };
 use bevy::shader::load_shader_library;
+use readback::{ReadAccumulation, ReadbackRequest};
 use scene::{
     extract::{ExtractedScene, extract_scene},
     gpu::{GpuScene, SceneBindGroupLayout, prepare_scene},
     lights::{ExtractedLights, extract_punctual_lights},
 };
-use readback::{ReadAccumulation, ReadbackRequest};
 use trace::environment::EnvironmentMap;
 use trace::{
     accumulate::{ExtractedEnvironment, ViewAccumulation, prepare_accumulation},
@@ -90,6 +91,7 @@ pub struct PathTracerShaders {
     pub path_trace: Handle<Shader>,
     pub resolve: Handle<Shader>,
     pub ray_cast: Handle<Shader>,
+    pub ray_bench: Handle<Shader>,
     pub bsdf_probe: Handle<Shader>,
 }
 
@@ -108,11 +110,13 @@ impl Plugin for PathTracerPlugin {
         embedded_asset!(app, "shaders/path_trace.wgsl");
         embedded_asset!(app, "shaders/resolve.wgsl");
         embedded_asset!(app, "shaders/ray_cast.wgsl");
+        embedded_asset!(app, "shaders/ray_bench.wgsl");
         embedded_asset!(app, "shaders/bsdf_probe.wgsl");
         let shaders = PathTracerShaders {
             path_trace: load_embedded_asset!(app, "shaders/path_trace.wgsl"),
             resolve: load_embedded_asset!(app, "shaders/resolve.wgsl"),
             ray_cast: load_embedded_asset!(app, "shaders/ray_cast.wgsl"),
+            ray_bench: load_embedded_asset!(app, "shaders/ray_bench.wgsl"),
             bsdf_probe: load_embedded_asset!(app, "shaders/bsdf_probe.wgsl"),
         };
         app.register_type::<PathTracer>()

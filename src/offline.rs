@@ -8,11 +8,16 @@ use crate::gpu_types::{
     GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuProbeQuery, GpuProbeResult, NO_HIT,
 };
 use crate::scene::gpu::GpuScene;
+use crate::scene_file::{
+    CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
+};
 use crate::trace::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation, accumulation_bytes};
 use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
 use crate::{MotionPreview, PathTracer, PathTracerPlugin, PathTracerStats};
-use bevy::camera::RenderTarget;
 use bevy::app::{PluginGroupBuilder, Plugins};
+use bevy::asset::UnapprovedPathMode;
+use bevy::camera::RenderTarget;
+use bevy::gltf::Gltf;
 use bevy::prelude::*;
 use bevy::render::{
     RenderApp,
@@ -30,11 +35,6 @@ use bevy::render::{
 };
 use bevy::shader::ShaderCacheError;
 use bevy::window::ExitCondition;
-use crate::scene_file::{
-    CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
-};
-use bevy::asset::UnapprovedPathMode;
-use bevy::gltf::Gltf;
 use bevy::world_serialization::WorldAssetRoot;
 use std::fmt;
 use std::path::Path;
@@ -98,7 +98,11 @@ pub fn spawn_gltf(app: &mut App, path: &Path) -> Result<Entity, SceneFileError> 
         }
         app.update();
     }
-    let scene = app.world().resource::<Assets<Gltf>>().get(&handle).and_then(main_scene);
+    let scene = app
+        .world()
+        .resource::<Assets<Gltf>>()
+        .get(&handle)
+        .and_then(main_scene);
     let Some(scene) = scene else {
         return Err(SceneFileError::Load {
             path: path.into(),
@@ -384,7 +388,7 @@ fn run_batch<In: bytemuck::Pod, Out: bytemuck::Pod>(
 
 /// Runs frames until the compute pipeline that `queue` names (queueing it if needed) has
 /// compiled and the scene bind group exists, failing fast on shader errors.
-fn wait_for_batch_pipeline(
+pub(crate) fn wait_for_batch_pipeline(
     app: &mut App,
     queue: impl Fn(&mut PathTracePipelines, &PipelineCache, &GpuScene) -> CachedComputePipelineId,
 ) -> Result<CachedComputePipelineId, OfflineError> {
@@ -442,7 +446,11 @@ pub fn probe_bsdf(
 }
 
 /// Copies a GPU buffer's first `size` bytes back to the CPU, blocking until done.
-fn read_buffer(world: &World, source: &Buffer, size: u64) -> Result<Vec<u8>, OfflineError> {
+pub(crate) fn read_buffer(
+    world: &World,
+    source: &Buffer,
+    size: u64,
+) -> Result<Vec<u8>, OfflineError> {
     let device = world.resource::<RenderDevice>();
     let queue = world.resource::<RenderQueue>();
     let staging = device.create_buffer(&BufferDescriptor {

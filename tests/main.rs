@@ -12,5 +12,6 @@ mod materials;
 mod reference;
 mod reset;
 mod shaders;
+mod throughput;
 mod traversal;
 mod ui;

@@ -21,7 +21,13 @@ const LIBRARIES: &[&str] = &[
     "lights",
     "environment",
 ];
-const ENTRY_POINTS: &[&str] = &["path_trace", "ray_cast", "resolve", "bsdf_probe"];
+const ENTRY_POINTS: &[&str] = &[
+    "path_trace",
+    "ray_cast",
+    "ray_bench",
+    "resolve",
+    "bsdf_probe",
+];
 
 fn source(name: &str) -> (String, String) {
     let path = format!("{}/src/shaders/{name}.wgsl", env!("CARGO_MANIFEST_DIR"));

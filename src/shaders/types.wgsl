@@ -69,6 +69,28 @@ struct CastHit {
     barycentrics: vec2<f32>,
 }
 
+/// The camera of the ray-throughput benchmark (`throughput.rs`): the ray through the centre of
+/// pixel (x, y) of a `size` image has direction forward + (2(x + ½)/w − 1)·right +
+/// (1 − 2(y + ½)/h)·up, unnormalised. `seed` varies the secondary rays. 64 bytes.
+struct ThroughputView {
+    eye: vec3<f32>,
+    seed: u32,
+    forward: vec3<f32>,
+    width: u32,
+    right: vec3<f32>,
+    height: u32,
+    up: vec3<f32>,
+    _pad: u32,
+}
+
+/// A primary hit kept for the secondary-ray dispatch: the offset origin of its secondary ray and
+/// the facing geometric normal, octahedral in two unorm16 (`normal == NO_HIT`: the primary ray
+/// missed, a value the encoding never produces). 16 bytes.
+struct ThroughputHit {
+    origin: vec3<f32>,
+    normal: u32,
+}
+
 const NO_HIT: u32 = 0xffffffffu;
 
 /// A StandardMaterial resolved at one hit (textures applied), as the lobes of `bsdf.wgsl` need

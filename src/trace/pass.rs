@@ -1,19 +1,20 @@
 //! Pipelines and the `Core3d` system that traces a view and writes it over the raster image.
 
 use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
-use crate::readback::{ReadbackRequest, RenderReadbacks};
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{
     GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuProbeQuery, GpuProbeResult,
-    GpuView,
+    GpuThroughputHit, GpuThroughputView, GpuView,
 };
+use crate::readback::{ReadbackRequest, RenderReadbacks};
 use crate::scene::gpu::{GpuScene, SceneBindGroupLayout, SceneFeatures};
 use bevy::core_pipeline::FullscreenShader;
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
     camera::ExtractedCamera,
+    diagnostic::RecordDiagnostics,
     render_resource::{
         BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
         CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
@@ -22,7 +23,6 @@ use bevy::render::{
         ShaderStages, StoreOp, TextureFormat, TextureSampleType,
         binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
     },
-    diagnostic::RecordDiagnostics,
     renderer::{RenderContext, ViewQuery},
     sync_world::MainEntity,
     view::ViewTarget,
@@ -40,6 +40,14 @@ pub struct ScenePipelines {
     pub cast: CachedComputePipelineId,
 }
 
+/// The ray-throughput benchmark's three dispatches (`ray_bench.wgsl`).
+#[derive(Clone, Copy, Debug)]
+pub struct ThroughputPipelines {
+    pub combined: CachedComputePipelineId,
+    pub primary: CachedComputePipelineId,
+    pub secondary: CachedComputePipelineId,
+}
+
 /// Every pipeline the path tracer owns: the trace and ray-cast pipelines once per combination
 /// of scene features a scene has needed, the resolve pipeline once per view-target format.
 #[derive(Resource)]
@@ -49,7 +57,9 @@ pub struct PathTracePipelines {
     pub resolve_layout: BindGroupLayoutDescriptor,
     pub cast_layout: BindGroupLayoutDescriptor,
     pub probe_layout: BindGroupLayoutDescriptor,
+    pub throughput_layout: BindGroupLayoutDescriptor,
     probe: Option<CachedComputePipelineId>,
+    throughput: HashMap<SceneFeatures, ThroughputPipelines>,
     scene: HashMap<SceneFeatures, ScenePipelines>,
     resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
     shaders: PathTracerShaders,
@@ -103,6 +113,35 @@ impl PathTracePipelines {
         })
     }
 
+    /// Queues the ray-throughput benchmark's pipelines for `features` on first use
+    /// (`throughput::measure`).
+    pub fn queue_throughput(
+        &mut self,
+        cache: &PipelineCache,
+        features: SceneFeatures,
+    ) -> ThroughputPipelines {
+        if let Some(p) = self.throughput.get(&features) {
+            return *p;
+        }
+        let queue = |entry_point: &'static str| {
+            cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some(format!("path_tracer_{entry_point}_pipeline").into()),
+                layout: vec![self.scene_layout.clone(), self.throughput_layout.clone()],
+                shader: self.shaders.ray_bench.clone(),
+                shader_defs: features.shader_defs(),
+                entry_point: Some(entry_point.into()),
+                ..default()
+            })
+        };
+        let p = ThroughputPipelines {
+            combined: queue("combined_rays"),
+            primary: queue("primary_rays"),
+            secondary: queue("secondary_rays"),
+        };
+        self.throughput.insert(features, p);
+        p
+    }
+
     /// The pipelines queued for `features`, if any.
     pub fn scene_pipelines(&self, features: SceneFeatures) -> Option<ScenePipelines> {
         self.scene.get(&features).copied()
@@ -114,6 +153,11 @@ impl PathTracePipelines {
             .values()
             .flat_map(|p| [p.trace, p.cast])
             .chain(self.probe)
+            .chain(
+                self.throughput
+                    .values()
+                    .flat_map(|p| [p.combined, p.primary, p.secondary]),
+            )
     }
 
     /// Queues the resolve pipeline for `format` unless it already is.
@@ -206,13 +250,27 @@ pub fn init_path_trace_pipelines(
             ),
         ),
     );
+    let throughput_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_throughput_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (
+                uniform::<GpuThroughputView>(),
+                storage_buffer_sized(false, std::num::NonZeroU64::new(8)),
+                read_write_storage::<[f32; 2]>(),
+                read_write_storage::<GpuThroughputHit>(),
+            ),
+        ),
+    );
     let mut pipelines = PathTracePipelines {
         scene_layout: scene_layout.0.clone(),
         trace_layout,
         resolve_layout,
         cast_layout,
         probe_layout,
+        throughput_layout,
         probe: None,
+        throughput: HashMap::default(),
         scene: HashMap::default(),
         resolve: HashMap::default(),
         shaders: shaders.clone(),
@@ -272,7 +330,8 @@ pub fn path_trace(
         pass.set_pipeline(trace);
         pass.set_bind_group(0, scene_bind_group, &[]);
         pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
-        let blocks = (accumulation.size + accumulation.pixel_size.max(1) - 1) / accumulation.pixel_size.max(1);
+        let blocks = (accumulation.size + accumulation.pixel_size.max(1) - 1)
+            / accumulation.pixel_size.max(1);
         pass.dispatch_workgroups(
             blocks.x.div_ceil(TRACE_WORKGROUP),
             blocks.y.div_ceil(TRACE_WORKGROUP),
@@ -283,7 +342,11 @@ pub fn path_trace(
         // The running ray total, read back by Bevy's render diagnostics where they are on.
         for (word, name) in [(0, "path_tracer/rays_low"), (1, "path_tracer/rays_high")] {
             let offset = word * 4;
-            diagnostics.record_u32(encoder, &accumulation.buffer.slice(offset..offset + 4), name);
+            diagnostics.record_u32(
+                encoder,
+                &accumulation.buffer.slice(offset..offset + 4),
+                name,
+            );
         }
     }
     if let Some(device) = device {
