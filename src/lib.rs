@@ -375,6 +375,7 @@ fn sync_main_world(
                 instances: gpu_scene.instances.len() as u32,
                 emissive_triangles: gpu_scene.light_count,
                 blas_build_seconds: gpu_scene.blas_build_time.as_secs_f32(),
+                building_bvh: gpu_scene.building(),
                 converged: a.converged,
                 previewing: a.previewing,
             })

@@ -272,7 +272,12 @@ pub fn run_until_samples(app: &mut App, camera: Entity, samples: u32) -> Result<
             .get::<PathTracerStats>(camera)
             .cloned()
             .unwrap_or_default();
-        if stats.samples >= samples && render_world_samples(app, camera) >= samples {
+        // Samples traced while a BVH still builds show the scene without it: wait for the swap,
+        // which restarts accumulation in the same frame.
+        if stats.samples >= samples
+            && render_world_samples(app, camera) >= samples
+            && !render_world_building(app)
+        {
             return Ok(());
         }
         if stats.samples != last.0 {
@@ -311,6 +316,13 @@ fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
         }
     }
     Ok(())
+}
+
+fn render_world_building(app: &App) -> bool {
+    app.sub_app(RenderApp)
+        .world()
+        .get_resource::<GpuScene>()
+        .is_some_and(GpuScene::building)
 }
 
 fn render_world_samples(app: &mut App, camera: Entity) -> u32 {
@@ -412,6 +424,7 @@ pub(crate) fn wait_for_batch_pipeline(
                 .get_compute_pipeline(id)
                 .is_some()
             && world.resource::<GpuScene>().bind_group.is_some()
+            && !world.resource::<GpuScene>().building()
         {
             return Ok(id);
         }

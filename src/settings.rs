@@ -128,6 +128,9 @@ pub struct PathTracerStats {
     pub emissive_triangles: u32,
     /// Seconds spent building bottom-level BVHs the last time meshes changed.
     pub blas_build_seconds: f32,
+    /// `true` while BVHs of changed meshes build in the background; the image shown still
+    /// traces their previous BVHs, and accumulation restarts when the new ones swap in.
+    pub building_bvh: bool,
     /// `true` once `samples` has reached [`PathTracer::max_samples`].
     pub converged: bool,
     /// `true` while the image shown is a motion preview (see [`MotionPreview`]).

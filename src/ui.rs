@@ -540,7 +540,12 @@ fn panel(
                             (_, _, true) => "motion preview",
                             _ => "accumulating",
                         };
-                        row(ui, "state", state.into());
+                        let state = if stats.building_bvh {
+                            format!("{state}, building BVH")
+                        } else {
+                            state.to_owned()
+                        };
+                        row(ui, "state", state);
                         row(
                             ui,
                             "time",

@@ -33,10 +33,11 @@ fn assert_restarts(
     let before_stats = run_to(&mut t.app, t.camera, 4);
     let before = read_accumulation(&mut t.app, t.camera).unwrap().radiance;
     change(&mut t.app);
-    // Stats are published at the next extraction, and asset changes reach the camera a frame
-    // after they are made, so the restart shows within three frames.
+    // Stats are published at the next extraction, asset changes reach the camera a frame after
+    // they are made, and a changed mesh restarts when its BVH (built in the background) lands,
+    // so the restart shows within a few frames.
     let mut after = stats(&t.app, t.camera);
-    for _ in 0..3 {
+    for _ in 0..6 {
         t.app.update();
         after = stats(&t.app, t.camera);
         if after.resets != before_stats.resets {
@@ -325,4 +326,107 @@ fn bad_meshes_are_skipped_and_repairs_picked_up() {
     }
     assert_eq!(repaired.instances, 2);
     assert_eq!(repaired.resets, s.resets + 1);
+}
+
+/// BVHs build off the render thread: while a new mesh's BVH builds, the scene without it keeps
+/// accumulating (no restart, no stall), the restart comes once, when it swaps in, and a mesh
+/// edited in place is traced with its previous BVH until the new one is ready. At start-up,
+/// nothing is traced until the first BVH exists.
+#[test]
+fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let tracer = PathTracer {
+        max_bounces: 1,
+        samples_per_frame: 1,
+        max_samples: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 0.0, 4.0),
+        Vec3::ZERO,
+        tracer,
+    );
+    t.app
+        .insert_resource(ClearColor(Color::linear_rgb(1.0, 1.0, 1.0)));
+    // 327,680 triangles: about 0.25 s of BVH build on two cores, many frames of a 16² image.
+    let sphere = || Sphere::new(1.0).mesh().ico(7).unwrap();
+    let (entity, _) = spawn_mesh(&mut t.app, sphere(), lambert_black(), Transform::default());
+
+    // Start-up: the raster image stays (no samples) until the first BVH is in.
+    let mut waited = 0;
+    loop {
+        t.app.update();
+        let s = stats(&t.app, t.camera);
+        if s.triangles > 0 {
+            break;
+        }
+        assert_eq!(
+            s.samples, 0,
+            "traced an empty scene while its first BVH built: {s:?}"
+        );
+        waited += s.building_bvh as u32;
+        assert!(waited < 10_000);
+    }
+    run_to(&mut t.app, t.camera, 3);
+    let centre = |t: &mut crate::common::TestApp| {
+        let image = read_accumulation(&mut t.app, t.camera).unwrap();
+        image.radiance[8 * 16 + 8]
+    };
+    assert_eq!(
+        centre(&mut t),
+        Vec3::ZERO,
+        "the black sphere fills the centre"
+    );
+
+    // Edit the mesh in place: move it aside.
+    let handle = t.app.world().get::<Mesh3d>(entity).unwrap().0.clone();
+    let edited = sphere().translated_by(Vec3::new(3.0, 0.0, 0.0));
+    let before = run_to(&mut t.app, t.camera, 4);
+    *t.app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .get_mut(&handle)
+        .unwrap() = edited;
+    let (mut building_frames, mut last) = (0, before.clone());
+    loop {
+        t.app.update();
+        let s = stats(&t.app, t.camera);
+        if s.building_bvh {
+            building_frames += 1;
+            // The old BVH is still traced: accumulation goes on.
+            assert_eq!(
+                s.resets, before.resets,
+                "restarted before the new BVH landed: {s:?}"
+            );
+            assert!(s.samples >= last.samples, "{last:?} → {s:?}");
+        } else if s.resets != before.resets {
+            assert_eq!(s.resets, before.resets + 1, "{before:?} → {s:?}");
+            break;
+        }
+        last = s;
+        assert!(building_frames < 10_000);
+    }
+    assert!(
+        building_frames > 0,
+        "the build never showed: it blocked a frame or was too quick to test"
+    );
+    assert!(
+        last.samples > before.samples,
+        "no samples were traced while the BVH built: {before:?} → {last:?}"
+    );
+    run_to(&mut t.app, t.camera, 2);
+    assert_eq!(
+        centre(&mut t),
+        Vec3::ONE,
+        "the moved sphere has left the centre: the white background shows"
+    );
+}
+
+fn lambert_black() -> StandardMaterial {
+    StandardMaterial {
+        base_color: Color::BLACK,
+        reflectance: 0.0,
+        ..default()
+    }
 }

@@ -19,7 +19,7 @@ use std::sync::Arc;
 /// A mesh as the render world holds it.
 #[derive(Clone, Debug)]
 pub enum MeshState {
-    /// Converted, waiting for its BLAS.
+    /// Converted, waiting for its BLAS, which builds off the render thread (`prepare_scene`).
     Converted(Arc<MeshGeometry>),
     /// BLAS built and ready to pack.
     Ready(Arc<super::bvh::Blas>),
@@ -40,6 +40,9 @@ pub struct ExtractedInstance {
 #[derive(Resource, Default)]
 pub struct ExtractedScene {
     pub meshes: HashMap<AssetId<Mesh>, MeshState>,
+    /// The last BLAS of each mesh whose asset changed, traced in its place until the new one
+    /// is built, so that an edit never shows the mesh missing.
+    pub previous: HashMap<AssetId<Mesh>, Arc<super::bvh::Blas>>,
     pub materials: HashMap<AssetId<StandardMaterial>, ExtractedMaterial>,
     pub instances: Vec<ExtractedInstance>,
     /// Images that the scene's materials reference, decoded; an image that cannot be used maps
@@ -123,8 +126,13 @@ pub fn extract_scene(
     let mut assets_changed = false;
     for id in changed_assets(mesh_events) {
         assets_changed = true;
-        if scene.meshes.remove(&id).is_some() {
-            scene.geometry_dirty = true;
+        match scene.meshes.remove(&id) {
+            Some(MeshState::Ready(blas)) => {
+                scene.previous.insert(id, blas);
+                scene.geometry_dirty = true;
+            }
+            Some(_) => scene.geometry_dirty = true,
+            None => {}
         }
     }
     for id in changed_assets(material_events) {
@@ -232,6 +240,8 @@ pub fn extract_scene(
     // Meshes stay cached while their asset lives (a hidden instance shown again costs no BLAS
     // build); materials are cheap and are dropped once unused.
     scene.materials.retain(|id, _| used_materials.contains(id));
+    let used_meshes: HashSet<AssetId<Mesh>> = list.iter().map(|i| i.mesh).collect();
+    scene.previous.retain(|id, _| used_meshes.contains(id));
     let default_sampler =
         default_sampler.map_or_else(ImageSamplerDescriptor::linear, |d| d.0.clone());
     scene.update_textures(&used_images, &images, &default_sampler);

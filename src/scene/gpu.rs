@@ -1,10 +1,11 @@
 //! Packs the extracted scene into GPU buffers and the scene bind group (group 0 of every pass
 //! that traces rays). Buffers are rebuilt only when what they hold changed.
 
-use super::bvh::{Blas, build_blas, build_tlas};
+use super::bvh::{Blas, BvhError, build_blas, build_tlas};
 use super::energy::specular_albedo_table;
 use super::extract::{ExtractedScene, MeshState};
 use super::lights::{ExtractedLights, alias_table, emissive_triangles};
+use super::mesh::MeshGeometry;
 use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
@@ -26,6 +27,7 @@ use bevy::render::{
     renderer::{RenderDevice, RenderQueue},
 };
 use bevy::shader::ShaderDefVal;
+use bevy::tasks::{AsyncComputeTaskPool, Task, block_on};
 use bytemuck::Pod;
 use obvhs::BvhBuildParams;
 use std::sync::Arc;
@@ -143,8 +145,8 @@ struct MeshOffsets {
 #[derive(Resource, Default)]
 pub struct GpuScene {
     pub bind_group: Option<BindGroup>,
-    /// Changes whenever anything the buffers hold changes: the sum of the scene's and the
-    /// lights' generations, each of which only grows.
+    /// Grows whenever what the buffers hold changes, and only then: a mesh edit whose BLAS is
+    /// still building changes nothing here until the BLAS swaps in.
     pub generation: u64,
     /// For each GPU instance (TLAS leaf order): its entity and its mesh's BLAS.
     pub instances: Vec<(Entity, Arc<Blas>)>,
@@ -170,6 +172,27 @@ pub struct GpuScene {
     punctual_lights: Option<Buffer>,
     punctual_generation: Option<u64>,
     offsets: HashMap<AssetId<Mesh>, MeshOffsets>,
+    /// BLAS builds in flight, with the geometry each was started from.
+    builds: HashMap<AssetId<Mesh>, (Arc<MeshGeometry>, Task<Result<Blas, BvhError>>)>,
+    /// The BLAS of each mesh in the buffers (by address), to tell a real change from a repack
+    /// that would upload the same thing.
+    packed: HashMap<AssetId<Mesh>, usize>,
+    packed_instances: (Vec<GpuInstance>, Vec<GpuMaterial>),
+    /// Build time summed over the BLASes that finished since the last repack.
+    finished_build_time: Duration,
+}
+
+impl GpuScene {
+    /// Whether any BLAS is still building.
+    pub fn building(&self) -> bool {
+        !self.builds.is_empty()
+    }
+
+    /// Whether nothing traced exists yet while the first BLASes build: views keep their raster
+    /// image rather than trace an empty scene for a moment.
+    pub fn waiting_for_first_build(&self) -> bool {
+        self.building() && self.packed.is_empty()
+    }
 }
 
 /// Storage buffers may not be empty: an empty list uploads one zeroed element, which no valid
@@ -204,7 +227,10 @@ pub fn prepare_scene(
     pipeline_cache: Res<PipelineCache>,
 ) {
     let scene = &mut *scene;
+    // `rebuilt`: the bind group must be recreated; `changed`: what the buffers hold changed,
+    // so views restart accumulation.
     let mut rebuilt = false;
+    let mut changed = false;
     if gpu.specular_albedo.is_none() {
         let size = SPECULAR_ALBEDO_SIZE as u32;
         let texture = device.create_texture_with_data(
@@ -239,20 +265,29 @@ pub fn prepare_scene(
         gpu.atlas = Some(build_atlas(&device, &queue, &textures));
         scene.textures_dirty = false;
         scene.instances_dirty = true;
+        changed = true;
     }
-    let mut build_time = Duration::ZERO;
-    let pending: Vec<_> = scene
-        .meshes
+    // BLASes build on the async compute pool (obvhs spreads each build over the cores), so no
+    // frame waits for one; until a build lands, its mesh is traced with its previous BLAS, or
+    // not at all.
+    let mut landed = false;
+    let finished: Vec<AssetId<Mesh>> = gpu
+        .builds
         .iter()
-        .filter_map(|(id, state)| match state {
-            MeshState::Converted(g) => Some((*id, g.clone())),
-            _ => None,
-        })
+        .filter(|(_, (_, task))| task.is_finished())
+        .map(|(id, _)| *id)
         .collect();
-    for (id, geometry) in pending {
-        let state = match build_blas(&geometry, BvhBuildParams::medium_build()) {
+    for id in finished {
+        let (geometry, task) = gpu.builds.remove(&id).expect("listed above");
+        let result = block_on(task);
+        // The mesh may have changed again, or gone, while it built: then this BLAS is stale.
+        let current = matches!(scene.meshes.get(&id), Some(MeshState::Converted(g)) if Arc::ptr_eq(g, &geometry));
+        if !current {
+            continue;
+        }
+        let state = match result {
             Ok(blas) => {
-                build_time += blas.build_time;
+                gpu.finished_build_time += blas.build_time;
                 MeshState::Ready(Arc::new(blas))
             }
             Err(error) => {
@@ -261,15 +296,46 @@ pub fn prepare_scene(
             }
         };
         scene.meshes.insert(id, state);
+        scene.previous.remove(&id);
+        landed = true;
+    }
+    for (id, state) in &scene.meshes {
+        let MeshState::Converted(geometry) = state else {
+            continue;
+        };
+        if gpu
+            .builds
+            .get(id)
+            .is_some_and(|(g, _)| Arc::ptr_eq(g, geometry))
+        {
+            continue;
+        }
+        let g = geometry.clone();
+        let task = AsyncComputeTaskPool::get()
+            .spawn(async move { build_blas(&g, BvhBuildParams::medium_build()) });
+        // Replacing a build of older geometry drops (cancels) it.
+        gpu.builds.insert(*id, (geometry.clone(), task));
     }
 
-    if scene.geometry_dirty || gpu.blas_nodes.is_none() {
-        let mut nodes = Vec::new();
-        let mut triangles = Vec::new();
-        let mut vertices = Vec::new();
-        gpu.offsets.clear();
-        for (id, state) in &scene.meshes {
-            if let MeshState::Ready(blas) = state {
+    if scene.geometry_dirty || landed || gpu.blas_nodes.is_none() {
+        let traced: Vec<(AssetId<Mesh>, &Arc<Blas>)> = scene
+            .meshes
+            .iter()
+            .filter_map(|(id, state)| match state {
+                MeshState::Ready(blas) => Some((*id, blas)),
+                _ => scene.previous.get(id).map(|blas| (*id, blas)),
+            })
+            .collect();
+        let packed: HashMap<AssetId<Mesh>, usize> = traced
+            .iter()
+            .map(|(id, blas)| (*id, Arc::as_ptr(blas) as usize))
+            .collect();
+        if packed != gpu.packed || gpu.blas_nodes.is_none() {
+            let mut nodes = Vec::new();
+            let mut triangles = Vec::new();
+            let mut vertices = Vec::new();
+            gpu.offsets.clear();
+            for (id, blas) in &traced {
                 gpu.offsets.insert(
                     *id,
                     MeshOffsets {
@@ -282,16 +348,18 @@ pub fn prepare_scene(
                 triangles.extend_from_slice(&blas.triangles);
                 vertices.extend_from_slice(&blas.vertices);
             }
-        }
-        gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
-        gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
-        gpu.vertices = Some(storage_buffer(&device, "path_tracer_vertices", &vertices));
-        if !build_time.is_zero() {
-            gpu.blas_build_time = build_time;
+            gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
+            gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
+            gpu.vertices = Some(storage_buffer(&device, "path_tracer_vertices", &vertices));
+            if !gpu.finished_build_time.is_zero() {
+                gpu.blas_build_time = std::mem::take(&mut gpu.finished_build_time);
+            }
+            gpu.packed = packed;
+            scene.instances_dirty = true;
+            changed = true;
+            rebuilt = true;
         }
         scene.geometry_dirty = false;
-        scene.instances_dirty = true;
-        rebuilt = true;
     }
 
     if scene.instances_dirty || gpu.instance_buffer.is_none() {
@@ -300,8 +368,12 @@ pub fn prepare_scene(
         let mut placed = Vec::new();
         let mut bounds = Vec::new();
         for instance in &scene.instances {
-            let (Some(MeshState::Ready(blas)), Some(offsets), Some(material)) = (
-                scene.meshes.get(&instance.mesh),
+            let blas = match scene.meshes.get(&instance.mesh) {
+                Some(MeshState::Ready(blas)) => Some(blas),
+                _ => scene.previous.get(&instance.mesh),
+            };
+            let (Some(blas), Some(offsets), Some(material)) = (
+                blas,
                 gpu.offsets.get(&instance.mesh),
                 scene.materials.get(&instance.material),
             ) else {
@@ -379,6 +451,11 @@ pub fn prepare_scene(
             contents: bytemuck::bytes_of(&info),
             usage: BufferUsages::UNIFORM,
         }));
+        let packed_instances = (ordered, materials);
+        if packed_instances != gpu.packed_instances {
+            gpu.packed_instances = packed_instances;
+            changed = true;
+        }
         scene.instances_dirty = false;
         rebuilt = true;
     }
@@ -396,6 +473,7 @@ pub fn prepare_scene(
         }));
         gpu.punctual_generation = Some(punctual.generation);
         rebuilt = true;
+        changed = true;
     }
 
     if rebuilt || gpu.bind_group.is_none() {
@@ -418,7 +496,9 @@ pub fn prepare_scene(
             &BindGroupEntries::sequential(buffers),
         ));
     }
-    gpu.generation = scene.generation + punctual.generation;
+    if changed {
+        gpu.generation += 1;
+    }
 }
 
 /// The `INSTANCE_*` flags traversal needs from an instance's material and transform.

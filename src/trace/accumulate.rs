@@ -334,6 +334,7 @@ pub fn prepare_accumulation(
 
         let trace = pipelines.queue_scene(&pipeline_cache, scene.features).trace;
         let ready = pipeline_cache.get_compute_pipeline(trace).is_some()
+            && !scene.waiting_for_first_build()
             && pipelines
                 .resolve_pipeline(&pipeline_cache, target_format)
                 .is_some();
