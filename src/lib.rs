@@ -21,6 +21,7 @@
 // Bevy systems name their queries inline; aliases for each would hide what a system touches.
 #![allow(clippy::type_complexity)]
 
+pub mod export;
 pub mod gpu_types;
 pub mod offline;
 pub mod output;

@@ -6,6 +6,7 @@ mod bsdf;
 mod camera;
 mod common;
 mod environment;
+mod export;
 mod layout;
 mod lights;
 mod materials;

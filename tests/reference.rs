@@ -22,7 +22,7 @@ const FIXTURES: &str = "tests/fixtures/reference";
 /// The reference image, and each pixel's luminance variance of the mean. The variance file
 /// holds per-channel variances; luminance mixes correlated channels, so its variance is bounded
 /// by assuming perfect correlation: Var(Σ wᵢ Xᵢ) ≤ (Σ wᵢ σᵢ)².
-fn reference(name: &str) -> (UVec2, Vec<f32>, Vec<f32>) {
+pub(crate) fn reference(name: &str) -> (UVec2, Vec<f32>, Vec<f32>) {
     let (size, mean) = read_exr(&Path::new(FIXTURES).join(format!("{name}.exr"))).unwrap();
     let (var_size, var) = read_exr(&Path::new(FIXTURES).join(format!("{name}_var.exr"))).unwrap();
     assert_eq!(size, var_size);
@@ -59,7 +59,11 @@ fn gltf_app(file: &str, size: UVec2, max_bounces: u32) -> (App, Entity) {
 /// relMSE of the luminance, mean((I − R)² / (R² + 0.01)), and the value and standard deviation
 /// that unbiased images with these per-pixel variances predict: E[(I − R)²] = Var I + Var R,
 /// and with Gaussian errors each term has variance 2 E².
-fn rel_mse(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f64, f64, f64) {
+pub(crate) fn rel_mse(
+    image: &RenderedImage,
+    reference: &[f32],
+    reference_var: &[f32],
+) -> (f64, f64, f64) {
     rel_mse_over(
         image,
         reference,

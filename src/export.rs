@@ -1,0 +1,480 @@
+//! Writes what the path tracer sees to a binary glTF (`.glb`), so that another renderer (the
+//! Mitsuba 3 reference tool in `tools/reference`) can render exactly the scene built in code.
+//!
+//! Exported: every visible `Mesh3d` with a `MeshMaterial3d<StandardMaterial>` (triangle lists:
+//! positions, normals, UV_0, indices) at its `GlobalTransform`; its material as glTF
+//! metallic-roughness with `KHR_materials_emissive_strength`, `KHR_materials_specular`
+//! (reflectance), `KHR_materials_transmission`, `KHR_materials_ior` and `KHR_materials_volume`;
+//! point, spot and directional lights as `KHR_lights_punctual`, in the units Bevy's glTF loader
+//! converts back; and the first active perspective `Camera3d`. Everything else (textures,
+//! light radii and ranges, environment maps, ambient light, clear colour) is left out, each with
+//! a warning that names it, so a round trip through Bevy's loader gives back the same materials
+//! and lights.
+
+use bevy::camera::{Camera, Camera3d, Projection};
+use bevy::light::{DirectionalLight, PointLight, SpotLight};
+use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues};
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use serde_json::{Value, json};
+use std::borrow::Cow;
+use std::fmt;
+use std::path::Path;
+
+/// Why a scene could not be written.
+#[derive(Debug)]
+pub enum ExportError {
+    /// No mesh could be exported.
+    Empty,
+    Io(std::io::Error),
+    Encode(String),
+}
+
+impl fmt::Display for ExportError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ExportError::Empty => write!(f, "the scene has no mesh that can be exported"),
+            ExportError::Io(e) => write!(f, "{e}"),
+            ExportError::Encode(e) => write!(f, "cannot encode the glTF: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ExportError {}
+
+/// What [`export_glb`] wrote and what it left out.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ExportReport {
+    pub meshes: usize,
+    pub materials: usize,
+    pub lights: usize,
+    pub camera: bool,
+    /// One line per thing left out (also logged as a warning).
+    pub skipped: Vec<String>,
+}
+
+/// Binary buffer under construction, with one buffer view per accessor.
+#[derive(Default)]
+struct Buffers {
+    bin: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl Buffers {
+    fn push(&mut self, bytes: &[u8], target: u32) -> usize {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        self.views.push(json!({
+            "buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len(), "target": target
+        }));
+        self.bin.extend_from_slice(bytes);
+        self.views.len() - 1
+    }
+
+    fn vec_accessor<const N: usize>(
+        &mut self,
+        data: &[[f32; N]],
+        kind: &str,
+        bounds: bool,
+    ) -> usize {
+        let view = self.push(bytemuck::cast_slice(data), 34962);
+        let mut accessor = json!({
+            "bufferView": view, "componentType": 5126, "count": data.len(), "type": kind
+        });
+        if bounds {
+            let mut lo = [f32::INFINITY; N];
+            let mut hi = [f32::NEG_INFINITY; N];
+            for v in data {
+                for k in 0..N {
+                    lo[k] = lo[k].min(v[k]);
+                    hi[k] = hi[k].max(v[k]);
+                }
+            }
+            accessor["min"] = json!(lo.to_vec());
+            accessor["max"] = json!(hi.to_vec());
+        }
+        self.accessors.push(accessor);
+        self.accessors.len() - 1
+    }
+
+    fn index_accessor(&mut self, indices: &[u32]) -> usize {
+        let view = self.push(bytemuck::cast_slice(indices), 34963);
+        self.accessors.push(json!({
+            "bufferView": view, "componentType": 5125, "count": indices.len(), "type": "SCALAR"
+        }));
+        self.accessors.len() - 1
+    }
+}
+
+fn linear3(c: Color) -> [f32; 3] {
+    let c = c.to_linear();
+    [c.red, c.green, c.blue]
+}
+
+fn material_json(m: &StandardMaterial, name: &str, skipped: &mut Vec<String>) -> Value {
+    let base = m.base_color.to_linear();
+    let mut out = json!({
+        "name": name,
+        "pbrMetallicRoughness": {
+            "baseColorFactor": [base.red, base.green, base.blue, base.alpha],
+            "metallicFactor": m.metallic,
+            "roughnessFactor": m.perceptual_roughness,
+        },
+        "doubleSided": m.double_sided,
+    });
+    let mut extensions = serde_json::Map::new();
+    let e = m.emissive;
+    let strength = e.red.max(e.green).max(e.blue);
+    if strength > 0.0 {
+        // glTF caps emissiveFactor at 1: the brightest channel goes into the strength.
+        out["emissiveFactor"] = json!([e.red / strength, e.green / strength, e.blue / strength]);
+        if strength != 1.0 {
+            extensions.insert(
+                "KHR_materials_emissive_strength".into(),
+                json!({ "emissiveStrength": strength }),
+            );
+        }
+    }
+    // Bevy's loader sets reflectance = 0.5 · specularFactor (KHR_materials_specular), so the
+    // factor's [0, 1] covers reflectance [0, 0.5].
+    let tint = linear3(m.specular_tint);
+    if m.reflectance != 0.5 || tint != [1.0; 3] {
+        if m.reflectance > 0.5 {
+            skipped.push(format!(
+                "material {name:?}: reflectance {} above 0.5 (exported as 0.5)",
+                m.reflectance
+            ));
+        }
+        extensions.insert(
+            "KHR_materials_specular".into(),
+            json!({ "specularFactor": (2.0 * m.reflectance).clamp(0.0, 1.0), "specularColorFactor": tint }),
+        );
+    }
+    if m.specular_transmission > 0.0 {
+        extensions.insert(
+            "KHR_materials_transmission".into(),
+            json!({ "transmissionFactor": m.specular_transmission }),
+        );
+    }
+    if m.ior != 1.5 {
+        extensions.insert("KHR_materials_ior".into(), json!({ "ior": m.ior }));
+    }
+    if m.thickness > 0.0 || m.attenuation_distance.is_finite() {
+        let mut volume = json!({ "thicknessFactor": m.thickness, "attenuationColor": linear3(m.attenuation_color) });
+        if m.attenuation_distance.is_finite() {
+            volume["attenuationDistance"] = json!(m.attenuation_distance);
+        }
+        extensions.insert("KHR_materials_volume".into(), volume);
+    }
+    if m.unlit {
+        extensions.insert("KHR_materials_unlit".into(), json!({}));
+    }
+    if !extensions.is_empty() {
+        out["extensions"] = Value::Object(extensions);
+    }
+    match m.alpha_mode {
+        AlphaMode::Opaque => {}
+        AlphaMode::Mask(cutoff) => {
+            out["alphaMode"] = json!("MASK");
+            out["alphaCutoff"] = json!(cutoff);
+        }
+        AlphaMode::Blend | AlphaMode::Premultiplied | AlphaMode::AlphaToCoverage => {
+            out["alphaMode"] = json!("BLEND")
+        }
+        other => skipped.push(format!("material {name:?}: alpha mode {other:?}")),
+    }
+    let textures = [
+        ("base_color_texture", m.base_color_texture.is_some()),
+        ("emissive_texture", m.emissive_texture.is_some()),
+        (
+            "metallic_roughness_texture",
+            m.metallic_roughness_texture.is_some(),
+        ),
+        ("normal_map_texture", m.normal_map_texture.is_some()),
+        ("occlusion_texture", m.occlusion_texture.is_some()),
+    ];
+    for (field, present) in textures {
+        if present {
+            skipped.push(format!(
+                "material {name:?}: {field} (textures are not exported)"
+            ));
+        }
+    }
+    // glTF's default: back faces culled unless double-sided. Bevy reads `cull_mode` from it.
+    if m.cull_mode.is_none() && !m.double_sided {
+        skipped.push(format!(
+            "material {name:?}: cull_mode None without double_sided (glTF culls back faces)"
+        ));
+    }
+    out
+}
+
+fn mesh_arrays(
+    mesh: &Mesh,
+) -> Result<
+    (
+        Vec<[f32; 3]>,
+        Option<Vec<[f32; 3]>>,
+        Option<Vec<[f32; 2]>>,
+        Vec<u32>,
+    ),
+    String,
+> {
+    if mesh.primitive_topology() != PrimitiveTopology::TriangleList {
+        return Err(format!(
+            "topology {:?} (only triangle lists are exported)",
+            mesh.primitive_topology()
+        ));
+    }
+    let Some(VertexAttributeValues::Float32x3(positions)) =
+        mesh.attribute(Mesh::ATTRIBUTE_POSITION)
+    else {
+        return Err("no Float32x3 positions".into());
+    };
+    let normals = match mesh.attribute(Mesh::ATTRIBUTE_NORMAL) {
+        Some(VertexAttributeValues::Float32x3(n)) => Some(n.clone()),
+        _ => None,
+    };
+    let uvs = match mesh.attribute(Mesh::ATTRIBUTE_UV_0) {
+        Some(VertexAttributeValues::Float32x2(uv)) => Some(uv.clone()),
+        _ => None,
+    };
+    let indices = match mesh.indices() {
+        Some(Indices::U16(i)) => i.iter().map(|&i| i as u32).collect(),
+        Some(Indices::U32(i)) => i.clone(),
+        None => (0..positions.len() as u32).collect(),
+    };
+    Ok((positions.clone(), normals, uvs, indices))
+}
+
+fn matrix(t: &GlobalTransform) -> [f32; 16] {
+    t.to_matrix().to_cols_array()
+}
+
+/// Writes the world's traced scene to `path` as `.glb`. Transforms are read from
+/// `GlobalTransform`, so call it after they have propagated (after an `App::update`).
+pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, ExportError> {
+    let mut report = ExportReport::default();
+    let mut buffers = Buffers::default();
+    let mut nodes = Vec::new();
+    let mut meshes_json = Vec::new();
+    let mut materials_json = Vec::new();
+    let mut material_index: HashMap<AssetId<StandardMaterial>, usize> = HashMap::default();
+    let mut mesh_index: HashMap<AssetId<Mesh>, usize> = HashMap::default();
+
+    let mut query = world.query::<(
+        Entity,
+        &Mesh3d,
+        &MeshMaterial3d<StandardMaterial>,
+        &GlobalTransform,
+        Option<&InheritedVisibility>,
+        Option<&Name>,
+    )>();
+    let mut instances: Vec<_> = query
+        .iter(world)
+        .filter(|(.., v, _)| v.is_none_or(|v| v.get()))
+        .map(|(e, m, mat, t, _, n)| (e, m.id(), mat.id(), *t, n.map(|n| n.to_string())))
+        .collect();
+    // Entity order keeps the file the same from run to run.
+    instances.sort_by_key(|(e, ..)| *e);
+    let mesh_assets = world.resource::<Assets<Mesh>>();
+    let material_assets = world.resource::<Assets<StandardMaterial>>();
+    for (_, mesh_id, material_id, transform, name) in instances {
+        let name = name.unwrap_or_else(|| format!("mesh {}", report.meshes));
+        let Some(material) = material_assets.get(material_id) else {
+            report.skipped.push(format!("{name}: material not loaded"));
+            continue;
+        };
+        let primitive_mesh = match mesh_index.get(&mesh_id) {
+            Some(&i) => Some(i),
+            None => {
+                match mesh_assets.get(mesh_id).map(mesh_arrays) {
+                    None => {
+                        report.skipped.push(format!("{name}: mesh not loaded"));
+                        None
+                    }
+                    Some(Err(why)) => {
+                        report.skipped.push(format!("{name}: mesh {why}"));
+                        None
+                    }
+                    Some(Ok((positions, normals, uvs, indices))) => {
+                        let mut attributes = serde_json::Map::new();
+                        attributes.insert(
+                            "POSITION".into(),
+                            json!(buffers.vec_accessor(&positions, "VEC3", true)),
+                        );
+                        if let Some(n) = normals {
+                            attributes.insert(
+                                "NORMAL".into(),
+                                json!(buffers.vec_accessor(&n, "VEC3", false)),
+                            );
+                        }
+                        if let Some(uv) = uvs {
+                            attributes.insert(
+                                "TEXCOORD_0".into(),
+                                json!(buffers.vec_accessor(&uv, "VEC2", false)),
+                            );
+                        }
+                        let indices = buffers.index_accessor(&indices);
+                        meshes_json.push(json!({ "primitives": [{ "attributes": attributes, "indices": indices }] }));
+                        mesh_index.insert(mesh_id, meshes_json.len() - 1);
+                        Some(meshes_json.len() - 1)
+                    }
+                }
+            }
+        };
+        let Some(mesh) = primitive_mesh else {
+            continue;
+        };
+        let material = *material_index.entry(material_id).or_insert_with(|| {
+            materials_json.push(material_json(
+                material,
+                &format!("material {}", materials_json.len()),
+                &mut report.skipped,
+            ));
+            materials_json.len() - 1
+        });
+        // One mesh per (geometry, material) pair, as a glTF primitive carries its material.
+        let mut m = meshes_json[mesh].clone();
+        m["primitives"][0]["material"] = json!(material);
+        m["name"] = json!(name);
+        meshes_json.push(m);
+        nodes.push(
+            json!({ "name": name, "mesh": meshes_json.len() - 1, "matrix": matrix(&transform) }),
+        );
+        report.meshes += 1;
+    }
+    // Geometry-only meshes were templates for the per-instance copies above.
+    let templates: Vec<usize> = mesh_index.values().copied().collect();
+    let mut remap = vec![usize::MAX; meshes_json.len()];
+    let mut kept = Vec::new();
+    for (i, m) in meshes_json.into_iter().enumerate() {
+        if !templates.contains(&i) {
+            remap[i] = kept.len();
+            kept.push(m);
+        }
+    }
+    for node in &mut nodes {
+        let old = node["mesh"].as_u64().unwrap() as usize;
+        node["mesh"] = json!(remap[old]);
+    }
+    if report.meshes == 0 {
+        return Err(ExportError::Empty);
+    }
+
+    // Lights: Bevy's loader multiplies point and spot intensities (candela) by 4π to get lumens.
+    let mut lights = Vec::new();
+    let four_pi = 4.0 * std::f32::consts::PI;
+    let mut light_query = world.query::<(
+        Entity,
+        &GlobalTransform,
+        Option<&InheritedVisibility>,
+        Option<&PointLight>,
+        Option<&SpotLight>,
+        Option<&DirectionalLight>,
+    )>();
+    // Hidden lights are not traced, so they are not exported either.
+    let mut found: Vec<_> = light_query
+        .iter(world)
+        .filter(|(_, _, v, p, s, d)| {
+            v.is_none_or(|v| v.get()) && (p.is_some() || s.is_some() || d.is_some())
+        })
+        .map(|(e, t, _, p, s, d)| (e, *t, p.cloned(), s.cloned(), d.cloned()))
+        .collect();
+    found.sort_by_key(|(e, ..)| *e);
+    for (entity, transform, point, spot, directional) in found {
+        let light = if let Some(p) = point {
+            if p.radius > 0.0 {
+                report.skipped.push(format!(
+                    "point light {entity}: radius {} (glTF lights are points)",
+                    p.radius
+                ));
+            }
+            json!({ "type": "point", "color": linear3(p.color), "intensity": p.intensity / four_pi })
+        } else if let Some(s) = spot {
+            if s.radius > 0.0 {
+                report.skipped.push(format!(
+                    "spot light {entity}: radius {} (glTF lights are points)",
+                    s.radius
+                ));
+            }
+            json!({ "type": "spot", "color": linear3(s.color), "intensity": s.intensity / four_pi,
+                    "spot": { "innerConeAngle": s.inner_angle, "outerConeAngle": s.outer_angle } })
+        } else {
+            let d = directional.expect("filtered above");
+            json!({ "type": "directional", "color": linear3(d.color), "intensity": d.illuminance })
+        };
+        lights.push(light);
+        nodes.push(json!({
+            "name": format!("light {}", report.lights), "matrix": matrix(&transform),
+            "extensions": { "KHR_lights_punctual": { "light": lights.len() - 1 } }
+        }));
+        report.lights += 1;
+    }
+
+    let mut cameras = Vec::new();
+    let mut camera_query =
+        world.query_filtered::<(&GlobalTransform, &Projection, &Camera), With<Camera3d>>();
+    if let Some((transform, projection, camera)) = camera_query
+        .iter(world)
+        .find(|(_, p, c)| c.is_active && matches!(p, Projection::Perspective(_)))
+    {
+        let Projection::Perspective(p) = projection else {
+            unreachable!()
+        };
+        let aspect = camera
+            .logical_viewport_size()
+            .map_or(p.aspect_ratio, |s| s.x / s.y);
+        cameras.push(json!({ "type": "perspective", "perspective": { "yfov": p.fov, "znear": p.near, "zfar": p.far, "aspectRatio": aspect } }));
+        nodes.push(json!({ "name": "camera", "camera": 0, "matrix": matrix(transform) }));
+        report.camera = true;
+    }
+
+    let mut used = vec!["KHR_lights_punctual"];
+    for m in &materials_json {
+        if let Some(ext) = m.get("extensions").and_then(Value::as_object) {
+            used.extend(ext.keys().map(String::as_str));
+        }
+    }
+    used.sort();
+    used.dedup();
+    let mut root = json!({
+        "asset": { "version": "2.0", "generator": concat!("bevy_path_tracer ", env!("CARGO_PKG_VERSION")) },
+        "scene": 0,
+        "scenes": [{ "nodes": (0..nodes.len()).collect::<Vec<_>>() }],
+        "nodes": nodes,
+        "meshes": kept,
+        "materials": materials_json,
+        "accessors": buffers.accessors,
+        "bufferViews": buffers.views,
+        "buffers": [{ "byteLength": buffers.bin.len() }],
+        "extensionsUsed": used,
+    });
+    if !lights.is_empty() {
+        root["extensions"] = json!({ "KHR_lights_punctual": { "lights": lights } });
+    }
+    if !cameras.is_empty() {
+        root["cameras"] = json!(cameras);
+    }
+    report.materials = root["materials"].as_array().map_or(0, Vec::len);
+    for line in &report.skipped {
+        warn!("glTF export of {}: left out {line}", path.display());
+    }
+    let json_bytes = serde_json::to_vec(&root).map_err(|e| ExportError::Encode(e.to_string()))?;
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: 0,
+        },
+        json: Cow::Owned(json_bytes),
+        bin: Some(Cow::Owned(buffers.bin)),
+    };
+    let bytes = glb
+        .to_vec()
+        .map_err(|e| ExportError::Encode(e.to_string()))?;
+    std::fs::write(path, bytes).map_err(ExportError::Io)?;
+    Ok(report)
+}
