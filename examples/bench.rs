@@ -133,9 +133,10 @@ fn main() {
         adapter.name, adapter.backend, adapter.driver_info
     );
     println!(
-        "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce 3{}",
+        "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce {}{}",
         size.x,
         size.y,
+        PathTracer::default().russian_roulette_depth,
         if all_features {
             ", every shader feature compiled in"
         } else {

@@ -35,7 +35,9 @@ pub struct PathTracer {
     pub light_sampling: LightSampling,
     /// From this bounce on, paths are ended at random with a probability that grows as their
     /// throughput falls, and survivors are reweighted (Russian roulette): unbiased, and cheaper
-    /// per sample. 0 turns it off. It does not change the converged image.
+    /// per sample. 0 turns it off. It does not change the converged image. The default, 5, is
+    /// Mitsuba 3's; from bounce 3 the glTF Cornell box reached a relMSE of 1e-3 1.9× later on an
+    /// H100 (docs/BENCHMARKS.md).
     pub russian_roulette_depth: u32,
     /// Caps the luminance of each sample at this value, scaling its colour down, to remove rare
     /// very bright samples ("fireflies") early in a render. Biased: the image converges to a
@@ -101,7 +103,7 @@ impl Default for PathTracer {
             max_samples: 4096,
             reset: false,
             light_sampling: LightSampling::Mis,
-            russian_roulette_depth: 3,
+            russian_roulette_depth: 5,
             firefly_clamp: 0.0,
             seed: 0,
             paused: false,
