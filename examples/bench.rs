@@ -3,7 +3,7 @@
 //! rate of frames (CPU and GPU overlapped), not one frame's latency.
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
-//! [--bounces 8] [--all-features]`
+//! [--bounces 8] [--rr-depth 5] [--all-features]`
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
@@ -38,6 +38,7 @@ fn main() {
     let (mut size, mut spp_list, mut frames, mut bounces) =
         (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
     let mut all_features = false;
+    let mut roulette = PathTracer::default().russian_roulette_depth;
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
@@ -57,6 +58,7 @@ fn main() {
             }
             "--frames" => frames = value.parse().expect("--frames N"),
             "--bounces" => bounces = value.parse().expect("--bounces N"),
+            "--rr-depth" => roulette = value.parse().expect("--rr-depth N"),
             other => {
                 eprintln!("unknown argument {other}");
                 std::process::exit(2);
@@ -108,6 +110,7 @@ fn main() {
             PathTracer {
                 max_samples: 0,
                 max_bounces: bounces,
+                russian_roulette_depth: roulette,
                 ..default()
             },
         ))
@@ -136,7 +139,7 @@ fn main() {
         "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce {}{}",
         size.x,
         size.y,
-        PathTracer::default().russian_roulette_depth,
+        roulette,
         if all_features {
             ", every shader feature compiled in"
         } else {

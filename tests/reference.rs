@@ -104,6 +104,15 @@ fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let (size, reference, reference_var) = reference("cornell_box_64");
     let (mut app, camera) = gltf_app(CORNELL, size, 8);
+    // Roulette from bounce 3, not the default 5: paths that live longer reach the ceiling beside
+    // the light more often, and its d⁻⁴ light-sampling weight (below) then reaches every pixel
+    // through indirect light, so at 16 spp four runs have not yet seen the tail and the fitted
+    // slope flattens (−0.78 in one run). The estimator is the same; the default setting is held
+    // against Mitsuba in tests/export.rs.
+    app.world_mut()
+        .get_mut::<PathTracer>(camera)
+        .unwrap()
+        .russian_roulette_depth = 3;
     // This box's light hangs 0.89 mm below the ceiling and lights it from behind: on the
     // ceiling around the light, light sampling's geometry term grows as d⁻⁴, so a few very
     // bright samples dominate those pixels' error for many samples (they are unbiased; the

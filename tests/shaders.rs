@@ -42,6 +42,7 @@ fn compose_all(features: SceneFeatures) {
         .into_iter()
         .map(|d| match d {
             bevy::shader::ShaderDefVal::Bool(name, v) => (name, ShaderDefValue::Bool(v)),
+            bevy::shader::ShaderDefVal::UInt(name, v) => (name, ShaderDefValue::UInt(v)),
             other => panic!("unexpected shader def {other:?}"),
         })
         .collect();
@@ -87,7 +88,12 @@ fn every_shader_composes_and_validates_with_every_feature_set() {
             textures: on(2),
             normal_maps: on(3),
             transmission: on(4),
+            ..SceneFeatures::default()
         });
+    }
+    // Every stack size a scene can ask for.
+    for &blas in &bevy_path_tracer::scene::gpu::STACK_SIZES {
+        compose_all(SceneFeatures::default().with_stacks(blas as usize, blas as usize));
     }
 }
 

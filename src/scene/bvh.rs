@@ -15,8 +15,10 @@ use obvhs::{
 use obvhs_glam::Vec3A;
 use std::time::{Duration, Instant};
 
-/// Stack depths of the WGSL traversal loops (`bvh.wgsl`). Ordered traversal pushes at most one
-/// node per level, so a tree no deeper than this can never overflow the stack.
+/// The largest stacks of the WGSL traversal loops (`bvh.wgsl`; scenes get smaller ones sized to
+/// their trees, `SceneFeatures::with_stacks`). Ordered traversal pushes at most one node per
+/// level and the loop keeps one slot as an overflow guard, so a tree shallower than this never
+/// overflows the stack.
 pub const BLAS_STACK_SIZE: usize = 64;
 /// See [`BLAS_STACK_SIZE`].
 pub const TLAS_STACK_SIZE: usize = 32;
@@ -53,7 +55,7 @@ impl std::fmt::Display for BvhError {
             BvhError::TooDeep { depth, limit } => {
                 write!(
                     f,
-                    "its BVH is {depth} levels deep, deeper than the traversal's {limit}"
+                    "its BVH is {depth} levels deep; the traversal holds at most {limit}"
                 )
             }
             BvhError::TooLarge { triangles } => {
@@ -89,10 +91,10 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
         .collect();
     let bvh = build_bvh2_from_tris(&tris, params, &mut Duration::default());
     let (nodes, depth) = flatten(&bvh);
-    if depth > BLAS_STACK_SIZE {
+    if depth >= BLAS_STACK_SIZE {
         return Err(BvhError::TooDeep {
             depth,
-            limit: BLAS_STACK_SIZE,
+            limit: BLAS_STACK_SIZE - 1,
         });
     }
     // Spatial splits may reference a triangle from several leaves; each reference gets a copy.
@@ -171,10 +173,10 @@ pub fn build_tlas(bounds: &[(Vec3, Vec3)]) -> Result<Tlas, BvhError> {
     };
     let bvh = build_bvh2(&aabbs, params, &mut Duration::default());
     let (nodes, depth) = flatten(&bvh);
-    if depth > TLAS_STACK_SIZE {
+    if depth >= TLAS_STACK_SIZE {
         return Err(BvhError::TooDeep {
             depth,
-            limit: TLAS_STACK_SIZE,
+            limit: TLAS_STACK_SIZE - 1,
         });
     }
     Ok(Tlas {

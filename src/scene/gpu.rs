@@ -1,7 +1,7 @@
 //! Packs the extracted scene into GPU buffers and the scene bind group (group 0 of every pass
 //! that traces rays). Buffers are rebuilt only when what they hold changed.
 
-use super::bvh::{Blas, BvhError, build_blas, build_tlas};
+use super::bvh::{BLAS_STACK_SIZE, Blas, BvhError, TLAS_STACK_SIZE, build_blas, build_tlas};
 use super::energy::specular_albedo_table;
 use super::extract::{ExtractedScene, MeshState};
 use super::lights::{ExtractedLights, alias_table, emissive_triangles};
@@ -68,8 +68,9 @@ impl Default for SceneBindGroupLayout {
 }
 
 /// The optional parts of the shader a scene needs, compiled in only where some material uses
-/// them (`PathTracePipelines` keeps one pipeline per combination).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+/// them, and the traversal stacks its BVHs need (`PathTracePipelines` keeps one pipeline per
+/// combination).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct SceneFeatures {
     /// Some material is alpha-masked or blended: traversal evaluates alpha at every candidate hit.
     pub alpha: bool,
@@ -81,6 +82,43 @@ pub struct SceneFeatures {
     pub normal_maps: bool,
     /// Some material transmits: absorption inside solids is tracked along paths.
     pub transmission: bool,
+    /// Entries of the BLAS traversal stack: the scene's deepest BLAS, rounded up to one of
+    /// [`STACK_SIZES`]. WGSL zero-initialises a function's arrays on every call, so a stack
+    /// sized for the deepest tree any scene might have costs every ray of every scene; sized to
+    /// the scene it made the Cornell box's rays 2× faster on an H100 (docs/BENCHMARKS.md).
+    pub blas_stack: u32,
+    /// Entries of the TLAS traversal stack, likewise.
+    pub tlas_stack: u32,
+}
+
+/// The stack sizes pipelines are compiled for, so that a scene whose BVH depth changes by a
+/// level or two does not compile a new pipeline.
+pub const STACK_SIZES: [u32; 6] = [8, 16, 24, 32, 48, 64];
+
+/// The smallest of [`STACK_SIZES`] that holds a tree `depth` levels deep, capped at `max`.
+/// Ordered traversal pushes at most one node per level, and the WGSL loop keeps its last slot
+/// as an overflow guard, so `depth` levels need `depth + 1` entries.
+pub fn stack_size(depth: usize, max: usize) -> u32 {
+    let need = (depth + 1).min(max) as u32;
+    STACK_SIZES
+        .into_iter()
+        .find(|&s| s >= need)
+        .unwrap_or(max as u32)
+        .min(max as u32)
+}
+
+impl Default for SceneFeatures {
+    fn default() -> Self {
+        Self {
+            alpha: false,
+            culling: false,
+            textures: false,
+            normal_maps: false,
+            transmission: false,
+            blas_stack: 16,
+            tlas_stack: 8,
+        }
+    }
 }
 
 impl SceneFeatures {
@@ -91,6 +129,8 @@ impl SceneFeatures {
         textures: true,
         normal_maps: true,
         transmission: true,
+        blas_stack: BLAS_STACK_SIZE as u32,
+        tlas_stack: TLAS_STACK_SIZE as u32,
     };
 
     /// What `materials` use.
@@ -112,6 +152,17 @@ impl SceneFeatures {
             textures: any(&textured),
             normal_maps: any(&|m| m.normal_map_texture.flags & TEXTURE_PRESENT != 0),
             transmission: any(&|m| m.specular_transmission > 0.0 || m.diffuse_transmission > 0.0),
+            ..Self::default()
+        }
+    }
+
+    /// These features with stacks deep enough for BLASes up to `blas_depth` levels and a TLAS of
+    /// `tlas_depth`.
+    pub fn with_stacks(self, blas_depth: usize, tlas_depth: usize) -> Self {
+        Self {
+            blas_stack: stack_size(blas_depth, BLAS_STACK_SIZE),
+            tlas_stack: stack_size(tlas_depth, TLAS_STACK_SIZE),
+            ..self
         }
     }
 
@@ -129,6 +180,14 @@ impl SceneFeatures {
         add(self.textures, "TEXTURES");
         add(self.normal_maps, "NORMAL_MAPS");
         add(self.transmission, "TRANSMISSION");
+        defs.push(ShaderDefVal::UInt(
+            "BLAS_STACK_SIZE".into(),
+            self.blas_stack,
+        ));
+        defs.push(ShaderDefVal::UInt(
+            "TLAS_STACK_SIZE".into(),
+            self.tlas_stack,
+        ));
         defs
     }
 }
@@ -429,7 +488,13 @@ pub fn prepare_scene(
         ));
         gpu.instance_buffer = Some(storage_buffer(&device, "path_tracer_instances", &ordered));
         gpu.materials = Some(storage_buffer(&device, "path_tracer_materials", &materials));
-        gpu.features = SceneFeatures::of(&materials);
+        let blas_depth = gpu
+            .instances
+            .iter()
+            .map(|(_, b)| b.depth)
+            .max()
+            .unwrap_or(1);
+        gpu.features = SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth);
 
         let (emitters, weights) = emissive_triangles(
             ordered
@@ -533,6 +598,29 @@ fn transformed_bounds(m: Mat4, lo: Vec3, hi: Vec3) -> (Vec3, Vec3) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stacks_hold_one_more_entry_than_the_tree_is_deep() {
+        use super::{SceneFeatures, stack_size};
+        let cases = [
+            (1, 8),
+            (7, 8),
+            (8, 16),
+            (15, 16),
+            (16, 24),
+            (47, 48),
+            (48, 64),
+            (63, 64),
+            (64, 64),
+            (200, 64),
+        ];
+        for (depth, size) in cases {
+            assert_eq!(stack_size(depth, 64), size, "depth {depth}");
+        }
+        assert_eq!(stack_size(40, 32), 32);
+        let f = SceneFeatures::default().with_stacks(20, 3);
+        assert_eq!((f.blas_stack, f.tlas_stack), (24, 8));
+    }
 
     #[test]
     fn transformed_bounds_contain_every_corner() {

@@ -8,10 +8,12 @@
 /// Rays end here at the latest. Empty BVH children are parked beyond it (see `scene::bvh`).
 const RAY_T_FAR: f32 = 1e30;
 const INF: f32 = 3.402823466e38;
-// Deep enough for any tree obvhs builds over 2^32 primitives with ordered traversal, which
-// pushes at most one node per level.
-const BLAS_STACK_SIZE: u32 = 64u;
-const TLAS_STACK_SIZE: u32 = 32u;
+// Ordered traversal pushes at most one node per level, so a stack as deep as the scene's deepest
+// tree never overflows. The sizes come from the scene (`SceneFeatures::with_stacks`), rounded to
+// a few buckets: WGSL zero-initialises these arrays on every call, and sizing them for the
+// deepest tree any scene might have cost the Cornell box half its ray rate.
+const BLAS_STACK_SIZE: u32 = #{BLAS_STACK_SIZE}u;
+const TLAS_STACK_SIZE: u32 = #{TLAS_STACK_SIZE}u;
 
 /// Stop at the first accepted hit (shadow rays).
 const RAY_ANY_HIT: u32 = 1u;
@@ -140,11 +142,13 @@ fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec
 
 /// Closest hit within one instance's BLAS. The ray is in object space with an unnormalised
 /// direction, so t is the same parameter as in world space and `hit.t` carries across instances.
-fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, flags: u32, seed: u32, hit: ptr<function, RayHit>) {
+///
+/// `stack` belongs to the ray, not to this call, so it is initialised once per ray rather than
+/// once per instance the ray visits; each call leaves it empty.
+fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<u32, BLAS_STACK_SIZE>>) {
     let any_hit = (flags & RAY_ANY_HIT) != 0u;
     let inv_d = safe_inverse(d);
     let wray = watertight_ray(o, d);
-    var stack: array<u32, BLAS_STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -167,7 +171,7 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
         if enter_left && enter_right {
             // Visit the nearer child first; the other waits on the stack.
             let left_first = tl <= tr;
-            stack[sp] = select(n.left_index, n.right_index, left_first);
+            (*stack)[sp] = select(n.left_index, n.right_index, left_first);
             sp = min(sp + 1u, BLAS_STACK_SIZE - 1u);
             node = select(n.right_index, n.left_index, left_first);
         } else if enter_left {
@@ -179,7 +183,7 @@ fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>
                 break;
             }
             sp -= 1u;
-            node = stack[sp];
+            node = (*stack)[sp];
         }
     }
 }
@@ -242,14 +246,14 @@ fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, d: v
     }
 }
 
-fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) {
+fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<u32, BLAS_STACK_SIZE>>) {
     let any_hit = (flags & RAY_ANY_HIT) != 0u;
     for (var i = 0u; i < count; i += 1u) {
         let index = first + i;
         let inst = instances[index];
         let lo = transform_point(inst.object_from_world, o);
         let ld = transform_vector(inst.object_from_world, d);
-        traverse_blas(inst, index, lo, ld, flags, seed, hit);
+        traverse_blas(inst, index, lo, ld, flags, seed, hit, stack);
         if any_hit && (*hit).instance != NO_HIT {
             return;
         }
@@ -281,6 +285,7 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
     hit.instance = NO_HIT;
     let inv_d = safe_inverse(d);
     var stack: array<u32, TLAS_STACK_SIZE>;
+    var blas_stack: array<u32, BLAS_STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -290,11 +295,11 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
         var enter_left = tl < INF;
         var enter_right = tr < INF;
         if enter_left && n.left_count > 0u {
-            intersect_instances(o, d, n.left_index, n.left_count, flags, seed, &hit);
+            intersect_instances(o, d, n.left_index, n.left_count, flags, seed, &hit, &blas_stack);
             enter_left = false;
         }
         if enter_right && n.right_count > 0u {
-            intersect_instances(o, d, n.right_index, n.right_count, flags, seed, &hit);
+            intersect_instances(o, d, n.right_index, n.right_count, flags, seed, &hit, &blas_stack);
             enter_right = false;
         }
         if any_hit && hit.instance != NO_HIT {
