@@ -179,14 +179,7 @@ fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, u64, f32), Strin
     let mut app = headless_app();
     let world = app.world_mut();
     if name == "cornell-box" {
-        world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
-            world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
-                let mut queue = bevy::ecs::world::CommandQueue::default();
-                let mut commands = Commands::new(&mut queue, world);
-                CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
-                queue.apply(world);
-            });
-        });
+        CornellBox::spawn_in(world);
     }
     let material = world
         .resource_mut::<Assets<StandardMaterial>>()

@@ -83,6 +83,19 @@ impl CornellBox {
         })
     }
 
+    /// [`CornellBox::spawn`] straight into a world, for headless apps set up outside systems.
+    pub fn spawn_in(world: &mut World) -> Vec<Entity> {
+        world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
+            world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
+                let mut queue = bevy::ecs::world::CommandQueue::default();
+                let mut commands = Commands::new(&mut queue, world);
+                let entities = CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
+                queue.apply(world);
+                entities
+            })
+        })
+    }
+
     /// Spawns the box's meshes (and nothing else: no camera, no raster light). Returns the
     /// entities in the order floor, ceiling, back, green wall, red wall, light, short block,
     /// tall block.

@@ -129,18 +129,10 @@ fn prepare(
     let queue = |p: &mut PathTracePipelines, cache: &PipelineCache, scene: &GpuScene| {
         p.queue_throughput(cache, scene.features)
     };
-    let ids: ThroughputPipelines = {
-        wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).combined)?;
-        wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).primary)?;
-        wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).secondary)?;
-        let world = app.sub_app_mut(RenderApp).world_mut();
-        world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
-            queue(
-                &mut p,
-                world.resource::<PipelineCache>(),
-                world.resource::<GpuScene>(),
-            )
-        })
+    let ids = ThroughputPipelines {
+        combined: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).combined)?,
+        primary: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).primary)?,
+        secondary: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).secondary)?,
     };
     let world = app.sub_app(RenderApp).world();
     let device = world.resource::<RenderDevice>();

@@ -34,15 +34,7 @@ fn in_code_box(size: UVec2) -> crate::common::TestApp {
         .world_mut()
         .entity_mut(t.camera)
         .insert(CornellBox::projection());
-    let world = t.app.world_mut();
-    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
-        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
-            let mut queue = bevy::ecs::world::CommandQueue::default();
-            let mut commands = Commands::new(&mut queue, world);
-            CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
-            queue.apply(world);
-        });
-    });
+    CornellBox::spawn_in(t.app.world_mut());
     t.app.update();
     t.app.update();
     t
