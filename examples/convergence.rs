@@ -10,7 +10,8 @@
 //!
 //! Defaults: the glTF Cornell box of `../shared/scenes` against
 //! `tests/fixtures/reference/cornell_box_64.exr`, depth 8, up to 1024 spp, output in
-//! `docs/data/`. `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the
+//! `docs/data/`. The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
+//! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the
 //! plot and the table. The clock runs only while frames render: readbacks and metrics are not
 //! counted. relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
@@ -42,6 +43,8 @@ struct Row {
     gpu_seconds: Option<f64>,
     rel_mse: f64,
     flip: Option<f64>,
+    /// Rays traced up to this row (camera, bounce and shadow rays, counted on the GPU).
+    rays: Option<u64>,
 }
 
 fn rel_mse(image: &[Vec3], reference: &[Vec3]) -> f64 {
@@ -232,6 +235,7 @@ fn main() {
             gpu_seconds: gpu_measured.then_some(gpu),
             rel_mse: rel_mse(&image.radiance, &reference_image),
             flip: Some(nv_flip::FlipPool::from_image(&flip).mean() as f64),
+            rays: Some(image.rays),
         });
         spp *= 2;
     }
@@ -243,12 +247,12 @@ fn main() {
     }
 
     std::fs::create_dir_all(&out_dir).unwrap();
-    let mut csv = String::from("renderer,scene,adapter,spp,seconds,gpu_seconds,relmse,flip\n");
+    let mut csv = String::from("renderer,scene,adapter,spp,seconds,gpu_seconds,relmse,flip,rays\n");
     for r in &rows {
         let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6e}"));
         writeln!(
             csv,
-            "{},{name},{},{},{:.6},{},{:.6e},{}",
+            "{},{name},{},{},{:.6},{},{:.6e},{},{}",
             r.renderer,
             if r.renderer == label {
                 adapter.as_str()
@@ -259,7 +263,8 @@ fn main() {
             r.seconds,
             opt(r.gpu_seconds),
             r.rel_mse,
-            opt(r.flip)
+            opt(r.flip),
+            r.rays.map_or(String::new(), |n| n.to_string())
         )
         .unwrap();
     }
@@ -270,17 +275,21 @@ fn main() {
         eprintln!("convergence: no plot: {e}");
     }
 
-    println!("| renderer | spp | seconds | GPU seconds | relMSE | FLIP |");
-    println!("| --- | --- | --- | --- | --- | --- |");
+    println!("| renderer | spp | seconds | GPU seconds | relMSE | FLIP | M rays/s |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
     for r in &rows {
         println!(
-            "| {} | {} | {:.4} | {} | {:.3e} | {} |",
+            "| {} | {} | {:.4} | {} | {:.3e} | {} | {} |",
             r.renderer,
             r.spp,
             r.seconds,
             r.gpu_seconds.map_or("–".into(), |v| format!("{v:.4}")),
             r.rel_mse,
-            r.flip.map_or("–".into(), |v| format!("{v:.4}"))
+            r.flip.map_or("–".into(), |v| format!("{v:.4}")),
+            r.rays.map_or("–".into(), |n| format!(
+                "{:.1}",
+                n as f64 / r.seconds * 1e-6
+            ))
         );
     }
     let mut renderers: Vec<&str> = rows.iter().map(|r| r.renderer.as_str()).collect();
@@ -321,6 +330,7 @@ fn read_mitsuba(csv: &str) -> Vec<Row> {
                 gpu_seconds: None,
                 rel_mse: f.get(relmse)?.parse().ok()?,
                 flip: None,
+                rays: None,
             })
         })
         .collect()
@@ -329,10 +339,15 @@ fn read_mitsuba(csv: &str) -> Vec<Row> {
 /// relMSE against time and against spp, log–log, one curve per renderer.
 fn plot(path: &Path, rows: &[Row], title: &str) -> Result<(), Box<dyn std::error::Error>> {
     // A font for the labels: plotters rasterises text itself (ab_glyph).
-    let font = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"]
-        .iter()
-        .find_map(|f| std::fs::read(f).ok())
-        .ok_or("no DejaVuSans.ttf for the labels")?;
+    let font = [
+        std::env::var("CONVERGENCE_FONT")
+            .unwrap_or_default()
+            .as_str(),
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    ]
+    .iter()
+    .find_map(|f| std::fs::read(f).ok())
+    .ok_or("no DejaVuSans.ttf for the labels (CONVERGENCE_FONT names another TTF)")?;
     plotters::style::register_font(
         "sans-serif",
         FontStyle::Normal,
