@@ -8,6 +8,7 @@
 #   mkdir -p pack && for b in rays bench convergence; do
 #     strip -o /tmp/$b $CARGO_TARGET_DIR/release/examples/$b && xz -9 -c /tmp/$b > pack/$b.xz; done
 #   cp ../shared/scenes/cornell-box-gltf/CornellBox.glb ../shared/scenes/tray-cornell/cornell_box.obj pack/
+#   cp /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf pack/   # for the convergence plot
 #   pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
 #     --platform manylinux_2_28_x86_64 -d wheels mitsuba==3.9.1 drjit==1.5.0
 #   then unzip both wheels into one folder, keep the cuda_ad_rgb and scalar_rgb variants and the
@@ -28,6 +29,8 @@ if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ]; then
   export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
 fi
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
+# The convergence plot's labels need a TTF; GPU machines often have no fonts.
+[ -f "$PACK/DejaVuSans.ttf" ] && export CONVERGENCE_FONT=$R/$PACK/DejaVuSans.ttf
 B=$(mktemp -d)
 for b in rays bench convergence; do xz -dc "$PACK/$b.xz" > "$B/$b" && chmod +x "$B/$b"; done
 { nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv; nproc; python3 --version; } > "$OUT/machine.txt" 2>&1
@@ -41,7 +44,7 @@ if [ "${SKIP_OURS:-0}" != 1 ]; then
   for rr in 3 5 0; do
     stage conv$rr
     timeout 150 "$B/convergence" --scene "$S" --reference "$F" --max-spp 16384 --rr-depth $rr \
-      --label ours-rr$rr --out-dir "$OUT/rr$rr" > "$OUT/conv_rr$rr.md" 2> "$OUT/conv_rr$rr.err"
+      --label ours-rr$rr --mitsuba docs/data/h100/mitsuba_cuda_cornell_box_64.csv --out-dir "$OUT/rr$rr" > "$OUT/conv_rr$rr.md" 2> "$OUT/conv_rr$rr.err"
   done
 fi
 if [ "${SKIP_MITSUBA:-0}" != 1 ]; then
