@@ -75,14 +75,17 @@ fn save(t: &mut TestApp) -> Result<Vec<PathBuf>, String> {
         .resource::<Messages<ImageSaved>>()
         .get_cursor_current();
     act(t, PathTracerAction::SaveImage);
-    for _ in 0..100 {
+    // By time, not frames: the screenshot's pipeline compiles on the task pool, and on a busy
+    // machine that can outlast a hundred of these tiny frames.
+    let started = std::time::Instant::now();
+    while started.elapsed() < std::time::Duration::from_secs(60) {
         t.app.update();
         let messages = t.app.world().resource::<Messages<ImageSaved>>();
         if let Some(m) = cursor.read(messages).last() {
             return m.result.clone();
         }
     }
-    panic!("no ImageSaved message");
+    panic!("no ImageSaved message within 60 s");
 }
 
 fn scratch_dir(name: &str) -> PathBuf {
@@ -396,15 +399,18 @@ fn auto_exposure_puts_the_log_average_at_middle_grey() {
     // The box's light is a few nits: far below the sunlit default of EV100 9.7.
     assert!(expected < 5.0, "EV100 {expected}");
     act(&mut t, PathTracerAction::AutoExposure);
-    for _ in 0..20 {
+    // The readback behind it is asynchronous: wait by time, not by a count of tiny frames.
+    let exposure_of = |t: &TestApp| {
+        t.app
+            .world()
+            .get::<bevy::camera::Exposure>(t.camera)
+            .map(|e| e.ev100)
+    };
+    let started = std::time::Instant::now();
+    while exposure_of(&t) != Some(expected) && started.elapsed().as_secs() < 60 {
         t.app.update();
     }
-    let ev100 = t
-        .app
-        .world()
-        .get::<bevy::camera::Exposure>(t.camera)
-        .map(|e| e.ev100);
-    assert_eq!(ev100, Some(expected));
+    assert_eq!(exposure_of(&t), Some(expected));
     // And the log-average luminance, exposed, is middle grey.
     let exposure = 1.0 / (1.2 * 2f32.powf(expected));
     let log_average = (image
