@@ -140,3 +140,105 @@ fn lambert_plane_under_uniform_sky_reflects_albedo() {
     let image = render(&mut t.app, t.camera, 4).unwrap();
     assert!(image.radiance.iter().all(|l| *l == Vec3::ZERO));
 }
+
+/// Form factor from a differential area to a parallel a × b rectangle at distance h whose corner
+/// lies on the area's normal (Howell's catalogue, configuration B-3).
+fn corner_form_factor(a: f64, b: f64, h: f64) -> f64 {
+    let (x, y) = (a / h, b / h);
+    let (sx, sy) = ((1.0 + x * x).sqrt(), (1.0 + y * y).sqrt());
+    (x / sx * (y / sx).atan() + y / sy * (x / sy).atan()) / (2.0 * std::f64::consts::PI)
+}
+
+/// A Lambert wall lit by an emissive rectangle that hangs parallel just below it, as the Cornell
+/// box's light hangs 0.89 mm below its ceiling. A wall point beside the rectangle, at distance
+/// `x` from its edge, has radiance ρ·Le·F, with F the form factor to the rectangle (by
+/// superposition of corner rectangles). Checked at the Cornell box's scale and coordinates
+/// (millimetres, around (278, 548.8, 280)) and at unit scale, where the gap is the same fraction.
+#[test]
+fn wall_beside_a_light_hanging_just_below_it_matches_the_form_factor() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut failures: Vec<String> = Vec::new();
+    for (scale, origin) in [
+        (1.0f32, Vec3::new(278.0, 548.8, 280.0)),
+        (1.0 / 550.0, Vec3::ZERO),
+    ] {
+        let (h, half_a, half_b, rho, le) = (0.89f64, 65.0f64, 52.5f64, 0.7f64, 10.0f64);
+        // The camera looks straight up at one wall point beside the light's +x edge, through a
+        // narrow view that sees only wall.
+        for x in [2.0f64, 10.0, 40.0] {
+            let target = origin + Vec3::new((half_a + x) as f32, 0.0, 0.0) * scale;
+            let eye = target - Vec3::new(0.0, 200.0, 0.0) * scale;
+            let tracer = PathTracer {
+                max_bounces: 1,
+                max_samples: 0,
+                ..default()
+            };
+            let mut t = test_app(UVec2::new(8, 8), eye, target, tracer);
+            t.app.insert_resource(ClearColor(Color::BLACK));
+            t.app
+                .world_mut()
+                .entity_mut(t.camera)
+                .insert(Projection::Perspective(PerspectiveProjection {
+                    fov: 0.002,
+                    near: 1e-3 * scale,
+                    ..default()
+                }));
+            // The wall, facing down, and the light below it, black so it only emits.
+            let wall = Plane3d::new(Vec3::NEG_Y, Vec2::splat(400.0 * scale))
+                .mesh()
+                .build();
+            spawn_mesh(
+                &mut t.app,
+                wall,
+                StandardMaterial {
+                    base_color: Color::linear_rgb(rho as f32, rho as f32, rho as f32),
+                    ..lambert()
+                },
+                Transform::from_translation(origin),
+            );
+            let light = Plane3d::new(Vec3::NEG_Y, Vec2::new(half_a as f32, half_b as f32) * scale)
+                .mesh()
+                .build();
+            spawn_mesh(
+                &mut t.app,
+                light,
+                StandardMaterial {
+                    base_color: Color::BLACK,
+                    emissive: LinearRgba::rgb(le as f32, le as f32, le as f32),
+                    ..lambert()
+                },
+                Transform::from_translation(origin - Vec3::new(0.0, h as f32, 0.0) * scale),
+            );
+            let image = render(&mut t.app, t.camera, 1024).unwrap();
+            let n = image.radiance.len();
+            let mean = image
+                .radiance
+                .iter()
+                .map(|c| luminance(*c) as f64)
+                .sum::<f64>()
+                / n as f64;
+            let sigma = ((0..n)
+                .map(|p| image.luminance_variance(p) as f64)
+                .sum::<f64>()
+                / image.samples as f64)
+                .sqrt()
+                / n as f64;
+            // Superposition: the rectangle spans [x, x + 2a] from the foot of the normal along x
+            // and [−b, b] along z.
+            let f = 2.0
+                * (corner_form_factor(x + 2.0 * half_a, half_b, h)
+                    - corner_form_factor(x, half_b, h));
+            let expected = rho * le * f;
+            eprintln!(
+                "scale {scale}, x {x}: {mean:.5} ± {sigma:.5}, expected {expected:.5} ({:+.2} %)",
+                100.0 * (mean / expected - 1.0)
+            );
+            if (mean - expected).abs() > 4.0 * sigma + 1e-3 * expected {
+                failures.push(format!(
+                    "scale {scale}, x = {x}: {mean} against {expected} (σ {sigma})"
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}

@@ -15,6 +15,9 @@ struct LightSample {
     radiance: vec3<f32>,
     /// Solid-angle density of `direction`; 0 when nothing was sampled.
     pdf: f32,
+    /// The unit normal of the sampled emissive triangle, either side; zero for lights that are
+    /// not scene geometry (shadow rays need not avoid those).
+    light_normal: vec3<f32>,
 }
 
 fn light_luminance(c: vec3<f32>) -> f32 {
@@ -66,6 +69,7 @@ fn sample_emissive_light(p: vec3<f32>, u: vec4<f32>) -> LightSample {
     s.distance = sqrt(distance_squared);
     s.direction = to_light / s.distance;
     let cos_light = abs(dot(n, s.direction)) / len_n;
+    s.light_normal = n / len_n;
     let m = materials[inst.material & INSTANCE_MATERIAL_MASK];
     s.pdf = emissive_light_pdf(m.emissive, s.distance, cos_light);
     s.radiance = m.emissive;

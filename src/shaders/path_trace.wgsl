@@ -81,9 +81,22 @@ fn direct_light(s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, ls:
         return vec3(0.0);
     }
     let origin = offset_ray_origin(s.position, select(-s.geometric_normal, s.geometric_normal, side > 0.0));
-    // Stop short of the light so the shadow ray does not hit the emitter itself.
+    // Stop short of the light so the shadow ray does not hit the emitter itself. For an emissive
+    // triangle, its end moves off the triangle by a few ulps along its normal, as the origin
+    // does: at grazing angles a relative shortening leaves the end within rounding of the
+    // triangle's plane, and the light shadowed itself (a wall beside a light hanging 0.89 mm
+    // below it received 4 % of its light 10 mm from the light's edge).
+    var shadow_direction = ls.direction;
+    var shadow_distance = ls.distance * (1.0 - 1e-4);
+    if any(ls.light_normal != vec3(0.0)) {
+        let q = s.position + ls.direction * ls.distance;
+        let towards = select(ls.light_normal, -ls.light_normal, dot(ls.light_normal, ls.direction) > 0.0);
+        let to_end = offset_ray_origin(q, towards) - origin;
+        shadow_distance = length(to_end);
+        shadow_direction = to_end / max(shadow_distance, 1e-30);
+    }
     rays_traced += 1u;
-    if trace_occluded(origin, ls.direction, ls.distance * (1.0 - 1e-4)) {
+    if trace_occluded(origin, shadow_direction, shadow_distance) {
         return vec3(0.0);
     }
     var weight = 1.0;
