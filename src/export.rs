@@ -260,6 +260,8 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
     let mut buffers = Buffers::default();
     let mut nodes = Vec::new();
     let mut meshes_json = Vec::new();
+    // Each distinct geometry's primitive (attributes and indices), by `mesh_index`.
+    let mut primitives: Vec<Value> = Vec::new();
     let mut materials_json = Vec::new();
     let mut material_index: HashMap<AssetId<StandardMaterial>, usize> = HashMap::default();
     let mut mesh_index: HashMap<AssetId<Mesh>, usize> = HashMap::default();
@@ -289,41 +291,39 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
         };
         let primitive_mesh = match mesh_index.get(&mesh_id) {
             Some(&i) => Some(i),
-            None => {
-                match mesh_assets.get(mesh_id).map(mesh_arrays) {
-                    None => {
-                        report.skipped.push(format!("{name}: mesh not loaded"));
-                        None
-                    }
-                    Some(Err(why)) => {
-                        report.skipped.push(format!("{name}: mesh {why}"));
-                        None
-                    }
-                    Some(Ok((positions, normals, uvs, indices))) => {
-                        let mut attributes = serde_json::Map::new();
-                        attributes.insert(
-                            "POSITION".into(),
-                            json!(buffers.vec_accessor(&positions, "VEC3", true)),
-                        );
-                        if let Some(n) = normals {
-                            attributes.insert(
-                                "NORMAL".into(),
-                                json!(buffers.vec_accessor(&n, "VEC3", false)),
-                            );
-                        }
-                        if let Some(uv) = uvs {
-                            attributes.insert(
-                                "TEXCOORD_0".into(),
-                                json!(buffers.vec_accessor(&uv, "VEC2", false)),
-                            );
-                        }
-                        let indices = buffers.index_accessor(&indices);
-                        meshes_json.push(json!({ "primitives": [{ "attributes": attributes, "indices": indices }] }));
-                        mesh_index.insert(mesh_id, meshes_json.len() - 1);
-                        Some(meshes_json.len() - 1)
-                    }
+            None => match mesh_assets.get(mesh_id).map(mesh_arrays) {
+                None => {
+                    report.skipped.push(format!("{name}: mesh not loaded"));
+                    None
                 }
-            }
+                Some(Err(why)) => {
+                    report.skipped.push(format!("{name}: mesh {why}"));
+                    None
+                }
+                Some(Ok((positions, normals, uvs, indices))) => {
+                    let mut attributes = serde_json::Map::new();
+                    attributes.insert(
+                        "POSITION".into(),
+                        json!(buffers.vec_accessor(&positions, "VEC3", true)),
+                    );
+                    if let Some(n) = normals {
+                        attributes.insert(
+                            "NORMAL".into(),
+                            json!(buffers.vec_accessor(&n, "VEC3", false)),
+                        );
+                    }
+                    if let Some(uv) = uvs {
+                        attributes.insert(
+                            "TEXCOORD_0".into(),
+                            json!(buffers.vec_accessor(&uv, "VEC2", false)),
+                        );
+                    }
+                    let indices = buffers.index_accessor(&indices);
+                    primitives.push(json!({ "attributes": attributes, "indices": indices }));
+                    mesh_index.insert(mesh_id, primitives.len() - 1);
+                    Some(primitives.len() - 1)
+                }
+            },
         };
         let Some(mesh) = primitive_mesh else {
             continue;
@@ -337,28 +337,15 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
             materials_json.len() - 1
         });
         // One mesh per (geometry, material) pair, as a glTF primitive carries its material.
-        let mut m = meshes_json[mesh].clone();
-        m["primitives"][0]["material"] = json!(material);
-        m["name"] = json!(name);
-        meshes_json.push(m);
+        // One glTF mesh per instance, as a primitive carries its material; instances of one
+        // geometry share its accessors.
+        let mut primitive = primitives[mesh].clone();
+        primitive["material"] = json!(material);
+        meshes_json.push(json!({ "name": name, "primitives": [primitive] }));
         nodes.push(
             json!({ "name": name, "mesh": meshes_json.len() - 1, "matrix": matrix(&transform) }),
         );
         report.meshes += 1;
-    }
-    // Geometry-only meshes were templates for the per-instance copies above.
-    let templates: Vec<usize> = mesh_index.values().copied().collect();
-    let mut remap = vec![usize::MAX; meshes_json.len()];
-    let mut kept = Vec::new();
-    for (i, m) in meshes_json.into_iter().enumerate() {
-        if !templates.contains(&i) {
-            remap[i] = kept.len();
-            kept.push(m);
-        }
-    }
-    for node in &mut nodes {
-        let old = node["mesh"].as_u64().unwrap() as usize;
-        node["mesh"] = json!(remap[old]);
     }
     if report.meshes == 0 {
         return Err(ExportError::Empty);
@@ -445,7 +432,7 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
         "scene": 0,
         "scenes": [{ "nodes": (0..nodes.len()).collect::<Vec<_>>() }],
         "nodes": nodes,
-        "meshes": kept,
+        "meshes": meshes_json,
         "materials": materials_json,
         "accessors": buffers.accessors,
         "bufferViews": buffers.views,

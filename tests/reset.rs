@@ -1,7 +1,7 @@
 //! Accumulation restarts on every change that alters the image, and only then; toggling the
 //! component returns the raster image exactly.
 
-use crate::common::{GPU, assert_finite, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, lambert, spawn_mesh, test_app};
 use bevy::prelude::*;
 use bevy::render::render_resource::Extent3d;
 use bevy_path_tracer::offline::{read_accumulation, read_image_target};
@@ -351,7 +351,15 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
         .insert_resource(ClearColor(Color::linear_rgb(1.0, 1.0, 1.0)));
     // 327,680 triangles: about 0.25 s of BVH build on two cores, many frames of a 16² image.
     let sphere = || Sphere::new(1.0).mesh().ico(7).unwrap();
-    let (entity, _) = spawn_mesh(&mut t.app, sphere(), lambert_black(), Transform::default());
+    let (entity, _) = spawn_mesh(
+        &mut t.app,
+        sphere(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            ..lambert()
+        },
+        Transform::default(),
+    );
 
     // Start-up: the raster image stays (no samples) until the first BVH is in.
     let mut waited = 0;
@@ -421,12 +429,4 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
         Vec3::ONE,
         "the moved sphere has left the centre: the white background shows"
     );
-}
-
-fn lambert_black() -> StandardMaterial {
-    StandardMaterial {
-        base_color: Color::BLACK,
-        reflectance: 0.0,
-        ..default()
-    }
 }
