@@ -37,12 +37,17 @@ pub(crate) fn reference(name: &str) -> (UVec2, Vec<f32>, Vec<f32>) {
 /// A headless app showing `file` from the view `tools/reference` uses (the file's first camera
 /// or the fallback), at `size`, depth `max_bounces`, black background, no ambient light.
 fn gltf_app(file: &str, size: UVec2, max_bounces: u32) -> (App, Entity) {
+    gltf_app_lit(file, size, max_bounces, Color::BLACK)
+}
+
+/// [`gltf_app`] with `background` as the radiance of escaping rays.
+fn gltf_app_lit(file: &str, size: UVec2, max_bounces: u32, background: Color) -> (App, Entity) {
     let mut app = headless_app();
     app.insert_resource(GlobalAmbientLight {
         brightness: 0.0,
         ..default()
     })
-    .insert_resource(ClearColor(Color::BLACK));
+    .insert_resource(ClearColor(background));
     let root = spawn_gltf(&mut app, Path::new(file)).unwrap();
     let tracer = PathTracer {
         max_bounces,
@@ -165,21 +170,7 @@ fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
     );
     // Bias would hide in the relMSE at this noise level; the mean over the image is 64² times
     // more precise.
-    let n = reference.len() as f64;
-    let ours: f64 = image
-        .radiance
-        .iter()
-        .map(|c| luminance(*c) as f64)
-        .sum::<f64>()
-        / n;
-    let theirs: f64 = reference.iter().map(|&r| r as f64).sum::<f64>() / n;
-    let sigma = ((0..reference.len())
-        .map(|p| {
-            image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64
-        })
-        .sum::<f64>())
-    .sqrt()
-        / n;
+    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
     assert!(
         (ours - theirs).abs() <= 4.0 * sigma,
         "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
@@ -196,6 +187,82 @@ fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
         (-1.15..=-0.85).contains(&slope),
         "log–log slope {slope:.3} of relMSE against spp; curve {curve:?}"
     );
+}
+
+/// The image's mean luminance, the reference's, and the standard deviation of their
+/// difference that the per-pixel variances predict.
+fn means(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f64, f64, f64) {
+    let n = reference.len() as f64;
+    let ours = image.radiance.iter().map(|c| luminance(*c) as f64).sum::<f64>() / n;
+    let theirs = reference.iter().map(|&r| r as f64).sum::<f64>() / n;
+    let sigma = (0..reference.len())
+        .map(|p| image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64)
+        .sum::<f64>()
+        .sqrt()
+        / n;
+    (ours, theirs, sigma)
+}
+
+/// The two helmets of `../shared/scenes`, lit by a white background (the files have no lights),
+/// against their Mitsuba references: base colour, metallic-roughness, emissive and normal maps,
+/// with the tracer's tangent frames rebuilt in `tools/reference`. Each image without its normal
+/// maps must fall outside the bound, which shows the test sees them.
+///
+/// The FlightHelmet carries glTF tangents, so both renderers use the same ones and the bound is
+/// the one the noise predicts. The DamagedHelmet has none: Bevy generates MikkTSpace tangents,
+/// which the reference approximates (Lengyel's per-vertex average of UV derivatives). Measured
+/// at 256 spp, that image's relMSE was 4.9e-4 against the 3.7e-4 its noise predicts, while
+/// dropping its normal maps moves the reference by 3.4e-4: the tangent frames differ by about
+/// a third of what the maps do. Its bound allows half the prediction again, which the image
+/// without normal maps still exceeds.
+#[test]
+fn helmets_agree_with_mitsuba_normal_maps_included() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    for (file, fixture, tangent_slack) in [
+        ("../shared/scenes/flight-helmet/FlightHelmet.gltf", "flight_helmet_64", 0.0),
+        ("../shared/scenes/damaged-helmet/DamagedHelmet.glb", "damaged_helmet_64", 0.5),
+    ] {
+        let (size, reference, reference_var) = reference(fixture);
+        let (mut app, camera) = gltf_app_lit(file, size, 8, Color::WHITE);
+        run_until_samples(&mut app, camera, 256).unwrap();
+        let image = read_accumulation(&mut app, camera).unwrap();
+        let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+        let bound = predicted * (1.0 + tangent_slack) + 4.0 * spread;
+        eprintln!("{fixture}: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
+        assert!(
+            measured <= bound,
+            "{fixture}: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
+             allow (expected {predicted:.3e})"
+        );
+        let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
+        assert!(
+            (ours - theirs).abs() <= 4.0 * sigma,
+            "{fixture}: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+        );
+        let handles: Vec<_> = app
+            .world_mut()
+            .resource::<Assets<StandardMaterial>>()
+            .ids()
+            .collect();
+        let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+        let mut mapped = 0;
+        for id in handles {
+            let mut m = materials.get_mut(id).unwrap();
+            mapped += m.normal_map_texture.take().is_some() as u32;
+        }
+        assert!(mapped > 0, "{fixture} has no normal maps");
+        app.world_mut().get_mut::<PathTracer>(camera).unwrap().reset = true;
+        app.update();
+        run_until_samples(&mut app, camera, 256).unwrap();
+        let flat = read_accumulation(&mut app, camera).unwrap();
+        let (measured_flat, _, _) = rel_mse(&flat, &reference, &reference_var);
+        eprintln!("{fixture} without normal maps: relMSE {measured_flat:.3e}");
+        assert!(
+            measured_flat > bound,
+            "{fixture} without its normal maps: relMSE {measured_flat:.3e}, within the bound \
+             {bound:.3e}, so the test cannot see them"
+        );
+    }
 }
 
 #[test]

@@ -602,18 +602,44 @@ class MaterialParams:
         self.uv_transform = (1.0, 0.0, 0.0, 1.0)  # columns x_axis.xy, y_axis.xy
         self.uv_offset = (0.0, 0.0)
         self.exposure = 1.0  # the camera's exposure, for unlit surfaces
+        self.normal_map_texture = None  # linear rgb; needs tangents on the mesh
+        self.flip_normal_map_y = False
+        self.has_tangents = False  # every mesh with this material carries the tangent attributes
 
 
 class ShadingFrame:
-    """The tracer's shading frame at a hit, built from Mitsuba's interaction (surface.wgsl)."""
+    """The tracer's shading frame at a hit, built from Mitsuba's interaction (surface.wgsl).
 
-    def __init__(self, si):
+    With a normal map (`params.normal_map_texture`) on a mesh that carries tangents (the mesh
+    attributes `vertex_tangent`, world-space per-vertex tangents, and `face_tangent_sign`, the
+    bitangent sign of each face's first vertex, which is the one the tracer reads), the
+    interpolated normal is replaced as surface.wgsl does: Gram-Schmidt of the interpolated tangent
+    against the interpolated normal, B = sign N x T, N' = normalize(x T + y B + z N) from the
+    texel (2 rgb - 1), before the normal is turned to the viewer's side."""
+
+    def __init__(self, si, params=None, uv=None, active=True):
         wo_w = si.to_world(si.wi)  # towards the viewer
         ng_front = si.n  # Mitsuba's n: the winding normal, normalize(cross(p1 - p0, p2 - p0))
         self.front = dr.dot(ng_front, wo_w) > 0.0
         ng = dr.select(self.front, ng_front, -ng_front)
         ns = si.sh_frame.n  # interpolated vertex normal (the face normal without vertex normals)
         ns = dr.select(dr.dot(ns, ng_front) < 0.0, -ns, ns)
+        if params is not None and params.normal_map_texture is not None and params.has_tangents:
+            t = mi.Vector3f(si.shape.eval_attribute_3("vertex_tangent", si, active))
+            sign = si.shape.eval_attribute_1("face_tangent_sign", si, active)
+            t = t - ns * dr.dot(ns, t)
+            t_len2 = dr.dot(t, t)
+            ok = t_len2 > 1e-12
+            t = t * dr.rsqrt(dr.select(ok, t_len2, 1.0))
+            b = dr.select(sign < 0.0, -1.0, 1.0) * dr.cross(ns, t)
+            texel = params.normal_map_texture.eval(uv, active)
+            nx, ny, nz = texel[0] * 2.0 - 1.0, texel[1] * 2.0 - 1.0, texel[2] * 2.0 - 1.0
+            if params.flip_normal_map_y:
+                ny = -ny
+            mapped = t * nx + b * ny + ns * nz
+            m_len2 = dr.dot(mapped, mapped)
+            use = ok & (m_len2 > 1e-12)
+            ns = dr.select(use, mapped * dr.rsqrt(dr.select(use, m_len2, 1.0)), ns)
         ns = dr.select(self.front, ns, -ns)
         bad = (dr.dot(ns, ng) <= 0.0) | (dr.dot(ns, wo_w) <= 1e-4)
         ns = dr.select(bad, ng, ns)
@@ -699,7 +725,7 @@ class BevyStandardBSDF(mi.BSDF):
     # -- Mitsuba's interface -------------------------------------------------------------
 
     def _eval_pdf(self, si, wo_mi, active):
-        sf = ShadingFrame(si)
+        sf = ShadingFrame(si, self.params, self._uv(si), active)
         m = self._material(si, sf.front, active)
         lobes = material_lobes(m, sf.wo)
         wi_w = si.to_world(wo_mi)
@@ -722,7 +748,7 @@ class BevyStandardBSDF(mi.BSDF):
         return self._eval_pdf(si, wo, active)
 
     def sample(self, ctx, si, sample1, sample2, active=True):
-        sf = ShadingFrame(si)
+        sf = ShadingFrame(si, self.params, self._uv(si), active)
         m = self._material(si, sf.front, active)
         lobes = material_lobes(m, sf.wo)
         s = material_sample_lobes(m, lobes, sf.wo, mi.Vector3f(sample2.x, sample2.y, sample1))
@@ -784,7 +810,7 @@ class BevyStandardBSDF(mi.BSDF):
         if name == "is_delta":
             if p.unlit:
                 return mi.Float(1.0)
-            sf = ShadingFrame(si)
+            sf = ShadingFrame(si, self.params, self._uv(si), active)
             m = self._material(si, sf.front, active)
             return dr.select(material_is_delta(m), 1.0, 0.0)
         return mi.Float(0.0)

@@ -89,6 +89,7 @@ class Primitive:
         self.positions = None  # (n, 3) world space, float64
         self.normals = None  # (n, 3) world space or None (flat)
         self.uvs = None  # (n, 2)
+        self.tangents = None  # (n, 4) world-space xyz, bitangent sign in w, or None
         self.indices = None  # (m, 3) uint32, wound so that the cross product is the outside
         self.material = None  # index into Scene.materials
 
@@ -139,6 +140,8 @@ class Material:
         self.cull = 1  # 0 none, 1 back, 2 front
         self.uv_transform = (1.0, 0.0, 0.0, 1.0)
         self.uv_offset = (0.0, 0.0)
+        self.normal_map_texture = None  # texture index (linear)
+        self.flip_normal_map_y = False
 
 
 class Scene:
@@ -398,8 +401,10 @@ def load(path, exposure=1.0):
                         for e in m.get("emissiveFactor", [0, 0, 0])]
         out.emissive_texture = texture(m.get("emissiveTexture"), "emissive")
         if "normalTexture" in m:
-            scene.warn(f"material {out.name!r}: normal map ignored (the reference does not implement "
-                       "normal mapping; the tracer applies it)")
+            info = m["normalTexture"]
+            out.normal_map_texture = texture(info, "normal map")
+            if float(info.get("scale", 1.0)) != 1.0:
+                scene.warn(f"material {out.name!r}: normalTexture.scale {info['scale']} ignored (Bevy ignores it)")
         if "occlusionTexture" in m:
             scene.notes.append(f"material {out.name!r}: occlusion texture ignored (as the tracer ignores it)")
         tr = ext.get("KHR_materials_transmission")
@@ -580,7 +585,7 @@ def load(path, exposure=1.0):
             elif a.startswith("JOINTS_") or a.startswith("WEIGHTS_"):
                 scene.warn(f"primitive {name}: {a} ignored (no skinning)")
             elif a == "TANGENT":
-                pass  # only normal maps use it
+                pass  # read below, for normal maps
             elif a.startswith("TEXCOORD_") and a != "TEXCOORD_0":
                 pass  # only UvChannel::Uv1 textures would read it (warned per texture)
             elif a not in ("POSITION", "NORMAL", "TEXCOORD_0"):
@@ -604,6 +609,16 @@ def load(path, exposure=1.0):
             ln = np.linalg.norm(n, axis=1, keepdims=True)
             p.normals = np.where(ln > 0, n / np.where(ln > 0, ln, 1.0), 0.0)
         p.uvs = uvs
+        material = doc.get("materials", [])[prim["material"]] if "material" in prim else {}
+        if "normalTexture" in material:
+            if "TANGENT" in attrs:
+                t_obj = reader.accessor(attrs["TANGENT"])
+            else:
+                t_obj = uv_tangents(pos, normals, uvs, tri)
+                scene.warn(f"primitive {name}: no TANGENT; tangents from UV derivatives averaged per vertex "
+                           "(Lengyel), where Bevy generates MikkTSpace tangents: normal-mapped shading "
+                           "differs slightly")
+            p.tangents = tangents_to_world(t_obj, lin)
         # Mitsuba's face normal is cross(p1 - p0, p2 - p0) of the world positions. A mirroring
         # node reverses it; swapping two indices restores the object-space front, which is the
         # side the tracer (transform_normal of the object-space cross product) calls front.
@@ -633,6 +648,56 @@ def load(path, exposure=1.0):
         if m.unlit:
             m.exposure = exposure
     return scene
+
+
+def tangents_to_world(t_obj, lin):
+    """Object-space glTF tangents (xyz, sign w) to world space, as the tracer does: each vertex's
+    xyz as a unit vector (scene::mesh stores it as an angle about the normal), then the linear
+    part of the node's transform (bvh.wgsl transform_vector); w keeps its sign. Zero tangents
+    stay zero (no usable tangent: no normal mapping there)."""
+    t = np.asarray(t_obj, dtype=np.float64)
+    xyz = t[:, :3]
+    ln = np.linalg.norm(xyz, axis=1, keepdims=True)
+    xyz = np.where(ln > 1e-12, xyz / np.where(ln > 1e-12, ln, 1.0), 0.0)
+    w = np.where(t[:, 3:4] < 0.0, -1.0, 1.0) if t.shape[1] > 3 else np.ones((len(t), 1))
+    return np.concatenate([xyz @ lin.T, w], axis=1)
+
+
+def uv_tangents(pos, normals, uvs, tri):
+    """Per-vertex tangents from the UV derivatives of the faces around each vertex (Lengyel,
+    "Computing Tangent Space Basis Vectors for an Arbitrary Mesh", 2001), orthogonalised
+    against the vertex normal, with the bitangent sign from the UV winding. An approximation of
+    MikkTSpace, which Bevy uses: both agree on smooth, consistently mapped meshes."""
+    pos = np.asarray(pos, dtype=np.float64)
+    uvs = np.asarray(uvs, dtype=np.float64)
+    p0, p1, p2 = pos[tri[:, 0]], pos[tri[:, 1]], pos[tri[:, 2]]
+    w0, w1, w2 = uvs[tri[:, 0]], uvs[tri[:, 1]], uvs[tri[:, 2]]
+    e1, e2 = p1 - p0, p2 - p0
+    d1, d2 = w1 - w0, w2 - w0
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    ok = np.abs(det) > 1e-20
+    r = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)[:, None]
+    sdir = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r
+    tdir = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r
+    tan = np.zeros_like(pos)
+    bit = np.zeros_like(pos)
+    for k in range(3):
+        np.add.at(tan, tri[:, k], sdir)
+        np.add.at(bit, tri[:, k], tdir)
+    if normals is None:
+        n = np.zeros_like(pos)
+        fn = np.cross(e1, e2)
+        for k in range(3):
+            np.add.at(n, tri[:, k], fn)
+    else:
+        n = np.asarray(normals, dtype=np.float64)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.where(ln > 0, n / np.where(ln > 0, ln, 1.0), 0.0)
+    t = tan - n * np.sum(n * tan, axis=1, keepdims=True)
+    lt = np.linalg.norm(t, axis=1, keepdims=True)
+    t = np.where(lt > 1e-12, t / np.where(lt > 1e-12, lt, 1.0), 0.0)
+    w = np.where(np.sum(np.cross(n, t) * bit, axis=1, keepdims=True) < 0.0, -1.0, 1.0)
+    return np.concatenate([t, w], axis=1)
 
 
 def viewer_camera(scene, yfov=math.pi / 4.0):

@@ -153,6 +153,9 @@ def build_scene(args):
         p.base_color_texture = tex(m.base_color_texture)
         p.emissive_texture = tex(m.emissive_texture)
         p.metallic_roughness_texture = tex(m.metallic_roughness_texture)
+        p.normal_map_texture = tex(m.normal_map_texture)
+        p.flip_normal_map_y = m.flip_normal_map_y
+        p.has_tangents = p.normal_map_texture is not None
         b = bevy_bsdf.BevyStandardBSDF()
         b.configure(p)
         bsdfs.append(b)
@@ -192,6 +195,12 @@ def build_scene(args):
             params["vertex_normals"] = fbuf(prim.normals)
         params["vertex_texcoords"] = fbuf(prim.uvs)
         params.update()
+        if bsdfs[prim.material].params.has_tangents:
+            # Normal maps read these in bevy_bsdf.ShadingFrame; a mesh without tangents gets zeros,
+            # which leave its normals unmapped, as the tracer leaves them.
+            t = prim.tangents if prim.tangents is not None else np.zeros((n_v, 4))
+            mesh.add_attribute("vertex_tangent", 3, fbuf(t[:, :3]))
+            mesh.add_attribute("face_tangent_sign", 1, fbuf(t[prim.indices[:, 0], 3]))
         mesh.set_bsdf(bsdfs[prim.material])
         shapes[f"shape_{i}"] = mesh
         if lum > 0 and not mat.unlit:
