@@ -3,7 +3,9 @@
 //! rate of frames (CPU and GPU overlapped), not one frame's latency.
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
-//! [--bounces 8] [--rr-depth 5] [--all-features]`
+//! [--bounces 8] [--rr-depth 5] [--target-threads N] [--all-features]`
+//!
+//! `--target-threads` sets [`PathTracerDispatch`]: how many threads the dispatch aims for.
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
@@ -20,7 +22,7 @@ use bevy::render::{
     render_resource::PollType,
     renderer::{RenderAdapterInfo, RenderDevice},
 };
-use bevy_path_tracer::offline::{headless_app, image_target};
+use bevy_path_tracer::offline::{headless_app, image_target, read_accumulation};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::CornellBox;
 use std::time::Instant;
@@ -39,6 +41,7 @@ fn main() {
         (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
     let mut all_features = false;
     let mut roulette = PathTracer::default().russian_roulette_depth;
+    let mut dispatch = PathTracerDispatch::default();
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
@@ -59,6 +62,9 @@ fn main() {
             "--frames" => frames = value.parse().expect("--frames N"),
             "--bounces" => bounces = value.parse().expect("--bounces N"),
             "--rr-depth" => roulette = value.parse().expect("--rr-depth N"),
+            "--target-threads" => {
+                dispatch.target_threads = value.parse().expect("--target-threads N")
+            }
             other => {
                 eprintln!("unknown argument {other}");
                 std::process::exit(2);
@@ -67,6 +73,7 @@ fn main() {
     }
 
     let mut app = headless_app();
+    app.insert_resource(dispatch);
     app.insert_resource(bevy::light::GlobalAmbientLight {
         brightness: 0.0,
         ..default()
@@ -166,13 +173,21 @@ fn main() {
         let ms_frame = elapsed * 1e3 / frames as f64;
         let ms_spp = ms_frame / spp as f64;
         let mpaths = (size.x as f64 * size.y as f64 * spp as f64 * frames as f64) / elapsed / 1e6;
-        rows.push((spp, ms_frame, ms_spp, mpaths));
+        // Rays per path over everything accumulated so far (counted on the GPU), which turns
+        // paths per second into rays per second.
+        let image = read_accumulation(&mut app, camera).expect("the camera traces");
+        let rays_per_path =
+            image.rays as f64 / (size.x as f64 * size.y as f64 * image.samples.max(1) as f64);
+        rows.push((spp, ms_frame, ms_spp, mpaths, rays_per_path));
     }
     println!();
-    println!("| spp/frame | ms/frame | ms per spp | Mpaths/s |");
-    println!("| --- | --- | --- | --- |");
-    for (spp, ms_frame, ms_spp, mpaths) in rows {
-        println!("| {spp} | {ms_frame:.2} | {ms_spp:.3} | {mpaths:.1} |");
+    println!("| spp/frame | ms/frame | ms per spp | Mpaths/s | rays per path | G rays/s |");
+    println!("| --- | --- | --- | --- | --- | --- |");
+    for (spp, ms_frame, ms_spp, mpaths, rays_per_path) in rows {
+        let grays = mpaths * rays_per_path * 1e-3;
+        println!(
+            "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {mpaths:.1} | {rays_per_path:.2} | {grays:.2} |"
+        );
     }
 
     // CPU cost of a frame once the image has converged: nothing is dispatched, nothing changed,

@@ -5,12 +5,13 @@
 //! ```text
 //! cargo run --release --example convergence -- [--scene FILE.glb] [--reference REF.exr]
 //!     [--max-bounces B] [--max-spp N] [--rr-depth D] [--label NAME] [--out-dir DIR]
-//!     [--mitsuba MITSUBA.csv]
+//!     [--mitsuba MITSUBA.csv] [--spp-per-frame N] [--target-threads N]
 //! ```
 //!
 //! Defaults: the glTF Cornell box of `../shared/scenes` against
 //! `tests/fixtures/reference/cornell_box_64.exr`, depth 8, up to 1024 spp, output in
-//! `docs/data/`. The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
+//! `docs/data/`, and as many samples per frame as `offline::batch_samples` gives the image (64
+//! at 64²), which the small image's threads share (`gpu_types::sample_lanes`). The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
 //! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the
 //! plot and the table. The clock runs only while frames render: readbacks and metrics are not
 //! counted. relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
@@ -22,7 +23,8 @@ use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
-    RenderedImage, gltf_camera, headless_app_with, luminance, read_accumulation, spawn_gltf,
+    RenderedImage, batch_samples, gltf_camera, headless_app_with, luminance, read_accumulation,
+    spawn_gltf,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
@@ -98,6 +100,8 @@ fn main() {
     let mut label = "bevy_path_tracer".to_string();
     let mut out_dir = PathBuf::from("docs/data");
     let mut mitsuba = None;
+    let mut batch = None;
+    let mut dispatch = PathTracerDispatch::default();
     while let Some(arg) = args.next() {
         let value = args.next().unwrap_or_else(|| {
             eprintln!("convergence: {arg} needs a value");
@@ -116,6 +120,8 @@ fn main() {
             "--max-spp" => max_spp = number(&value).max(1),
             "--out-dir" => out_dir = value.into(),
             "--mitsuba" => mitsuba = Some(PathBuf::from(value)),
+            "--spp-per-frame" => batch = Some(number(&value).max(1)),
+            "--target-threads" => dispatch.target_threads = number(&value).max(1),
             "--rr-depth" => roulette = number(&value),
             "--label" => label = value,
             other => {
@@ -137,7 +143,8 @@ fn main() {
         brightness: 0.0,
         ..default()
     })
-    .insert_resource(ClearColor(Color::BLACK));
+    .insert_resource(ClearColor(Color::BLACK))
+    .insert_resource(dispatch);
     let root = spawn_gltf(&mut app, &scene).unwrap_or_else(|e| {
         eprintln!("convergence: {e}");
         std::process::exit(1)
@@ -145,7 +152,7 @@ fn main() {
     let tracer = PathTracer {
         max_bounces,
         max_samples: 1,
-        samples_per_frame: 16,
+        samples_per_frame: batch.unwrap_or_else(|| batch_samples(size)),
         russian_roulette_depth: roulette,
         seed: 7,
         ..default()

@@ -197,7 +197,7 @@ fn run(o: &Options) -> Result<(), String> {
     let tracer = PathTracer {
         max_bounces: o.max_bounces,
         max_samples: o.spp,
-        samples_per_frame: 1,
+        samples_per_frame: bevy_path_tracer::offline::batch_samples(o.size),
         ..default()
     };
     let (camera, target, source) = gltf_camera(&mut app, root, o.camera, o.size, tracer)

@@ -231,6 +231,10 @@ pub struct GpuView {
     pub firefly_clamp: f32,
     /// Side of the pixel blocks traced as one (1 at full quality; more for a motion preview).
     pub pixel_size: u32,
+    /// How the dispatch spreads paths over threads: see [`crate::trace::dispatch::TraceLayout`].
+    pub sample_lanes: u32,
+    pub tile_width: u32,
+    pub _pad: [u32; 2],
 }
 
 /// `View::light_sampling`: both strategies, weighted by the power heuristic.
@@ -364,7 +368,7 @@ const _: () = assert!(size_of::<GpuVertex>() == 16);
 const _: () = assert!(size_of::<GpuInstance>() == 112);
 const _: () = assert!(size_of::<GpuMaterial>() == 176);
 const _: () = assert!(size_of::<GpuTextureRef>() == 16);
-const _: () = assert!(size_of::<GpuView>() == 128);
+const _: () = assert!(size_of::<GpuView>() == 144);
 const _: () = assert!(size_of::<GpuEnvironment>() == 80);
 const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
 const _: () = assert!(size_of::<GpuPunctualLights>() == 64 * MAX_PUNCTUAL_LIGHTS + 16);

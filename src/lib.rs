@@ -37,6 +37,7 @@ pub mod ui;
 
 pub use scene::lights::SunDisc;
 pub use settings::{LightSampling, MotionPreview, PathTracer, PathTracerStats};
+pub use trace::dispatch::PathTracerDispatch;
 pub use trace::environment::PathTracedEnvironment;
 
 /// The types most apps need.
@@ -44,8 +45,8 @@ pub mod prelude {
     #[cfg(feature = "ui")]
     pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
     pub use crate::{
-        LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerPlugin,
-        PathTracerStats, SunDisc,
+        LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerDispatch,
+        PathTracerPlugin, PathTracerStats, SunDisc,
     };
 }
 
@@ -57,8 +58,8 @@ use bevy::platform::collections::HashSet;
 use bevy::prelude::*;
 use bevy::render::{
     Extract, ExtractSchedule, MainWorld, Render, RenderApp, RenderStartup, RenderSystems,
-    render_resource::DownlevelFlags, renderer::RenderAdapter, sync_world::MainEntity,
-    sync_world::RenderEntity,
+    extract_resource::ExtractResourcePlugin, render_resource::DownlevelFlags,
+    renderer::RenderAdapter, sync_world::MainEntity, sync_world::RenderEntity,
 };
 use bevy::shader::load_shader_library;
 use readback::{ReadAccumulation, ReadbackRequest};
@@ -124,6 +125,9 @@ impl Plugin for PathTracerPlugin {
             .register_type::<PathTracerStats>()
             .register_type::<SunDisc>()
             .register_type::<PathTracedEnvironment>()
+            .register_type::<PathTracerDispatch>()
+            .init_resource::<PathTracerDispatch>()
+            .add_plugins(ExtractResourcePlugin::<PathTracerDispatch>::default())
             .insert_resource(shaders.clone());
         let (render_readbacks, main_readbacks) = readback::channels();
         app.insert_resource(main_readbacks)

@@ -193,10 +193,17 @@ fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
 /// difference that the per-pixel variances predict.
 fn means(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f64, f64, f64) {
     let n = reference.len() as f64;
-    let ours = image.radiance.iter().map(|c| luminance(*c) as f64).sum::<f64>() / n;
+    let ours = image
+        .radiance
+        .iter()
+        .map(|c| luminance(*c) as f64)
+        .sum::<f64>()
+        / n;
     let theirs = reference.iter().map(|&r| r as f64).sum::<f64>() / n;
     let sigma = (0..reference.len())
-        .map(|p| image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64)
+        .map(|p| {
+            image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64
+        })
         .sum::<f64>()
         .sqrt()
         / n;
@@ -219,8 +226,16 @@ fn means(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f6
 fn helmets_agree_with_mitsuba_normal_maps_included() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     for (file, fixture, tangent_slack) in [
-        ("../shared/scenes/flight-helmet/FlightHelmet.gltf", "flight_helmet_64", 0.0),
-        ("../shared/scenes/damaged-helmet/DamagedHelmet.glb", "damaged_helmet_64", 0.5),
+        (
+            "../shared/scenes/flight-helmet/FlightHelmet.gltf",
+            "flight_helmet_64",
+            0.0,
+        ),
+        (
+            "../shared/scenes/damaged-helmet/DamagedHelmet.glb",
+            "damaged_helmet_64",
+            0.5,
+        ),
     ] {
         let (size, reference, reference_var) = reference(fixture);
         let (mut app, camera) = gltf_app_lit(file, size, 8, Color::WHITE);

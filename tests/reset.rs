@@ -430,3 +430,96 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
         "the moved sphere has left the centre: the white background shows"
     );
 }
+
+/// How a dispatch spreads its paths over threads (`trace::dispatch`) must not change the image:
+/// sample i of a pixel draws the same random numbers however the samples are batched and laid
+/// out. One sample per frame, one thread per pixel, is held against batches shared by 16 lanes,
+/// by 4 lanes (one of them tracing two samples, then a last batch of 1) and by 2 (a lower
+/// `target_threads`), and against 16 samples per frame on one thread per pixel (a
+/// `target_threads` below the pixel count), where each thread starts its next sample as soon as
+/// a path ends. All must agree up to the order of the floating-point sums, and trace exactly
+/// the same rays.
+#[test]
+fn dispatch_layouts_match_one_sample_per_frame() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let render = |samples_per_frame: u32, target_threads: u32| {
+        let tracer = PathTracer {
+            max_bounces: 3,
+            samples_per_frame,
+            russian_roulette_depth: 1,
+            ..default()
+        };
+        let mut t = test_app(
+            UVec2::new(16, 12),
+            Vec3::new(0.0, 1.5, 5.0),
+            Vec3::ZERO,
+            tracer,
+        );
+        t.app
+            .insert_resource(ClearColor(Color::linear_rgb(0.3, 0.3, 0.3)))
+            .insert_resource(PathTracerDispatch { target_threads });
+        t.app.world_mut().spawn((
+            DirectionalLight::default(),
+            Transform::default().looking_to(Vec3::new(-1.0, -1.0, -1.0), Vec3::Y),
+        ));
+        spawn_mesh(
+            &mut t.app,
+            Cuboid::new(1.0, 1.0, 1.0).mesh().build(),
+            StandardMaterial {
+                base_color: Color::linear_rgb(0.8, 0.2, 0.2),
+                perceptual_roughness: 0.4,
+                ..default()
+            },
+            Transform::from_xyz(0.0, 0.5, 0.0),
+        );
+        spawn_mesh(
+            &mut t.app,
+            Plane3d::new(Vec3::Y, Vec2::splat(4.0)).mesh().build(),
+            StandardMaterial {
+                emissive: LinearRgba::rgb(0.1, 0.1, 0.1),
+                ..lambert()
+            },
+            Transform::default(),
+        );
+        bevy_path_tracer::offline::render(&mut t.app, t.camera, 16).unwrap()
+    };
+    let default_target = PathTracerDispatch::default().target_threads;
+    let one = render(1, default_target);
+    assert_finite(one.radiance.iter().copied(), "one sample per frame");
+    let peak = one
+        .radiance
+        .iter()
+        .map(|c| c.max_element())
+        .fold(0.0, f32::max);
+    assert!(peak > 0.0, "the scene renders black");
+    // 192 pixels: 1024 target threads give two lanes, 64 one.
+    for (batch, target) in [
+        (16, default_target),
+        (5, default_target),
+        (3, 1024),
+        (16, 64),
+    ] {
+        let what = format!("{batch} samples per frame, {target} target threads");
+        let image = render(batch, target);
+        assert_eq!(image.samples, 16);
+        assert_eq!(image.rays, one.rays, "{what}: other rays were traced");
+        for (i, (a, b)) in one.radiance.iter().zip(&image.radiance).enumerate() {
+            let tolerance = 1e-5 * peak.max(a.max_element());
+            assert!(
+                (*a - *b).abs().max_element() <= tolerance,
+                "{what}: pixel {i} is {b}, one sample per frame gave {a}"
+            );
+        }
+        for (i, (a, b)) in one
+            .luminance_second_moment
+            .iter()
+            .zip(&image.luminance_second_moment)
+            .enumerate()
+        {
+            assert!(
+                (a - b).abs() <= 1e-5 * a.max(1e-6),
+                "{what}: pixel {i}'s second moment is {b}, against {a}"
+            );
+        }
+    }
+}

@@ -106,167 +106,229 @@ fn direct_light(s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, ls:
     return f * abs(wi.z) * ls.radiance * (weight / ls.pdf);
 }
 
-/// One path's radiance through a random point of the `span` pixels from `pixel` on.
-fn radiance_sample(pixel: vec2<f32>, span: vec2<f32>, rng: ptr<function, u32>) -> vec3<f32> {
+/// A path in flight: its ray, what it carries and what it has gathered.
+struct PathState {
+    o: vec3<f32>,
+    d: vec3<f32>,
+    throughput: vec3<f32>,
+    radiance: vec3<f32>,
+    /// Beer–Lambert coefficient of the solid the ray travels through (0 outside every solid).
+    absorption: vec3<f32>,
+    /// The density with which the current ray's direction was sampled, and whether that sample
+    /// was a delta lobe, which light sampling cannot reach.
+    bsdf_pdf: f32,
+    bsdf_delta: bool,
+    bounce: u32,
+}
+
+/// A new path through a random point of the `span` pixels from `pixel` on.
+fn start_path(pixel: vec2<f32>, span: vec2<f32>, rng: ptr<function, u32>) -> PathState {
     let ray = camera_ray(pixel, rand_vec2(rng) * span);
-    var o = ray[0];
-    var d = ray[1];
-    var throughput = vec3(1.0);
-    var radiance = vec3(0.0);
+    var p: PathState;
+    p.o = ray[0];
+    p.d = ray[1];
+    p.throughput = vec3(1.0);
+    p.radiance = vec3(0.0);
+    p.absorption = vec3(0.0);
+    p.bsdf_pdf = 0.0;
+    p.bsdf_delta = true;
+    p.bounce = 0u;
+    return p;
+}
+
+/// Traces the path's next ray and scatters at what it hits: false once the path has ended
+/// (`radiance` then holds its sample).
+fn path_step(p: ptr<function, PathState>, rng: ptr<function, u32>) -> bool {
+    let o = (*p).o;
+    let d = (*p).d;
+    let bounce = (*p).bounce;
     let use_lights = view.light_sampling != LIGHT_SAMPLING_BSDF && scene_info.light_count > 0u;
     let use_environment = view.light_sampling != LIGHT_SAMPLING_BSDF && environment.total > 0.0;
     let use_bsdf_hits = view.light_sampling != LIGHT_SAMPLING_LIGHTS;
     // Sphere lights and sun discs are light-sampled unless BSDF sampling alone is asked for.
     let use_punctual_spheres = view.light_sampling != LIGHT_SAMPLING_BSDF;
-    // The density with which the current ray's direction was sampled, and whether that sample
-    // was a delta lobe, which light sampling cannot reach.
-    var bsdf_pdf = 0.0;
-    var bsdf_delta = true;
-    // Beer–Lambert coefficient of the solid the ray travels through (0 outside every solid).
-    var absorption = vec3(0.0);
-    for (var bounce = 0u; ; bounce += 1u) {
-        // One call site for both kinds of ray: the traversal is inlined once, not twice.
-        rays_traced += 1u;
-        let hit = trace_ray(o, d, RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
-        // Sphere lights (a PointLight or SpotLight with a radius) are not in the BVH and do not
-        // occlude, as in raster; a ray that passes through one collects its radiance, weighed
-        // against light sampling. The camera does not see them, as raster does not.
-        if bounce > 0u {
-            for (var i = 0u; i < punctual_lights.count; i += 1u) {
-                let ls = hit_sphere_light(punctual_lights.lights[i], o, d, hit.t);
-                if ls.pdf > 0.0 {
-                    let weight = bsdf_hit_weight(use_punctual_spheres, ls.pdf, bsdf_pdf, bsdf_delta, use_bsdf_hits);
-                    radiance += throughput * ls.radiance * weight;
-                }
+    // One call site for both kinds of ray: the traversal is inlined once, not twice.
+    rays_traced += 1u;
+    let hit = trace_ray(o, d, RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
+    // Sphere lights (a PointLight or SpotLight with a radius) are not in the BVH and do not
+    // occlude, as in raster; a ray that passes through one collects its radiance, weighed
+    // against light sampling. The camera does not see them, as raster does not.
+    if bounce > 0u {
+        for (var i = 0u; i < punctual_lights.count; i += 1u) {
+            let ls = hit_sphere_light(punctual_lights.lights[i], o, d, hit.t);
+            if ls.pdf > 0.0 {
+                let weight = bsdf_hit_weight(use_punctual_spheres, ls.pdf, (*p).bsdf_pdf, (*p).bsdf_delta, use_bsdf_hits);
+                (*p).radiance += (*p).throughput * ls.radiance * weight;
             }
         }
-        if hit.instance == NO_HIT {
-            // The environment, weighed against its own light sampling; Bevy's ambient light is
-            // never light-sampled, so BSDF sampling carries all of it.
-            // The density lookup reads the CDF textures: only where a weight needs it.
-            var environment_density = 0.0;
-            if use_environment && !bsdf_delta {
-                environment_density = environment_pdf(d);
-            }
-            let weight = bsdf_hit_weight(use_environment, environment_density, bsdf_pdf, bsdf_delta, use_bsdf_hits);
-            var sky = weight * environment_radiance_from(d);
-            if bounce > 0u {
-                sky += view.ambient;
-                for (var i = 0u; i < punctual_lights.count; i += 1u) {
-                    let ls = hit_sun_disc(punctual_lights.lights[i], d);
-                    if ls.pdf > 0.0 {
-                        sky += ls.radiance * bsdf_hit_weight(use_punctual_spheres, ls.pdf, bsdf_pdf, bsdf_delta, use_bsdf_hits);
-                    }
-                }
-            }
-            radiance += throughput * sky;
-            break;
-        }
-#ifdef TRANSMISSION
-        if any(absorption > vec3(0.0)) {
-            throughput *= exp(-absorption * hit.t);
-        }
-#endif
-        let s = resolve_surface(hit, d);
-        if (s.flags & MATERIAL_UNLIT) != 0u {
-            // Unlit surfaces show their base colour as raster does, so they emit it divided by
-            // the exposure the resolve pass applies; they are not lights, so only BSDF rays find
-            // them, and they scatter nothing.
-            radiance += throughput * s.material.base_color / view.exposure;
-            break;
-        }
-        let le = s.emission;
-        if any(le > vec3(0.0)) {
-            // Emission found by the camera ray or a delta bounce has no light-sampling
-            // counterpart; otherwise weigh it against next-event estimation's density.
-            let light_pdf = emissive_light_pdf(s.emissive_factor, hit.t, abs(dot(s.geometric_normal, d)));
-            radiance += throughput * le * bsdf_hit_weight(use_lights, light_pdf, bsdf_pdf, bsdf_delta, use_bsdf_hits);
-        }
-        if bounce >= view.max_bounces {
-            break;
-        }
-        let frame = orthonormal_basis(s.shading_normal);
-        let wo = -d * frame;
-        let lobes = material_lobes(s.material, wo);
-
-        if !material_is_delta(s.material) {
-            if use_lights {
-                let ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
-                radiance += throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
-            }
-            if use_environment {
-                var ls = sample_environment(rand_vec2(rng));
-                ls.distance = RAY_T_FAR;
-                radiance += throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
-            }
-            // Delta lights have only light sampling; sphere lights and sun discs, which BSDF rays
-            // also find (above and at the environment), are weighed by MIS, or left to BSDF
-            // sampling alone when it is asked for.
-            for (var i = 0u; i < punctual_lights.count; i += 1u) {
-                let light = punctual_lights.lights[i];
-                let ls = sample_punctual_light(light, s.position, rand_vec2(rng));
-                let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
-                if sphere && !use_punctual_spheres {
-                    continue;
-                }
-                radiance += throughput * direct_light(s, lobes, frame, wo, ls, sphere && use_bsdf_hits);
-            }
-        }
-
-        let bs = material_sample_lobes(s.material, lobes, wo, vec3(rand_vec2(rng), rand_f32(rng)));
-        if bs.pdf <= 0.0 {
-            break;
-        }
-        let wi = frame * bs.wi;
-        // A shading normal can tilt the sampled direction to the other side of the real surface:
-        // end the path there instead of leaking light through the geometry.
-        let side = dot(wi, s.geometric_normal);
-        if side * bs.wi.z <= 0.0 {
-            break;
-        }
-        throughput *= bs.f * abs(bs.wi.z) / bs.pdf;
-        bsdf_pdf = bs.pdf;
-        bsdf_delta = (bs.flags & BSDF_FLAG_DELTA) != 0u;
-#ifdef TRANSMISSION
-        if side < 0.0 && s.material.thin == 0u {
-            // Through the boundary of a solid: into it from the front, out of it from the back.
-            absorption = select(vec3(0.0), s.absorption, s.front_face);
-        }
-#endif
-
-        // Russian roulette: continue with probability tied to the throughput and reweight the
-        // survivors, which keeps the estimate unbiased while cutting paths that add little.
-        if view.russian_roulette_depth > 0u && bounce + 1u >= view.russian_roulette_depth {
-            let survive = clamp(max(throughput.x, max(throughput.y, throughput.z)), 0.05, 1.0);
-            if rand_f32(rng) >= survive {
-                break;
-            }
-            throughput /= survive;
-        }
-        o = offset_ray_origin(s.position, select(-s.geometric_normal, s.geometric_normal, side > 0.0));
-        d = wi;
     }
-    return radiance;
+    if hit.instance == NO_HIT {
+        // The environment, weighed against its own light sampling; Bevy's ambient light is
+        // never light-sampled, so BSDF sampling carries all of it.
+        // The density lookup reads the CDF textures: only where a weight needs it.
+        var environment_density = 0.0;
+        if use_environment && !(*p).bsdf_delta {
+            environment_density = environment_pdf(d);
+        }
+        let weight = bsdf_hit_weight(use_environment, environment_density, (*p).bsdf_pdf, (*p).bsdf_delta, use_bsdf_hits);
+        var sky = weight * environment_radiance_from(d);
+        if bounce > 0u {
+            sky += view.ambient;
+            for (var i = 0u; i < punctual_lights.count; i += 1u) {
+                let ls = hit_sun_disc(punctual_lights.lights[i], d);
+                if ls.pdf > 0.0 {
+                    sky += ls.radiance * bsdf_hit_weight(use_punctual_spheres, ls.pdf, (*p).bsdf_pdf, (*p).bsdf_delta, use_bsdf_hits);
+                }
+            }
+        }
+        (*p).radiance += (*p).throughput * sky;
+        return false;
+    }
+#ifdef TRANSMISSION
+    if any((*p).absorption > vec3(0.0)) {
+        (*p).throughput *= exp(-(*p).absorption * hit.t);
+    }
+#endif
+    let s = resolve_surface(hit, d);
+    if (s.flags & MATERIAL_UNLIT) != 0u {
+        // Unlit surfaces show their base colour as raster does, so they emit it divided by
+        // the exposure the resolve pass applies; they are not lights, so only BSDF rays find
+        // them, and they scatter nothing.
+        (*p).radiance += (*p).throughput * s.material.base_color / view.exposure;
+        return false;
+    }
+    let le = s.emission;
+    if any(le > vec3(0.0)) {
+        // Emission found by the camera ray or a delta bounce has no light-sampling
+        // counterpart; otherwise weigh it against next-event estimation's density.
+        let light_pdf = emissive_light_pdf(s.emissive_factor, hit.t, abs(dot(s.geometric_normal, d)));
+        (*p).radiance += (*p).throughput * le * bsdf_hit_weight(use_lights, light_pdf, (*p).bsdf_pdf, (*p).bsdf_delta, use_bsdf_hits);
+    }
+    if bounce >= view.max_bounces {
+        return false;
+    }
+    let frame = orthonormal_basis(s.shading_normal);
+    let wo = -d * frame;
+    let lobes = material_lobes(s.material, wo);
+
+    if !material_is_delta(s.material) {
+        if use_lights {
+            let ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
+            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
+        }
+        if use_environment {
+            var ls = sample_environment(rand_vec2(rng));
+            ls.distance = RAY_T_FAR;
+            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
+        }
+        // Delta lights have only light sampling; sphere lights and sun discs, which BSDF rays
+        // also find (above and at the environment), are weighed by MIS, or left to BSDF
+        // sampling alone when it is asked for.
+        for (var i = 0u; i < punctual_lights.count; i += 1u) {
+            let light = punctual_lights.lights[i];
+            let ls = sample_punctual_light(light, s.position, rand_vec2(rng));
+            let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
+            if sphere && !use_punctual_spheres {
+                continue;
+            }
+            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, sphere && use_bsdf_hits);
+        }
+    }
+
+    let bs = material_sample_lobes(s.material, lobes, wo, vec3(rand_vec2(rng), rand_f32(rng)));
+    if bs.pdf <= 0.0 {
+        return false;
+    }
+    let wi = frame * bs.wi;
+    // A shading normal can tilt the sampled direction to the other side of the real surface:
+    // end the path there instead of leaking light through the geometry.
+    let side = dot(wi, s.geometric_normal);
+    if side * bs.wi.z <= 0.0 {
+        return false;
+    }
+    (*p).throughput *= bs.f * abs(bs.wi.z) / bs.pdf;
+    (*p).bsdf_pdf = bs.pdf;
+    (*p).bsdf_delta = (bs.flags & BSDF_FLAG_DELTA) != 0u;
+#ifdef TRANSMISSION
+    if side < 0.0 && s.material.thin == 0u {
+        // Through the boundary of a solid: into it from the front, out of it from the back.
+        (*p).absorption = select(vec3(0.0), s.absorption, s.front_face);
+    }
+#endif
+
+    // Russian roulette: continue with probability tied to the throughput and reweight the
+    // survivors, which keeps the estimate unbiased while cutting paths that add little.
+    if view.russian_roulette_depth > 0u && bounce + 1u >= view.russian_roulette_depth {
+        let survive = clamp(max((*p).throughput.x, max((*p).throughput.y, (*p).throughput.z)), 0.05, 1.0);
+        if rand_f32(rng) >= survive {
+            return false;
+        }
+        (*p).throughput /= survive;
+    }
+    (*p).o = offset_ray_origin(s.position, select(-s.geometric_normal, s.geometric_normal, side > 0.0));
+    (*p).d = wi;
+    (*p).bounce = bounce + 1u;
+    return true;
 }
 
-/// Traces `view.sample_count` samples for one block of `view.pixel_size`² pixels (one pixel at
+/// Threads per trace workgroup (`trace::dispatch::TRACE_WORKGROUP_SIZE`).
+const TRACE_WORKGROUP_SIZE: u32 = 64u;
+
+/// Each thread's share of its block's samples where `view.sample_lanes` threads share a block:
+/// radiance sum and squared-luminance sum (w), and the number of non-finite samples rejected.
+var<workgroup> lane_sums: array<vec4<f32>, TRACE_WORKGROUP_SIZE>;
+var<workgroup> lane_rejected: array<f32, TRACE_WORKGROUP_SIZE>;
+
+/// Traces `view.sample_count` samples for each block of `view.pixel_size`² pixels (one pixel at
 /// full quality; a coarser block while a motion preview is drawn) and adds them to every pixel
-/// of the block.
-@compute @workgroup_size(8, 8, 1)
-fn path_trace(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+/// of the block. `view.sample_lanes` threads share a block's samples (`trace::dispatch`).
+@compute @workgroup_size(64, 1, 1)
+fn path_trace(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     // Workgroup memory starts undefined where the pipeline does not ask for zeroing.
     if local == 0u {
         atomicStore(&workgroup_rays, 0u);
     }
     workgroupBarrier();
+    let lanes = view.sample_lanes;
+    let lane = local % lanes;
+    let slot = local / lanes;
+    let tile_height = TRACE_WORKGROUP_SIZE / lanes / view.tile_width;
+    let block_coord = group.xy * vec2(view.tile_width, tile_height) + vec2(slot % view.tile_width, slot / view.tile_width);
     let block = max(view.pixel_size, 1u);
-    let corner = id.xy * block;
+    let corner = block_coord * block;
+    let inside = corner.x < view.size.x && corner.y < view.size.y;
+    let pixel_index = corner.y * view.size.x + corner.x;
+    let span = vec2<f32>(min(vec2(block), view.size - corner));
+
     // No early return: every invocation must reach the workgroup barriers.
-    if corner.x < view.size.x && corner.y < view.size.y {
-        trace_block(corner, block);
+    var share = vec4(0.0);
+    var rejected = 0.0;
+    if inside {
+        for (var i = lane; i < view.sample_count; i += lanes) {
+            var rng = rng_seed(pixel_index, view.sample_base + i, view.seed);
+            var path = start_path(vec2<f32>(corner), span, &rng);
+            loop {
+                if !path_step(&path, &rng) {
+                    break;
+                }
+            }
+            add_sample(path.radiance, &share, &rejected);
+        }
     }
+    lane_sums[local] = share;
+    lane_rejected[local] = rejected;
     atomicAdd(&workgroup_rays, rays_traced);
     workgroupBarrier();
+    if inside && lane == 0u {
+        // In lane order, so an image is reproducible for a given layout.
+        var sum = vec4(0.0);
+        var block_rejected = 0.0;
+        for (var l = 0u; l < lanes; l += 1u) {
+            sum += lane_sums[local + l];
+            block_rejected += lane_rejected[local + l];
+        }
+        accumulate_block(corner, block, sum, block_rejected);
+    }
     if local == 0u {
         let n = atomicLoad(&workgroup_rays);
         let low = atomicAdd(&accumulation.rays[0], n);
@@ -276,29 +338,28 @@ fn path_trace(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invoc
     }
 }
 
-fn trace_block(corner: vec2<u32>, block: u32) {
-    let pixel_index = corner.y * view.size.x + corner.x;
-    // The block's samples, drawn over its whole area but clamped to the image.
-    let span = vec2<f32>(min(vec2(block), view.size - corner));
-    var sum = vec3(0.0);
-    var sum_sq = 0.0;
-    var rejected = 0.0;
-    for (var i = 0u; i < view.sample_count; i += 1u) {
-        var rng = rng_seed(pixel_index, view.sample_base + i, view.seed);
-        var l = radiance_sample(vec2<f32>(corner), span, &rng);
-        if view.firefly_clamp > 0.0 {
-            let y = luminance(l);
-            l *= select(1.0, view.firefly_clamp / y, y > view.firefly_clamp);
-        }
-        if is_finite_vec3(l) {
-            sum += l;
-            let y = luminance(l);
-            sum_sq += y * y;
-        } else {
-            rejected += 1.0;
-        }
+/// Adds one finished path's radiance to a thread's share of its block's samples.
+fn add_sample(radiance: vec3<f32>, share: ptr<function, vec4<f32>>, rejected: ptr<function, f32>) {
+    var l = radiance;
+    if view.firefly_clamp > 0.0 {
+        let y = luminance(l);
+        l *= select(1.0, view.firefly_clamp / y, y > view.firefly_clamp);
     }
+    if is_finite_vec3(l) {
+        let y = luminance(l);
+        *share += vec4(l, y * y);
+    } else {
+        *rejected += 1.0;
+    }
+}
 
+/// Adds one dispatch's samples of a block (radiance sum, squared-luminance sum in w) to its
+/// pixels' running sums.
+fn accumulate_block(corner: vec2<u32>, block: u32, samples: vec4<f32>, rejected: f32) {
+    let pixel_index = corner.y * view.size.x + corner.x;
+    let span = min(vec2(block), view.size - corner);
+    let sum = samples.rgb;
+    let sum_sq = samples.a;
     var acc: AccumulatedPixel;
     if view.sample_base == 0u {
         acc.sum = vec4(sum, sum_sq);
@@ -313,8 +374,8 @@ fn trace_block(corner: vec2<u32>, block: u32) {
     }
     // A preview block shows its samples on each of its pixels (a nearest-neighbour upscale);
     // previews never accumulate past one frame, so the copies are never read back as sums.
-    for (var y = 0u; y < u32(span.y); y += 1u) {
-        for (var x = 0u; x < u32(span.x); x += 1u) {
+    for (var y = 0u; y < span.y; y += 1u) {
+        for (var x = 0u; x < span.x; x += 1u) {
             accumulation.pixels[pixel_index + y * view.size.x + x] = acc;
         }
     }

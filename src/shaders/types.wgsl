@@ -11,7 +11,7 @@
 /// one of the `LIGHT_SAMPLING_*` constants; `russian_roulette_depth` is the bounce from which
 /// paths may be ended at random (0: never). `firefly_clamp` caps each sample's luminance (0: no
 /// cap). `pixel_size` is the side of the square pixel blocks traced as one: 1 at full quality,
-/// more while a motion preview is drawn. 128 bytes.
+/// more while a motion preview is drawn. 144 bytes.
 struct View {
     world_from_clip: mat4x4<f32>,
     origin: vec2<u32>,
@@ -26,6 +26,11 @@ struct View {
     russian_roulette_depth: u32,
     firefly_clamp: f32,
     pixel_size: u32,
+    /// Threads that split each block's samples (a power of two from 1 to 64).
+    sample_lanes: u32,
+    /// Blocks per row of a workgroup's tile; it has 64 / sample_lanes / tile_width rows.
+    tile_width: u32,
+    _pad: vec2<u32>,
 }
 
 /// The view's environment: what escaping rays see, with the sizes of its two textures (see

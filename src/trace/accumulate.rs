@@ -1,6 +1,7 @@
 //! The per-view accumulation state machine: a buffer sized to the viewport, the samples so far,
 //! and the key of everything that, when it changes, makes those samples wrong.
 
+use super::dispatch::{PathTracerDispatch, TraceLayout};
 use super::environment::EnvironmentMap;
 use super::pass::PathTracePipelines;
 use crate::gpu_types::{
@@ -162,6 +163,8 @@ pub struct ViewAccumulation {
     pub previewing: bool,
     /// Side of the pixel blocks this frame's dispatch traces as one.
     pub pixel_size: u32,
+    /// How this frame's dispatch spreads its paths over threads.
+    pub layout: TraceLayout,
     pub trace_bind_group: BindGroup,
     pub resolve_bind_group: BindGroup,
     /// Format of the view target the resolve pass writes.
@@ -218,10 +221,14 @@ pub fn prepare_accumulation(
     mut pipelines: ResMut<PathTracePipelines>,
     pipeline_cache: Res<PipelineCache>,
     clear_color: Res<ClearColor>,
+    dispatch_settings: Option<Res<PathTracerDispatch>>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
 ) {
     let max_texture = device.limits().max_texture_dimension_2d;
+    let target_threads = dispatch_settings
+        .map_or(PathTracerDispatch::default(), |d| *d)
+        .target_threads;
     for (entity, settings, camera, view, target, ambient_light, environment, accumulation) in
         &mut views
     {
@@ -357,6 +364,8 @@ pub fn prepare_accumulation(
         } else {
             (1, settings.max_bounces)
         };
+        let blocks = (size + pixel_size - 1) / pixel_size;
+        let layout = TraceLayout::new(blocks.x * blocks.y, dispatch, target_threads);
         let gpu_view = GpuView {
             world_from_clip: world_from_clip.to_cols_array_2d(),
             origin: origin.to_array(),
@@ -375,11 +384,15 @@ pub fn prepare_accumulation(
             russian_roulette_depth: settings.russian_roulette_depth,
             firefly_clamp: key.firefly_clamp,
             pixel_size,
+            sample_lanes: layout.sample_lanes,
+            tile_width: layout.tile_width,
+            _pad: [0; 2],
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         state.dispatch_samples = dispatch;
         state.previewing = previewing;
         state.pixel_size = pixel_size;
+        state.layout = layout;
         state.samples += dispatch;
         state.converged = settings.max_samples != 0 && state.samples >= settings.max_samples;
     }
@@ -453,6 +466,7 @@ fn create_accumulation(
         converged: false,
         previewing: false,
         pixel_size: 1,
+        layout: TraceLayout::default(),
         trace_bind_group,
         resolve_bind_group,
         target_format,

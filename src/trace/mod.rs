@@ -1,5 +1,6 @@
 //! The passes that consume the scene: per-view accumulation and the `Core3d` path-trace system.
 
 pub mod accumulate;
+pub mod dispatch;
 pub mod environment;
 pub mod pass;

@@ -28,8 +28,6 @@ use bevy::render::{
     view::ViewTarget,
 };
 
-/// Threads per workgroup side of the trace dispatch (`@workgroup_size(8, 8)`).
-const TRACE_WORKGROUP: u32 = 8;
 /// Threads per workgroup of the ray-cast dispatch (`@workgroup_size(64)`).
 pub const CAST_WORKGROUP: u32 = 64;
 
@@ -330,13 +328,10 @@ pub fn path_trace(
         pass.set_pipeline(trace);
         pass.set_bind_group(0, scene_bind_group, &[]);
         pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
-        let blocks = (accumulation.size + accumulation.pixel_size.max(1) - 1)
-            / accumulation.pixel_size.max(1);
-        pass.dispatch_workgroups(
-            blocks.x.div_ceil(TRACE_WORKGROUP),
-            blocks.y.div_ceil(TRACE_WORKGROUP),
-            1,
-        );
+        let pixel_size = accumulation.pixel_size.max(1);
+        let blocks = (accumulation.size + pixel_size - 1) / pixel_size;
+        let groups = accumulation.layout.workgroups(blocks);
+        pass.dispatch_workgroups(groups.x, groups.y, 1);
         span.end(&mut pass);
         drop(pass);
         // The running ray total, read back by Bevy's render diagnostics where they are on.
