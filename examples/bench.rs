@@ -3,7 +3,8 @@
 //! rate of frames (CPU and GPU overlapped), not one frame's latency.
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
-//! [--bounces 8] [--rr-depth 5] [--target-threads N] [--all-features]`
+//! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
+//! [--all-features]`
 //!
 //! `--target-threads` sets [`PathTracerDispatch`]: how many threads the dispatch aims for.
 //!
@@ -41,6 +42,7 @@ fn main() {
         (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
     let mut all_features = false;
     let mut roulette = PathTracer::default().russian_roulette_depth;
+    let mut light_sampling = LightSampling::Mis;
     let mut dispatch = PathTracerDispatch::default();
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
@@ -62,6 +64,14 @@ fn main() {
             "--frames" => frames = value.parse().expect("--frames N"),
             "--bounces" => bounces = value.parse().expect("--bounces N"),
             "--rr-depth" => roulette = value.parse().expect("--rr-depth N"),
+            "--light-sampling" => {
+                light_sampling = match value.as_str() {
+                    "mis" => LightSampling::Mis,
+                    "lights" => LightSampling::Lights,
+                    "bsdf" => LightSampling::Bsdf,
+                    other => panic!("--light-sampling mis|lights|bsdf, not {other:?}"),
+                }
+            }
             "--target-threads" => {
                 dispatch.target_threads = value.parse().expect("--target-threads N")
             }
@@ -118,6 +128,7 @@ fn main() {
                 max_samples: 0,
                 max_bounces: bounces,
                 russian_roulette_depth: roulette,
+                light_sampling,
                 ..default()
             },
         ))
@@ -143,7 +154,7 @@ fn main() {
         adapter.name, adapter.backend, adapter.driver_info
     );
     println!(
-        "scene: Cornell box, {}x{}, max {bounces} bounces, NEE + MIS, Russian roulette from bounce {}{}",
+        "scene: Cornell box, {}x{}, max {bounces} bounces, light sampling {light_sampling:?}, Russian roulette from bounce {}{}",
         size.x,
         size.y,
         roulette,
