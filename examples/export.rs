@@ -4,7 +4,7 @@
 //! `cargo run --release --example export -- --scene cornell-box --out cornell_box.glb`
 //!
 //! Scenes: cornell-box, materials, veach-mis, glass, outdoor. What glTF cannot carry (area
-//! lights' radii, the sky, exposure, textures) is listed as it is left out.
+//! lights' radii, the sky, exposure) is listed as it is left out.
 
 // Only the scenes are used here; the windowed demo's app is not.
 #[allow(dead_code)]

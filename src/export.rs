@@ -2,20 +2,24 @@
 //! Mitsuba 3 reference tool in `tools/reference`) can render exactly the scene built in code.
 //!
 //! Exported: every visible `Mesh3d` with a `MeshMaterial3d<StandardMaterial>` (triangle lists:
-//! positions, normals, UV_0, indices) at its `GlobalTransform`; its material as glTF
+//! positions, normals, tangents, UV_0, indices) at its `GlobalTransform`; its material as glTF
 //! metallic-roughness with `KHR_materials_emissive_strength`, `KHR_materials_specular`
 //! (reflectance), `KHR_materials_transmission`, `KHR_materials_ior` and `KHR_materials_volume`;
+//! its base colour, emissive, metallic-roughness and normal-map textures as PNG (8-bit RGBA
+//! images; `uv_transform` as `KHR_texture_transform`, the sampler's address modes and filters);
 //! point, spot and directional lights as `KHR_lights_punctual`, in the units Bevy's glTF loader
-//! converts back; and the first active perspective `Camera3d`. Everything else (textures,
-//! light radii and ranges, environment maps, ambient light, clear colour) is left out, each with
-//! a warning that names it, so a round trip through Bevy's loader gives back the same materials
-//! and lights.
+//! converts back; and the first active perspective `Camera3d`. Everything else (occlusion
+//! textures, other texture formats, light radii and ranges, sun discs, environment maps,
+//! ambient light, clear colour) is left out, each with a warning that names it, so a round trip
+//! through Bevy's loader gives back the same materials and lights.
 
 use bevy::camera::{Camera, Camera3d, Projection};
+use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerDescriptor};
 use bevy::light::{DirectionalLight, PointLight, SpotLight};
 use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
 use serde_json::{Value, json};
 use std::borrow::Cow;
 use std::fmt;
@@ -47,6 +51,8 @@ impl std::error::Error for ExportError {}
 pub struct ExportReport {
     pub meshes: usize,
     pub materials: usize,
+    /// Textures written (one per image and colour space).
+    pub textures: usize,
     pub lights: usize,
     pub camera: bool,
     /// One line per thing left out (also logged as a warning).
@@ -71,6 +77,16 @@ impl Buffers {
         }));
         self.bin.extend_from_slice(bytes);
         self.views.len() - 1
+    }
+
+    /// A buffer view for non-vertex data (an image).
+    fn push_data(&mut self, bytes: &[u8]) -> usize {
+        let view = self.push(bytes, 0);
+        self.views[view]
+            .as_object_mut()
+            .expect("a view is an object")
+            .remove("target");
+        view
     }
 
     fn vec_accessor<const N: usize>(
@@ -113,7 +129,13 @@ fn linear3(c: Color) -> [f32; 3] {
     [c.red, c.green, c.blue]
 }
 
-fn material_json(m: &StandardMaterial, name: &str, skipped: &mut Vec<String>) -> Value {
+fn material_json(
+    m: &StandardMaterial,
+    name: &str,
+    textures: &mut Textures,
+    buffers: &mut Buffers,
+    skipped: &mut Vec<String>,
+) -> Value {
     let base = m.base_color.to_linear();
     let mut out = json!({
         "name": name,
@@ -185,22 +207,49 @@ fn material_json(m: &StandardMaterial, name: &str, skipped: &mut Vec<String>) ->
         }
         other => skipped.push(format!("material {name:?}: alpha mode {other:?}")),
     }
-    let textures = [
-        ("base_color_texture", m.base_color_texture.is_some()),
-        ("emissive_texture", m.emissive_texture.is_some()),
-        (
-            "metallic_roughness_texture",
-            m.metallic_roughness_texture.is_some(),
-        ),
-        ("normal_map_texture", m.normal_map_texture.is_some()),
-        ("occlusion_texture", m.occlusion_texture.is_some()),
-    ];
-    for (field, present) in textures {
-        if present {
+    let transform = texture_transform(m.uv_transform, name, skipped);
+    let mut info =
+        |handle: &Option<Handle<Image>>, slot: &str, srgb: bool, skipped: &mut Vec<String>| {
+            let what = format!("material {name:?}: {slot}");
+            let index = textures.texture(buffers, handle.as_ref()?, srgb, &what, skipped)?;
+            let mut info = json!({ "index": index });
+            if let Some(t) = &transform {
+                info["extensions"] = json!({ "KHR_texture_transform": t });
+            }
+            Some(info)
+        };
+    if let Some(t) = info(&m.base_color_texture, "base_color_texture", true, skipped) {
+        out["pbrMetallicRoughness"]["baseColorTexture"] = t;
+    }
+    if let Some(t) = info(
+        &m.metallic_roughness_texture,
+        "metallic_roughness_texture",
+        false,
+        skipped,
+    ) {
+        out["pbrMetallicRoughness"]["metallicRoughnessTexture"] = t;
+    }
+    if let Some(t) = info(&m.emissive_texture, "emissive_texture", true, skipped) {
+        out["emissiveTexture"] = t;
+        if out.get("emissiveFactor").is_none() {
+            // The texture multiplies the factor, whose glTF default is black.
             skipped.push(format!(
-                "material {name:?}: {field} (textures are not exported)"
+                "material {name:?}: emissive_texture under a black emissive"
             ));
         }
+    }
+    if let Some(t) = info(&m.normal_map_texture, "normal_map_texture", false, skipped) {
+        if m.flip_normal_map_y {
+            skipped.push(format!(
+                "material {name:?}: flip_normal_map_y (glTF normal maps are +Y)"
+            ));
+        }
+        out["normalTexture"] = t;
+    }
+    if m.occlusion_texture.is_some() {
+        skipped.push(format!(
+            "material {name:?}: occlusion_texture (the tracer does not read it)"
+        ));
     }
     // glTF's default: back faces culled unless double-sided. Bevy reads `cull_mode` from it.
     if m.cull_mode.is_none() && !m.double_sided {
@@ -211,12 +260,190 @@ fn material_json(m: &StandardMaterial, name: &str, skipped: &mut Vec<String>) ->
     out
 }
 
+/// Images written so far, as glTF `images`, `textures` and `samplers`.
+struct Textures<'a> {
+    assets: &'a Assets<Image>,
+    images: Vec<Value>,
+    textures: Vec<Value>,
+    samplers: Vec<Value>,
+    /// (image, written as sRGB) → texture index.
+    index: HashMap<(AssetId<Image>, bool), usize>,
+}
+
+impl Textures<'_> {
+    /// The texture index of `handle` for a slot whose glTF colour space is sRGB (`srgb`) or
+    /// linear, writing its image on first use; None (and a line in `skipped`) when it cannot be
+    /// written.
+    fn texture(
+        &mut self,
+        buffers: &mut Buffers,
+        handle: &Handle<Image>,
+        srgb: bool,
+        what: &str,
+        skipped: &mut Vec<String>,
+    ) -> Option<usize> {
+        let key = (handle.id(), srgb);
+        if let Some(&i) = self.index.get(&key) {
+            return Some(i);
+        }
+        let Some(image) = self.assets.get(handle) else {
+            skipped.push(format!("{what}: image not loaded"));
+            return None;
+        };
+        let format = image.texture_descriptor.format;
+        let stored_srgb = match format {
+            TextureFormat::Rgba8UnormSrgb => true,
+            TextureFormat::Rgba8Unorm => false,
+            other => {
+                skipped.push(format!(
+                    "{what}: format {other:?} (only 8-bit RGBA is exported)"
+                ));
+                return None;
+            }
+        };
+        let size = image.texture_descriptor.size;
+        let (Some(data), 1) = (&image.data, size.depth_or_array_layers) else {
+            skipped.push(format!("{what}: no CPU-side data or more than one layer"));
+            return None;
+        };
+        let texels = (size.width * size.height * 4) as usize;
+        if data.len() < texels {
+            skipped.push(format!("{what}: {} bytes for {texels}", data.len()));
+            return None;
+        }
+        let mut rgba = data[..texels].to_vec();
+        if stored_srgb != srgb {
+            // glTF fixes each slot's colour space; the texels are re-encoded to it (rounded to 8
+            // bits again).
+            skipped.push(format!(
+                "{what}: {format:?} re-encoded to {} for glTF (8-bit rounding)",
+                if srgb { "sRGB" } else { "linear" }
+            ));
+            for (i, c) in rgba.iter_mut().enumerate() {
+                if i % 4 != 3 {
+                    let x = *c as f32 / 255.0;
+                    let y = if srgb {
+                        linear_to_srgb(x)
+                    } else {
+                        srgb_to_linear(x)
+                    };
+                    *c = (y * 255.0).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        let mut png = Vec::new();
+        if let Err(e) = image::ImageEncoder::write_image(
+            image::codecs::png::PngEncoder::new(&mut png),
+            &rgba,
+            size.width,
+            size.height,
+            image::ExtendedColorType::Rgba8,
+        ) {
+            skipped.push(format!("{what}: PNG encoding failed: {e}"));
+            return None;
+        }
+        let view = buffers.push_data(&png);
+        self.images
+            .push(json!({ "bufferView": view, "mimeType": "image/png" }));
+        let sampler = sampler_json(&image.sampler, what, skipped);
+        self.samplers.push(sampler);
+        self.textures.push(json!({
+            "source": self.images.len() - 1, "sampler": self.samplers.len() - 1
+        }));
+        let i = self.textures.len() - 1;
+        self.index.insert(key, i);
+        Some(i)
+    }
+}
+
+fn srgb_to_linear(x: f32) -> f32 {
+    if x <= 0.04045 {
+        x / 12.92
+    } else {
+        ((x + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+fn linear_to_srgb(x: f32) -> f32 {
+    if x <= 0.0031308 {
+        x * 12.92
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// A glTF sampler with the image's address modes and filters. `ImageSampler::Default` is taken
+/// as Bevy's `ImagePlugin` default (`ImageSamplerDescriptor::linear()`: linear, clamped).
+fn sampler_json(sampler: &ImageSampler, what: &str, skipped: &mut Vec<String>) -> Value {
+    let linear = ImageSamplerDescriptor::linear();
+    let d = match sampler {
+        ImageSampler::Default => &linear,
+        ImageSampler::Descriptor(d) => d,
+    };
+    let mut wrap = |mode: ImageAddressMode| match mode {
+        ImageAddressMode::Repeat => 10497,
+        ImageAddressMode::MirrorRepeat => 33648,
+        ImageAddressMode::ClampToEdge => 33071,
+        ImageAddressMode::ClampToBorder => {
+            skipped.push(format!("{what}: ClampToBorder (exported as clamp to edge)"));
+            33071
+        }
+    };
+    let (wrap_s, wrap_t) = (wrap(d.address_mode_u), wrap(d.address_mode_v));
+    let filter = |mode: ImageFilterMode| match mode {
+        ImageFilterMode::Nearest => 9728,
+        ImageFilterMode::Linear => 9729,
+    };
+    json!({
+        "wrapS": wrap_s, "wrapT": wrap_t,
+        "magFilter": filter(d.mag_filter), "minFilter": filter(d.min_filter),
+    })
+}
+
+/// `uv_transform` as `KHR_texture_transform`, or None for the identity. Bevy's loader builds
+/// `Affine2::from_scale_angle_translation(scale, −rotation, offset)`; a transform with shear has
+/// no such form and is left out.
+fn texture_transform(
+    t: bevy::math::Affine2,
+    name: &str,
+    skipped: &mut Vec<String>,
+) -> Option<Value> {
+    if t == bevy::math::Affine2::IDENTITY {
+        return None;
+    }
+    let x = t.matrix2.x_axis;
+    let angle = x.y.atan2(x.x);
+    let det = t.matrix2.determinant();
+    let scale = Vec2::new(x.length(), det / x.length().max(f32::MIN_POSITIVE));
+    let rebuilt = bevy::math::Affine2::from_scale_angle_translation(scale, angle, t.translation);
+    if !rebuilt.abs_diff_eq(
+        t,
+        1e-5 * t
+            .matrix2
+            .x_axis
+            .length()
+            .max(t.matrix2.y_axis.length())
+            .max(1.0),
+    ) {
+        skipped.push(format!(
+            "material {name:?}: uv_transform {t:?} (shear has no glTF form)"
+        ));
+        return None;
+    }
+    Some(json!({
+        "offset": [t.translation.x, t.translation.y],
+        "rotation": -angle,
+        "scale": [scale.x, scale.y],
+    }))
+}
+
 fn mesh_arrays(
     mesh: &Mesh,
 ) -> Result<
     (
         Vec<[f32; 3]>,
         Option<Vec<[f32; 3]>>,
+        Option<Vec<[f32; 4]>>,
         Option<Vec<[f32; 2]>>,
         Vec<u32>,
     ),
@@ -237,6 +464,10 @@ fn mesh_arrays(
         Some(VertexAttributeValues::Float32x3(n)) => Some(n.clone()),
         _ => None,
     };
+    let tangents = match mesh.attribute(Mesh::ATTRIBUTE_TANGENT) {
+        Some(VertexAttributeValues::Float32x4(t)) => Some(t.clone()),
+        _ => None,
+    };
     let uvs = match mesh.attribute(Mesh::ATTRIBUTE_UV_0) {
         Some(VertexAttributeValues::Float32x2(uv)) => Some(uv.clone()),
         _ => None,
@@ -246,7 +477,7 @@ fn mesh_arrays(
         Some(Indices::U32(i)) => i.clone(),
         None => (0..positions.len() as u32).collect(),
     };
-    Ok((positions.clone(), normals, uvs, indices))
+    Ok((positions.clone(), normals, tangents, uvs, indices))
 }
 
 fn matrix(t: &GlobalTransform) -> [f32; 16] {
@@ -283,6 +514,13 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
     instances.sort_by_key(|(e, ..)| *e);
     let mesh_assets = world.resource::<Assets<Mesh>>();
     let material_assets = world.resource::<Assets<StandardMaterial>>();
+    let mut textures = Textures {
+        assets: world.resource::<Assets<Image>>(),
+        images: Vec::new(),
+        textures: Vec::new(),
+        samplers: Vec::new(),
+        index: HashMap::default(),
+    };
     for (_, mesh_id, material_id, transform, name) in instances {
         let name = name.unwrap_or_else(|| format!("mesh {}", report.meshes));
         let Some(material) = material_assets.get(material_id) else {
@@ -300,7 +538,7 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
                     report.skipped.push(format!("{name}: mesh {why}"));
                     None
                 }
-                Some(Ok((positions, normals, uvs, indices))) => {
+                Some(Ok((positions, normals, tangents, uvs, indices))) => {
                     let mut attributes = serde_json::Map::new();
                     attributes.insert(
                         "POSITION".into(),
@@ -310,6 +548,12 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
                         attributes.insert(
                             "NORMAL".into(),
                             json!(buffers.vec_accessor(&n, "VEC3", false)),
+                        );
+                    }
+                    if let Some(t) = tangents {
+                        attributes.insert(
+                            "TANGENT".into(),
+                            json!(buffers.vec_accessor(&t, "VEC4", false)),
                         );
                     }
                     if let Some(uv) = uvs {
@@ -332,11 +576,12 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
             materials_json.push(material_json(
                 material,
                 &format!("material {}", materials_json.len()),
+                &mut textures,
+                &mut buffers,
                 &mut report.skipped,
             ));
             materials_json.len() - 1
         });
-        // One mesh per (geometry, material) pair, as a glTF primitive carries its material.
         // One glTF mesh per instance, as a primitive carries its material; instances of one
         // geometry share its accessors.
         let mut primitive = primitives[mesh].clone();
@@ -350,6 +595,8 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
     if report.meshes == 0 {
         return Err(ExportError::Empty);
     }
+    let (images_json, samplers_json, textures_json) =
+        (textures.images, textures.samplers, textures.textures);
 
     // Lights: Bevy's loader multiplies point and spot intensities (candela) by 4π to get lumens.
     let mut lights = Vec::new();
@@ -361,17 +608,18 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
         Option<&PointLight>,
         Option<&SpotLight>,
         Option<&DirectionalLight>,
+        Option<&crate::SunDisc>,
     )>();
     // Hidden lights are not traced, so they are not exported either.
     let mut found: Vec<_> = light_query
         .iter(world)
-        .filter(|(_, _, v, p, s, d)| {
+        .filter(|(_, _, v, p, s, d, _)| {
             v.is_none_or(|v| v.get()) && (p.is_some() || s.is_some() || d.is_some())
         })
-        .map(|(e, t, _, p, s, d)| (e, *t, p.cloned(), s.cloned(), d.cloned()))
+        .map(|(e, t, _, p, s, d, disc)| (e, *t, p.cloned(), s.cloned(), d.cloned(), disc.copied()))
         .collect();
     found.sort_by_key(|(e, ..)| *e);
-    for (entity, transform, point, spot, directional) in found {
+    for (entity, transform, point, spot, directional, disc) in found {
         let light = if let Some(p) = point {
             if p.radius > 0.0 {
                 report.skipped.push(format!(
@@ -391,6 +639,12 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
                     "spot": { "innerConeAngle": s.inner_angle, "outerConeAngle": s.outer_angle } })
         } else {
             let d = directional.expect("filtered above");
+            if let Some(disc) = disc.filter(|_| d.illuminance > 0.0) {
+                report.skipped.push(format!(
+                    "directional light {entity}: SunDisc of {} rad (glTF lights are points)",
+                    disc.angular_diameter
+                ));
+            }
             json!({ "type": "directional", "color": linear3(d.color), "intensity": d.illuminance })
         };
         lights.push(light);
@@ -424,6 +678,9 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
         if let Some(ext) = m.get("extensions").and_then(Value::as_object) {
             used.extend(ext.keys().map(String::as_str));
         }
+        if serde_json::to_string(m).is_ok_and(|j| j.contains("KHR_texture_transform")) {
+            used.push("KHR_texture_transform");
+        }
     }
     used.sort();
     used.dedup();
@@ -444,6 +701,12 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
     }
     if !cameras.is_empty() {
         root["cameras"] = json!(cameras);
+    }
+    report.textures = textures_json.len();
+    if !textures_json.is_empty() {
+        root["images"] = json!(images_json);
+        root["samplers"] = json!(samplers_json);
+        root["textures"] = json!(textures_json);
     }
     report.materials = root["materials"].as_array().map_or(0, Vec::len);
     for line in &report.skipped {

@@ -159,3 +159,243 @@ fn in_code_cornell_box_agrees_with_mitsuba_on_its_exported_file() {
         "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
     );
 }
+
+/// An RGBA8 image of `size`² texels from a function of the texel coordinates.
+fn procedural(
+    size: u32,
+    format: bevy::render::render_resource::TextureFormat,
+    sampler: bevy::image::ImageSampler,
+    texel: impl Fn(u32, u32) -> [u8; 4],
+) -> Image {
+    let data = (0..size * size)
+        .flat_map(|i| texel(i % size, i / size))
+        .collect();
+    let mut image = Image::new(
+        bevy::render::render_resource::Extent3d {
+            width: size,
+            height: size,
+            depth_or_array_layers: 1,
+        },
+        bevy::render::render_resource::TextureDimension::D2,
+        data,
+        format,
+        bevy::asset::RenderAssetUsages::default(),
+    );
+    image.sampler = sampler;
+    image
+}
+
+/// Textures, their samplers and `uv_transform`, and mesh tangents survive the round trip:
+/// Bevy's loader reads back the same texels, address modes, filters and transform, and the
+/// reloaded scene renders the image the scene built in code renders (per pixel, within what
+/// both images' noise allows).
+#[test]
+fn textured_scene_exports_its_textures_and_tangents() {
+    use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerDescriptor};
+    use bevy::render::render_resource::TextureFormat;
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::splat(32);
+    let tracer = PathTracer {
+        max_bounces: 3,
+        max_samples: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        size,
+        Vec3::new(0.0, 1.6, 2.4),
+        Vec3::new(0.0, 0.3, 0.0),
+        tracer,
+    );
+    t.app
+        .insert_resource(ClearColor(Color::linear_rgb(0.4, 0.45, 0.5)));
+    let world = t.app.world_mut();
+    let repeat_nearest = ImageSampler::Descriptor(ImageSamplerDescriptor {
+        address_mode_u: ImageAddressMode::Repeat,
+        address_mode_v: ImageAddressMode::MirrorRepeat,
+        mag_filter: ImageFilterMode::Nearest,
+        min_filter: ImageFilterMode::Nearest,
+        ..ImageSamplerDescriptor::linear()
+    });
+    let mut images = world.resource_mut::<Assets<Image>>();
+    let checker = images.add(procedural(
+        16,
+        TextureFormat::Rgba8UnormSrgb,
+        repeat_nearest,
+        |x, y| {
+            if (x / 4 + y / 4) % 2 == 0 {
+                [230, 200, 60, 255]
+            } else {
+                [40, 60, 160, 255]
+            }
+        },
+    ));
+    let bumps = images.add(procedural(
+        32,
+        TextureFormat::Rgba8Unorm,
+        ImageSampler::Default,
+        |x, y| {
+            // A tilted normal in stripes: the shading changes where the map says.
+            if (x / 4) % 2 == 0 {
+                [200, 128, 220, 255]
+            } else {
+                [56, 128, 220, 255]
+            }
+        },
+    ));
+    let metal_rough = images.add(procedural(
+        8,
+        TextureFormat::Rgba8Unorm,
+        ImageSampler::Default,
+        |x, _| [0, (40 + 25 * x) as u8, if x < 4 { 255 } else { 0 }, 255],
+    ));
+    let glow = images.add(procedural(
+        8,
+        TextureFormat::Rgba8UnormSrgb,
+        ImageSampler::Default,
+        |_, y| [255, (30 * y) as u8, 40, 255],
+    ));
+    let mut meshes = world.resource_mut::<Assets<Mesh>>();
+    let plane = meshes.add(Plane3d::new(Vec3::Y, Vec2::splat(1.5)).mesh().build());
+    let sphere = meshes.add(
+        Sphere::new(0.4)
+            .mesh()
+            .uv(32, 16)
+            .with_generated_tangents()
+            .unwrap(),
+    );
+    let mut materials = world.resource_mut::<Assets<StandardMaterial>>();
+    let floor = materials.add(StandardMaterial {
+        base_color_texture: Some(checker),
+        uv_transform: bevy::math::Affine2::from_scale_angle_translation(
+            Vec2::new(3.0, 2.0),
+            0.3,
+            Vec2::new(0.1, -0.2),
+        ),
+        perceptual_roughness: 0.9,
+        ..default()
+    });
+    let ball = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.8, 0.8, 0.8),
+        metallic: 1.0,
+        perceptual_roughness: 1.0,
+        metallic_roughness_texture: Some(metal_rough),
+        normal_map_texture: Some(bumps),
+        emissive: LinearRgba::rgb(0.5, 0.5, 0.5),
+        emissive_texture: Some(glow),
+        ..default()
+    });
+    world.spawn((Mesh3d(plane), MeshMaterial3d(floor)));
+    world.spawn((
+        Mesh3d(sphere),
+        MeshMaterial3d(ball),
+        Transform::from_xyz(0.0, 0.4, 0.0).with_rotation(Quat::from_rotation_y(0.5)),
+    ));
+    world.spawn((
+        DirectionalLight {
+            illuminance: 2.0,
+            ..default()
+        },
+        Transform::default().looking_to(Vec3::new(-0.3, -1.0, -0.4), Vec3::Y),
+    ));
+    t.app.update();
+    t.app.update();
+
+    let path = std::env::temp_dir().join(format!("bpt_export_tex_{}.glb", std::process::id()));
+    let report = export_glb(t.app.world_mut(), &path).unwrap();
+    assert_eq!((report.meshes, report.textures), (2, 4), "{report:?}");
+    assert!(report.skipped.is_empty(), "{:?}", report.skipped);
+
+    let mut app = headless_app();
+    app.insert_resource(bevy::light::GlobalAmbientLight {
+        brightness: 0.0,
+        ..default()
+    })
+    .insert_resource(ClearColor(Color::linear_rgb(0.4, 0.45, 0.5)));
+    let root = spawn_gltf(&mut app, &path).unwrap();
+    let tracer = PathTracer {
+        max_bounces: 3,
+        max_samples: 0,
+        ..default()
+    };
+    let (camera, _, _) = gltf_camera(&mut app, root, None, size, tracer).unwrap();
+    std::fs::remove_file(&path).ok();
+
+    // Each material's textures: the same texels, sampler and transform.
+    let slots = |m: &StandardMaterial| {
+        [
+            m.base_color_texture.clone(),
+            m.metallic_roughness_texture.clone(),
+            m.normal_map_texture.clone(),
+            m.emissive_texture.clone(),
+        ]
+    };
+    let texture_key = |world: &World, m: &StandardMaterial| {
+        let images = world.resource::<Assets<Image>>();
+        let slots: Vec<_> = slots(m)
+            .iter()
+            .map(|h| {
+                h.as_ref().map(|h| {
+                    let image = images.get(h).expect("texture loaded");
+                    let sampler = match &image.sampler {
+                        ImageSampler::Default => ImageSamplerDescriptor::linear(),
+                        ImageSampler::Descriptor(d) => d.clone(),
+                    };
+                    let texels = image.data.as_ref().map(|d| {
+                        use std::hash::{Hash, Hasher};
+                        let mut h = std::hash::DefaultHasher::new();
+                        d.hash(&mut h);
+                        (d.len(), h.finish())
+                    });
+                    (
+                        image.texture_descriptor.format,
+                        texels,
+                        sampler.address_mode_u,
+                        sampler.address_mode_v,
+                        sampler.mag_filter,
+                    )
+                })
+            })
+            .collect();
+        let uv = m
+            .uv_transform
+            .to_cols_array()
+            .map(|v| (v * 1e4).round() as i64);
+        (format!("{slots:?}"), uv)
+    };
+    let mut ours: Vec<_> = materials_of(t.app.world_mut())
+        .iter()
+        .map(|m| texture_key(t.app.world(), m))
+        .collect();
+    let mut loaded: Vec<_> = materials_of(app.world_mut())
+        .iter()
+        .map(|m| texture_key(app.world(), m))
+        .collect();
+    ours.sort();
+    loaded.sort();
+    assert_eq!(ours, loaded, "textures differ after the round trip");
+    let tangents = app
+        .world()
+        .resource::<Assets<Mesh>>()
+        .iter()
+        .filter(|(_, m)| m.attribute(Mesh::ATTRIBUTE_TANGENT).is_some())
+        .count();
+    assert!(tangents >= 1, "the sphere's tangents were not exported");
+
+    // The same image, pixel by pixel: the squared differences are what the variances predict.
+    let x = render(&mut t.app, t.camera, 64).unwrap();
+    let y = render(&mut app, camera, 64).unwrap();
+    let (mut measured, mut predicted, mut spread) = (0.0f64, 0.0f64, 0.0f64);
+    for p in 0..x.radiance.len() {
+        let d = (luminance(x.radiance[p]) - luminance(y.radiance[p])) as f64;
+        let e = (x.luminance_variance(p) / x.samples as f32
+            + y.luminance_variance(p) / y.samples as f32) as f64;
+        measured += d * d;
+        predicted += e;
+        spread += 2.0 * e * e;
+    }
+    assert!(
+        measured <= predicted + 4.0 * spread.sqrt(),
+        "squared difference {measured:.3e} against {predicted:.3e} ± {:.1e} from noise",
+        spread.sqrt()
+    );
+}
