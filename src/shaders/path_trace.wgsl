@@ -281,7 +281,8 @@ var<workgroup> lane_rejected: array<f32, TRACE_WORKGROUP_SIZE>;
 
 /// Traces `view.sample_count` samples for each block of `view.pixel_size`² pixels (one pixel at
 /// full quality; a coarser block while a motion preview is drawn) and adds them to every pixel
-/// of the block. `view.sample_lanes` threads share a block's samples (`trace::dispatch`).
+/// of the block. `view.sample_lanes` threads share a block's samples (`trace::dispatch`), and a
+/// thread starts its next sample as soon as a path ends.
 @compute @workgroup_size(64, 1, 1)
 fn path_trace(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     // Workgroup memory starts undefined where the pipeline does not ask for zeroing.
@@ -303,15 +304,27 @@ fn path_trace(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation
     // No early return: every invocation must reach the workgroup barriers.
     var share = vec4(0.0);
     var rejected = 0.0;
-    if inside {
-        for (var i = lane; i < view.sample_count; i += lanes) {
-            var rng = rng_seed(pixel_index, view.sample_base + i, view.seed);
-            var path = start_path(vec2<f32>(corner), span, &rng);
-            loop {
-                if !path_step(&path, &rng) {
-                    break;
-                }
+    // This lane's samples: lane, lane + lanes, … below sample_count. The loop runs one bounce
+    // per iteration and starts the next sample where a path ended, so a warp waits for the
+    // longest *sum* of its lanes' path lengths, not for the longest path of every sample.
+    var sample = lane;
+    var path: PathState;
+    var rng = 0u;
+    var alive = false;
+    loop {
+        if !inside {
+            break;
+        }
+        if !alive {
+            if sample >= view.sample_count {
+                break;
             }
+            rng = rng_seed(pixel_index, view.sample_base + sample, view.seed);
+            path = start_path(vec2<f32>(corner), span, &rng);
+            sample += lanes;
+        }
+        alive = path_step(&path, &rng);
+        if !alive {
             add_sample(path.radiance, &share, &rejected);
         }
     }

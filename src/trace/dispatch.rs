@@ -7,8 +7,13 @@
 //! Sample i of a pixel draws the same random numbers whatever the layout, so the image does not
 //! depend on it beyond the order of floating-point sums.
 //!
-//! Path regeneration (a thread starting its next path where one ends, over several pixels or
-//! over its own samples) was measured and not kept: see docs/BENCHMARKS.md, "Notes table".
+//! Within a thread, the next sample starts as soon as a path ends (path regeneration; Novák,
+//! Havran and Dachsbacher, "Path Regeneration for Interactive Path Tracing", Eurographics 2010
+//! short papers), so a warp waits for the longest *sum* of its lanes' path lengths rather than
+//! for the longest path of every sample. Measured on an H100 at 1080p, 16 samples per frame:
+//! 19 % less time per sample; at 1 sample per frame, where nothing is regenerated, the loop
+//! costs 6 % (docs/BENCHMARKS.md, "Notes table"). Regenerating across several pixels per thread
+//! was measured as well and not kept.
 
 use bevy::prelude::*;
 use bevy::render::extract_resource::ExtractResource;
