@@ -212,26 +212,35 @@ fn path_step(p: ptr<function, PathState>, rng: ptr<function, u32>) -> bool {
     let lobes = material_lobes(s.material, wo);
 
     if !material_is_delta(s.material) {
-        if use_lights {
-            let ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
-            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
-        }
-        if use_environment {
-            var ls = sample_environment(rand_vec2(rng));
-            ls.distance = RAY_T_FAR;
-            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, use_bsdf_hits);
-        }
-        // Delta lights have only light sampling; sphere lights and sun discs, which BSDF rays
-        // also find (above and at the environment), are weighed by MIS, or left to BSDF
-        // sampling alone when it is asked for.
-        for (var i = 0u; i < punctual_lights.count; i += 1u) {
-            let light = punctual_lights.lights[i];
-            let ls = sample_punctual_light(light, s.position, rand_vec2(rng));
-            let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
-            if sphere && !use_punctual_spheres {
-                continue;
+        // One light sample per strategy: emissive triangles (slot 0), the environment (slot 1),
+        // then each punctual light. Delta lights have only light sampling; sphere lights and sun
+        // discs, which BSDF rays also find (above and at the environment), are weighed by MIS,
+        // or left to BSDF sampling alone when it is asked for. One call site, so the shadow
+        // ray's traversal is compiled once, not once per kind of light.
+        for (var k = 0u; k < 2u + punctual_lights.count; k += 1u) {
+            var ls: LightSample;
+            var mis = use_bsdf_hits;
+            if k == 0u {
+                if !use_lights {
+                    continue;
+                }
+                ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
+            } else if k == 1u {
+                if !use_environment {
+                    continue;
+                }
+                ls = sample_environment(rand_vec2(rng));
+                ls.distance = RAY_T_FAR;
+            } else {
+                let light = punctual_lights.lights[k - 2u];
+                ls = sample_punctual_light(light, s.position, rand_vec2(rng));
+                let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
+                if sphere && !use_punctual_spheres {
+                    continue;
+                }
+                mis = sphere && use_bsdf_hits;
             }
-            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, sphere && use_bsdf_hits);
+            (*p).radiance += (*p).throughput * direct_light(s, lobes, frame, wo, ls, mis);
         }
     }
 
