@@ -4,7 +4,7 @@
 //! Mitsuba 3's render of the exported file (`tests/fixtures/reference/measured_cornell_box*`).
 
 use crate::common::{GPU, test_app};
-use crate::reference::{reference, rel_mse};
+use crate::reference::{means, reference, rel_mse};
 use bevy::prelude::*;
 use bevy_path_tracer::export::export_glb;
 use bevy_path_tracer::offline::{gltf_camera, headless_app, luminance, render, spawn_gltf};
@@ -139,21 +139,7 @@ fn in_code_cornell_box_agrees_with_mitsuba_on_its_exported_file() {
         measured <= bound,
         "relMSE {measured:.3e} exceeds the {bound:.3e} the variances allow (expected {predicted:.3e})"
     );
-    let n = reference.len() as f64;
-    let ours = image
-        .radiance
-        .iter()
-        .map(|c| luminance(*c) as f64)
-        .sum::<f64>()
-        / n;
-    let theirs = reference.iter().map(|&r| r as f64).sum::<f64>() / n;
-    let sigma = (0..reference.len())
-        .map(|p| {
-            image.luminance_variance(p) as f64 / image.samples as f64 + reference_var[p] as f64
-        })
-        .sum::<f64>()
-        .sqrt()
-        / n;
+    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
     assert!(
         (ours - theirs).abs() <= 4.0 * sigma,
         "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
@@ -233,7 +219,7 @@ fn textured_scene_exports_its_textures_and_tangents() {
         32,
         TextureFormat::Rgba8Unorm,
         ImageSampler::Default,
-        |x, y| {
+        |x, _| {
             // A tilted normal in stripes: the shading changes where the map says.
             if (x / 4) % 2 == 0 {
                 [200, 128, 220, 255]

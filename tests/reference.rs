@@ -191,7 +191,11 @@ fn cornell_box_agrees_with_mitsuba_and_converges_as_one_over_spp() {
 
 /// The image's mean luminance, the reference's, and the standard deviation of their
 /// difference that the per-pixel variances predict.
-fn means(image: &RenderedImage, reference: &[f32], reference_var: &[f32]) -> (f64, f64, f64) {
+pub(crate) fn means(
+    image: &RenderedImage,
+    reference: &[f32],
+    reference_var: &[f32],
+) -> (f64, f64, f64) {
     let n = reference.len() as f64;
     let ours = image
         .radiance

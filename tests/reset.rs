@@ -61,21 +61,13 @@ fn assert_restarts(
     image.radiance
 }
 
-#[test]
-fn changes_restart_accumulation_and_toggle_restores_raster() {
-    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let tracer = PathTracer {
-        max_bounces: 2,
-        samples_per_frame: 1,
-        max_samples: 0,
-        ..default()
-    };
-    let mut t = test_app(
-        UVec2::new(32, 24),
-        Vec3::new(0.0, 1.5, 5.0),
-        Vec3::ZERO,
-        tracer,
-    );
+/// A red cube on a grey, faintly emissive plane under a directional light, seen by a camera at
+/// (0, 1.5, 5) against a grey background: returns the cube and its material.
+fn cube_on_plane(
+    size: UVec2,
+    tracer: PathTracer,
+) -> (crate::common::TestApp, Entity, Handle<StandardMaterial>) {
+    let mut t = test_app(size, Vec3::new(0.0, 1.5, 5.0), Vec3::ZERO, tracer);
     t.app
         .insert_resource(ClearColor(Color::linear_rgb(0.3, 0.3, 0.3)));
     t.app.world_mut().spawn((
@@ -101,6 +93,19 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
         },
         Transform::default(),
     );
+    (t, cube, material)
+}
+
+#[test]
+fn changes_restart_accumulation_and_toggle_restores_raster() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let tracer = PathTracer {
+        max_bounces: 2,
+        samples_per_frame: 1,
+        max_samples: 0,
+        ..default()
+    };
+    let (mut t, cube, material) = cube_on_plane(UVec2::new(32, 24), tracer);
 
     // Steady state: samples grow, no spurious restarts.
     let s = run_to(&mut t.app, t.camera, 6);
@@ -449,38 +454,8 @@ fn dispatch_layouts_match_one_sample_per_frame() {
             russian_roulette_depth: 1,
             ..default()
         };
-        let mut t = test_app(
-            UVec2::new(16, 12),
-            Vec3::new(0.0, 1.5, 5.0),
-            Vec3::ZERO,
-            tracer,
-        );
-        t.app
-            .insert_resource(ClearColor(Color::linear_rgb(0.3, 0.3, 0.3)))
-            .insert_resource(PathTracerDispatch { target_threads });
-        t.app.world_mut().spawn((
-            DirectionalLight::default(),
-            Transform::default().looking_to(Vec3::new(-1.0, -1.0, -1.0), Vec3::Y),
-        ));
-        spawn_mesh(
-            &mut t.app,
-            Cuboid::new(1.0, 1.0, 1.0).mesh().build(),
-            StandardMaterial {
-                base_color: Color::linear_rgb(0.8, 0.2, 0.2),
-                perceptual_roughness: 0.4,
-                ..default()
-            },
-            Transform::from_xyz(0.0, 0.5, 0.0),
-        );
-        spawn_mesh(
-            &mut t.app,
-            Plane3d::new(Vec3::Y, Vec2::splat(4.0)).mesh().build(),
-            StandardMaterial {
-                emissive: LinearRgba::rgb(0.1, 0.1, 0.1),
-                ..lambert()
-            },
-            Transform::default(),
-        );
+        let (mut t, _, _) = cube_on_plane(UVec2::new(16, 12), tracer);
+        t.app.insert_resource(PathTracerDispatch { target_threads });
         bevy_path_tracer::offline::render(&mut t.app, t.camera, 16).unwrap()
     };
     let default_target = PathTracerDispatch::default().target_threads;
