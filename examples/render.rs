@@ -3,14 +3,15 @@
 //! ```text
 //! cargo run --release --example render -- scene.glb [--spp N] [--size WxH] [--camera K]
 //!     [--max-bounces B] [--background r,g,b | --env sky.hdr] [--exposure EV100]
-//!     [--out image.exr] [--out image.png] [--stats stats.json]
+//!     [--seed S] [--out image.exr] [--out image.png] [--stats stats.json]
 //! ```
 //!
 //! The EXR is linear f32 and scene-referred: radiance in Bevy's units before exposure and
 //! tonemapping. The PNG is what the camera displays: exposure (Bevy's default EV100 9.7 unless
 //! `--exposure`), Bevy's default tonemapping, sRGB. `--camera K` picks the file's K-th
 //! perspective camera in node order (default 0); a file without cameras is seen from
-//! `scene_file::fallback_camera`. Bevy's ambient light is off. `--stats` gives `gpu_seconds`
+//! `scene_file::fallback_camera`. `--seed` picks the random sequence (`PathTracer::seed`):
+//! renders with different seeds are independent. Bevy's ambient light is off. `--stats` gives `gpu_seconds`
 //! from timestamp queries, or `null` where the adapter has none or is a CPU driver, with the
 //! exact ray count, the triangle and instance counts and the BLAS build time. Bad input exits non-zero with a
 //! message, never a panic.
@@ -32,8 +33,8 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 const USAGE: &str = "usage: render SCENE.gltf|.glb [--spp N] [--size WxH] [--camera K] \
-[--max-bounces B] [--background r,g,b | --env FILE.hdr] [--exposure EV100] [--out FILE.exr|.png]... \
-[--stats FILE.json]";
+[--max-bounces B] [--background r,g,b | --env FILE.hdr] [--exposure EV100] [--seed S] \
+[--out FILE.exr|.png]... [--stats FILE.json]";
 
 struct Options {
     scene: PathBuf,
@@ -44,6 +45,7 @@ struct Options {
     background: Vec3,
     env: Option<PathBuf>,
     exposure: Option<f32>,
+    seed: u32,
     exr: Option<PathBuf>,
     png: Option<PathBuf>,
     stats: Option<PathBuf>,
@@ -66,6 +68,7 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<Options, String> {
         background: Vec3::ZERO,
         env: None,
         exposure: None,
+        seed: PathTracer::default().seed,
         exr: None,
         png: None,
         stats: None,
@@ -105,6 +108,7 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<Options, String> {
             }
             "--env" => o.env = Some(parse(&arg, args.next())?),
             "--exposure" => o.exposure = Some(parse(&arg, args.next())?),
+            "--seed" => o.seed = parse(&arg, args.next())?,
             "--out" => {
                 let path: PathBuf = parse(&arg, args.next())?;
                 match path
@@ -198,6 +202,7 @@ fn run(o: &Options) -> Result<(), String> {
         max_bounces: o.max_bounces,
         max_samples: o.spp,
         samples_per_frame: bevy_path_tracer::offline::batch_samples(o.size),
+        seed: o.seed,
         ..default()
     };
     let (camera, target, source) = gltf_camera(&mut app, root, o.camera, o.size, tracer)

@@ -377,6 +377,33 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
         assert!(json.contains(key), "{key} missing from {json}");
     }
 
+    // Another seed, another random sequence: the jittered coverage of the edge pixels changes.
+    let reseeded = dir.join("seed.exr");
+    let out = Command::new(&cli)
+        .args([
+            &triangle,
+            "--spp",
+            "4",
+            "--size",
+            "40x30",
+            "--max-bounces",
+            "0",
+            "--seed",
+            "9",
+            "--out",
+        ])
+        .arg(&reseeded)
+        .env("XDG_RUNTIME_DIR", "/tmp")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "render --seed failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (_, other) = read_exr(&reseeded).unwrap();
+    assert_ne!(pixels, other, "--seed 9 rendered the same samples");
+
     let corrupt = dir.join("corrupt.glb");
     std::fs::write(&corrupt, b"glTF\x02\x00\x00\x00 not really").unwrap();
     let corrupt = corrupt.to_string_lossy().into_owned();
@@ -399,6 +426,10 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
         (
             vec![triangle.as_str(), "--spp", "many", "--out", &exr],
             "--spp",
+        ),
+        (
+            vec![triangle.as_str(), "--seed", "-1", "--out", &exr],
+            "--seed",
         ),
         (
             vec![triangle.as_str(), "--camera", "3", "--out", &exr],
