@@ -161,10 +161,9 @@ pub struct ViewAccumulation {
     pub converged: bool,
     /// This frame's dispatch draws a motion preview (see `MotionPreview`).
     pub previewing: bool,
-    /// Side of the pixel blocks this frame's dispatch traces as one.
-    pub pixel_size: u32,
-    /// How this frame's dispatch spreads its paths over threads.
-    pub layout: TraceLayout,
+    /// The trace dispatch's workgroup grid this frame (`TraceLayout::workgroups` over the
+    /// frame's pixel blocks).
+    pub workgroups: UVec2,
     pub trace_bind_group: BindGroup,
     pub resolve_bind_group: BindGroup,
     /// Format of the view target the resolve pass writes.
@@ -391,8 +390,7 @@ pub fn prepare_accumulation(
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         state.dispatch_samples = dispatch;
         state.previewing = previewing;
-        state.pixel_size = pixel_size;
-        state.layout = layout;
+        state.workgroups = layout.workgroups(blocks);
         state.samples += dispatch;
         state.converged = settings.max_samples != 0 && state.samples >= settings.max_samples;
     }
@@ -465,8 +463,7 @@ fn create_accumulation(
         resets,
         converged: false,
         previewing: false,
-        pixel_size: 1,
-        layout: TraceLayout::default(),
+        workgroups: UVec2::ZERO,
         trace_bind_group,
         resolve_bind_group,
         target_format,

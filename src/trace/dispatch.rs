@@ -82,12 +82,6 @@ impl TraceLayout {
     }
 }
 
-impl Default for TraceLayout {
-    fn default() -> Self {
-        Self::new(0, 1, 1)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

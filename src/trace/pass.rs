@@ -328,9 +328,7 @@ pub fn path_trace(
         pass.set_pipeline(trace);
         pass.set_bind_group(0, scene_bind_group, &[]);
         pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
-        let pixel_size = accumulation.pixel_size.max(1);
-        let blocks = (accumulation.size + pixel_size - 1) / pixel_size;
-        let groups = accumulation.layout.workgroups(blocks);
+        let groups = accumulation.workgroups;
         pass.dispatch_workgroups(groups.x, groups.y, 1);
         span.end(&mut pass);
         drop(pass);
