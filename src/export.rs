@@ -207,7 +207,18 @@ fn material_json(
         }
         other => skipped.push(format!("material {name:?}: alpha mode {other:?}")),
     }
-    let transform = texture_transform(m.uv_transform, name, skipped);
+    // `uv_transform` only matters, and is only exported, where a texture reads it.
+    let textured = [
+        &m.base_color_texture,
+        &m.metallic_roughness_texture,
+        &m.emissive_texture,
+        &m.normal_map_texture,
+    ]
+    .iter()
+    .any(|t| t.is_some());
+    let transform = textured
+        .then(|| texture_transform(m.uv_transform, name, skipped))
+        .flatten();
     let mut info =
         |handle: &Option<Handle<Image>>, slot: &str, srgb: bool, skipped: &mut Vec<String>| {
             let what = format!("material {name:?}: {slot}");
@@ -215,6 +226,7 @@ fn material_json(
             let mut info = json!({ "index": index });
             if let Some(t) = &transform {
                 info["extensions"] = json!({ "KHR_texture_transform": t });
+                textures.transform_used = true;
             }
             Some(info)
         };
@@ -268,6 +280,8 @@ struct Textures<'a> {
     samplers: Vec<Value>,
     /// (image, written as sRGB) → texture index.
     index: HashMap<(AssetId<Image>, bool), usize>,
+    /// Some texture reference carries `KHR_texture_transform`.
+    transform_used: bool,
 }
 
 impl Textures<'_> {
@@ -520,6 +534,7 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
         textures: Vec::new(),
         samplers: Vec::new(),
         index: HashMap::default(),
+        transform_used: false,
     };
     for (_, mesh_id, material_id, transform, name) in instances {
         let name = name.unwrap_or_else(|| format!("mesh {}", report.meshes));
@@ -595,8 +610,12 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
     if report.meshes == 0 {
         return Err(ExportError::Empty);
     }
-    let (images_json, samplers_json, textures_json) =
-        (textures.images, textures.samplers, textures.textures);
+    let (images_json, samplers_json, textures_json, transform_used) = (
+        textures.images,
+        textures.samplers,
+        textures.textures,
+        textures.transform_used,
+    );
 
     // Lights: Bevy's loader multiplies point and spot intensities (candela) by 4π to get lumens.
     let mut lights = Vec::new();
@@ -678,9 +697,9 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
         if let Some(ext) = m.get("extensions").and_then(Value::as_object) {
             used.extend(ext.keys().map(String::as_str));
         }
-        if serde_json::to_string(m).is_ok_and(|j| j.contains("KHR_texture_transform")) {
-            used.push("KHR_texture_transform");
-        }
+    }
+    if transform_used {
+        used.push("KHR_texture_transform");
     }
     used.sort();
     used.dedup();
