@@ -333,25 +333,39 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
     std::fs::create_dir_all(&dir).unwrap();
     let (exr, png, stats) = (dir.join("t.exr"), dir.join("t.png"), dir.join("t.json"));
     let triangle = format!("{FIXTURES}/one_triangle.gltf");
-    let out = Command::new(&cli)
-        .args([
-            &triangle,
+    let run = |args: &[&std::ffi::OsStr]| {
+        Command::new(&cli)
+            .args(args)
+            .env("XDG_RUNTIME_DIR", "/tmp")
+            .output()
+            .unwrap()
+    };
+    // The triangle at 40×30, 4 spp, emission only, with `extra` options.
+    let render_triangle = |extra: &[&std::ffi::OsStr]| {
+        let base = [
+            triangle.as_str(),
             "--spp",
             "4",
             "--size",
             "40x30",
             "--max-bounces",
             "0",
-            "--out",
-        ])
-        .arg(&exr)
-        .arg("--out")
-        .arg(&png)
-        .arg("--stats")
-        .arg(&stats)
-        .env("XDG_RUNTIME_DIR", "/tmp")
-        .output()
-        .unwrap();
+        ];
+        let args: Vec<&std::ffi::OsStr> = base
+            .iter()
+            .map(std::ffi::OsStr::new)
+            .chain(extra.iter().copied())
+            .collect();
+        run(&args)
+    };
+    let out = render_triangle(&[
+        "--out".as_ref(),
+        exr.as_os_str(),
+        "--out".as_ref(),
+        png.as_os_str(),
+        "--stats".as_ref(),
+        stats.as_os_str(),
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "render failed: {stderr}");
     let (size, pixels) = read_exr(&exr).unwrap();
@@ -379,23 +393,12 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
 
     // Another seed, another random sequence: the jittered coverage of the edge pixels changes.
     let reseeded = dir.join("seed.exr");
-    let out = Command::new(&cli)
-        .args([
-            &triangle,
-            "--spp",
-            "4",
-            "--size",
-            "40x30",
-            "--max-bounces",
-            "0",
-            "--seed",
-            "9",
-            "--out",
-        ])
-        .arg(&reseeded)
-        .env("XDG_RUNTIME_DIR", "/tmp")
-        .output()
-        .unwrap();
+    let out = render_triangle(&[
+        "--seed".as_ref(),
+        "9".as_ref(),
+        "--out".as_ref(),
+        reseeded.as_os_str(),
+    ]);
     assert!(
         out.status.success(),
         "render --seed failed: {}",
@@ -441,11 +444,8 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
         ),
         (vec![triangle.as_str()], "nothing to write"),
     ] {
-        let out = Command::new(&cli)
-            .args(&args)
-            .env("XDG_RUNTIME_DIR", "/tmp")
-            .output()
-            .unwrap();
+        let os_args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+        let out = run(&os_args);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{args:?} succeeded");
         assert!(
