@@ -4,9 +4,10 @@
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
-//! [--all-features]`
+//! [--schedule megakernel|wavefront] [--all-features]`
 //!
-//! `--target-threads` sets [`PathTracerDispatch`]: how many threads the dispatch aims for.
+//! `--target-threads` and `--schedule` set [`PathTracerDispatch`]: how many threads the
+//! megakernel aims for, and which schedule traces the paths.
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
@@ -74,6 +75,13 @@ fn main() {
             }
             "--target-threads" => {
                 dispatch.target_threads = value.parse().expect("--target-threads N")
+            }
+            "--schedule" => {
+                dispatch.schedule = match value.as_str() {
+                    "megakernel" => TraceSchedule::Megakernel,
+                    "wavefront" => TraceSchedule::Wavefront,
+                    other => panic!("--schedule megakernel|wavefront, not {other:?}"),
+                }
             }
             other => {
                 eprintln!("unknown argument {other}");

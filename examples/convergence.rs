@@ -6,6 +6,7 @@
 //! cargo run --release --example convergence -- [--scene FILE.glb] [--reference REF.exr]
 //!     [--max-bounces B] [--max-spp N] [--rr-depth D] [--label NAME] [--out-dir DIR]
 //!     [--mitsuba MITSUBA.csv] [--spp-per-frame N] [--target-threads N]
+//!     [--schedule megakernel|wavefront]
 //! ```
 //!
 //! Defaults: the glTF Cornell box of `../shared/scenes` against
@@ -122,6 +123,16 @@ fn main() {
             "--mitsuba" => mitsuba = Some(PathBuf::from(value)),
             "--spp-per-frame" => batch = Some(number(&value).max(1)),
             "--target-threads" => dispatch.target_threads = number(&value).max(1),
+            "--schedule" => {
+                dispatch.schedule = match value.as_str() {
+                    "megakernel" => TraceSchedule::Megakernel,
+                    "wavefront" => TraceSchedule::Wavefront,
+                    other => {
+                        eprintln!("convergence: --schedule megakernel|wavefront, not {other:?}");
+                        std::process::exit(2)
+                    }
+                }
+            }
             "--rr-depth" => roulette = number(&value),
             "--label" => label = value,
             other => {

@@ -234,7 +234,10 @@ pub struct GpuView {
     /// How the dispatch spreads paths over threads: see [`crate::trace::dispatch::TraceLayout`].
     pub sample_lanes: u32,
     pub tile_width: u32,
-    pub _pad: [u32; 2],
+    /// Paths per wave of the wavefront schedule: see [`crate::trace::dispatch::WaveLayout`].
+    pub wave_paths: u32,
+    /// Shadow rays one path vertex can queue under the wavefront schedule.
+    pub shadow_slots: u32,
 }
 
 /// `View::light_sampling`: both strategies, weighted by the power heuristic.

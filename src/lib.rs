@@ -37,7 +37,7 @@ pub mod ui;
 
 pub use scene::lights::SunDisc;
 pub use settings::{LightSampling, MotionPreview, PathTracer, PathTracerStats};
-pub use trace::dispatch::PathTracerDispatch;
+pub use trace::dispatch::{PathTracerDispatch, TraceSchedule};
 pub use trace::environment::PathTracedEnvironment;
 
 /// The types most apps need.
@@ -46,7 +46,7 @@ pub mod prelude {
     pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
     pub use crate::{
         LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerDispatch,
-        PathTracerPlugin, PathTracerStats, SunDisc,
+        PathTracerPlugin, PathTracerStats, SunDisc, TraceSchedule,
     };
 }
 
@@ -91,6 +91,7 @@ pub struct PathTracerPlugin;
 #[derive(Resource, Clone)]
 pub struct PathTracerShaders {
     pub path_trace: Handle<Shader>,
+    pub wavefront: Handle<Shader>,
     pub resolve: Handle<Shader>,
     pub ray_cast: Handle<Shader>,
     pub ray_bench: Handle<Shader>,
@@ -109,13 +110,16 @@ impl Plugin for PathTracerPlugin {
         load_shader_library!(app, "shaders/surface.wgsl");
         load_shader_library!(app, "shaders/lights.wgsl");
         load_shader_library!(app, "shaders/environment.wgsl");
+        load_shader_library!(app, "shaders/path.wgsl");
         embedded_asset!(app, "shaders/path_trace.wgsl");
+        embedded_asset!(app, "shaders/wavefront.wgsl");
         embedded_asset!(app, "shaders/resolve.wgsl");
         embedded_asset!(app, "shaders/ray_cast.wgsl");
         embedded_asset!(app, "shaders/ray_bench.wgsl");
         embedded_asset!(app, "shaders/bsdf_probe.wgsl");
         let shaders = PathTracerShaders {
             path_trace: load_embedded_asset!(app, "shaders/path_trace.wgsl"),
+            wavefront: load_embedded_asset!(app, "shaders/wavefront.wgsl"),
             resolve: load_embedded_asset!(app, "shaders/resolve.wgsl"),
             ray_cast: load_embedded_asset!(app, "shaders/ray_cast.wgsl"),
             ray_bench: load_embedded_asset!(app, "shaders/ray_bench.wgsl"),

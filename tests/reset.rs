@@ -6,6 +6,7 @@ use bevy::prelude::*;
 use bevy::render::render_resource::Extent3d;
 use bevy_path_tracer::offline::{read_accumulation, read_image_target};
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::trace::dispatch::WaveLayout;
 
 fn stats(app: &App, camera: Entity) -> PathTracerStats {
     app.world().get::<PathTracerStats>(camera).cloned().unwrap()
@@ -442,12 +443,15 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
 /// by 4 lanes (one of them tracing two samples, then a last batch of 1) and by 2 (a lower
 /// `target_threads`), and against 16 samples per frame on one thread per pixel (a
 /// `target_threads` below the pixel count), where each thread starts its next sample as soon as
-/// a path ends. All must agree up to the order of the floating-point sums, and trace exactly
-/// the same rays.
+/// a path ends. The wavefront schedule (`wavefront.wgsl`) is held to the same: in one wave per
+/// frame, and in waves of 100 paths, which split a frame's samples of a pixel between waves and
+/// leave the last wave part-full. All must agree up to the order of the floating-point sums,
+/// and trace exactly the same rays. The scene has a light slot of each kind (emissive plane,
+/// uniform environment, directional light).
 #[test]
 fn dispatch_layouts_match_one_sample_per_frame() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let render = |samples_per_frame: u32, target_threads: u32| {
+    let render = |samples_per_frame: u32, dispatch: PathTracerDispatch| {
         let tracer = PathTracer {
             max_bounces: 3,
             samples_per_frame,
@@ -455,11 +459,21 @@ fn dispatch_layouts_match_one_sample_per_frame() {
             ..default()
         };
         let (mut t, _, _) = cube_on_plane(UVec2::new(16, 12), tracer);
-        t.app.insert_resource(PathTracerDispatch { target_threads });
+        t.app.insert_resource(dispatch);
         bevy_path_tracer::offline::render(&mut t.app, t.camera, 16).unwrap()
     };
+    let megakernel = |target_threads| PathTracerDispatch {
+        target_threads,
+        schedule: TraceSchedule::Megakernel,
+        ..default()
+    };
+    let wavefront = |wave_paths: u64| PathTracerDispatch {
+        schedule: TraceSchedule::Wavefront,
+        wave_memory: wave_paths * WaveLayout::bytes_per_path(3),
+        ..default()
+    };
     let default_target = PathTracerDispatch::default().target_threads;
-    let one = render(1, default_target);
+    let one = render(1, megakernel(default_target));
     assert_finite(one.radiance.iter().copied(), "one sample per frame");
     let peak = one
         .radiance
@@ -468,14 +482,17 @@ fn dispatch_layouts_match_one_sample_per_frame() {
         .fold(0.0, f32::max);
     assert!(peak > 0.0, "the scene renders black");
     // 192 pixels: 1024 target threads give two lanes, 64 one.
-    for (batch, target) in [
-        (16, default_target),
-        (5, default_target),
-        (3, 1024),
-        (16, 64),
+    for (batch, dispatch) in [
+        (16, megakernel(default_target)),
+        (5, megakernel(default_target)),
+        (3, megakernel(1024)),
+        (16, megakernel(64)),
+        (1, wavefront(1 << 20)),
+        (16, wavefront(1 << 20)),
+        (5, wavefront(100)),
     ] {
-        let what = format!("{batch} samples per frame, {target} target threads");
-        let image = render(batch, target);
+        let what = format!("{batch} samples per frame, {dispatch:?}");
+        let image = render(batch, dispatch);
         assert_eq!(image.samples, 16);
         assert_eq!(image.rays, one.rays, "{what}: other rays were traced");
         for (i, (a, b)) in one.radiance.iter().zip(&image.radiance).enumerate() {

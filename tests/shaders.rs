@@ -20,9 +20,11 @@ const LIBRARIES: &[&str] = &[
     "surface",
     "lights",
     "environment",
+    "path",
 ];
 const ENTRY_POINTS: &[&str] = &[
     "path_trace",
+    "wavefront",
     "ray_cast",
     "ray_bench",
     "resolve",
@@ -61,11 +63,16 @@ fn compose_all(features: SceneFeatures) {
     // The FullscreenShader vertex stage is Bevy's; the resolve shader only needs its output.
     for name in ENTRY_POINTS {
         let (path, text) = source(name);
+        let mut shader_defs = shader_defs.clone();
+        // The wavefront kernels compile the shared path code with its shadow-ray queue.
+        if *name == "wavefront" {
+            shader_defs.insert("WAVEFRONT".into(), ShaderDefValue::Bool(true));
+        }
         let module = composer
             .make_naga_module(NagaModuleDescriptor {
                 source: &text,
                 file_path: &path,
-                shader_defs: shader_defs.clone(),
+                shader_defs,
                 ..Default::default()
             })
             .unwrap_or_else(|e| panic!("{features:?}: {}", e.emit_to_string(&composer)));

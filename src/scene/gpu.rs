@@ -215,6 +215,8 @@ pub struct GpuScene {
     pub blas_build_time: Duration,
     /// Emissive triangles in the light list.
     pub light_count: u32,
+    /// Bevy lights (point, spot, directional) in the punctual light block.
+    pub punctual_count: u32,
     /// What the scene's materials need from the shader.
     pub features: SceneFeatures,
     /// Every material texture, packed.
@@ -537,6 +539,7 @@ pub fn prepare_scene(
             usage: BufferUsages::UNIFORM,
         }));
         gpu.punctual_generation = Some(punctual.generation);
+        gpu.punctual_count = block.count;
         rebuilt = true;
         changed = true;
     }

@@ -30,7 +30,11 @@ struct View {
     sample_lanes: u32,
     /// Blocks per row of a workgroup's tile; it has 64 / sample_lanes / tile_width rows.
     tile_width: u32,
-    _pad: vec2<u32>,
+    /// Paths in flight per wave of the wavefront schedule (`trace::dispatch::WaveLayout`).
+    wave_paths: u32,
+    /// Shadow rays a path vertex can queue under the wavefront schedule: one per light slot the
+    /// scene uses.
+    shadow_slots: u32,
 }
 
 /// The view's environment: what escaping rays see, with the sizes of its two textures (see

@@ -1,7 +1,10 @@
 //! The per-view accumulation state machine: a buffer sized to the viewport, the samples so far,
 //! and the key of everything that, when it changes, makes those samples wrong.
 
-use super::dispatch::{PathTracerDispatch, TraceLayout};
+use super::dispatch::{
+    PathTracerDispatch, TraceLayout, TraceSchedule, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES,
+    WAVE_ARGS_BYTES, WAVE_PATH_BYTES, WAVE_SHADOW_RAY_BYTES, WAVEFRONT_STORAGE_BUFFERS, WaveLayout,
+};
 use super::environment::EnvironmentMap;
 use super::pass::PathTracePipelines;
 use crate::gpu_types::{
@@ -61,6 +64,9 @@ enum EnvironmentKey {
 /// A view's environment on the GPU: the uniform block and the radiance and CDF textures.
 struct EnvironmentGpu {
     key: EnvironmentKey,
+    /// Whether the environment is light-sampled (it has radiance), so path vertices queue a
+    /// shadow ray towards it.
+    sampled: bool,
     uniform: Buffer,
     radiance: TextureView,
     cdf: TextureView,
@@ -105,9 +111,10 @@ impl EnvironmentGpu {
         map: &EnvironmentMap,
         rotation: Quat,
     ) -> Self {
+        let gpu = map.gpu(rotation);
         let uniform = device.create_buffer_with_data(&BufferInitDescriptor {
             label: Some("path_tracer_environment"),
-            contents: bytemuck::bytes_of(&map.gpu(rotation)),
+            contents: bytemuck::bytes_of(&gpu),
             usage: BufferUsages::UNIFORM,
         });
         let radiance = float_texture(
@@ -128,6 +135,7 @@ impl EnvironmentGpu {
         );
         Self {
             key,
+            sampled: gpu.total > 0.0,
             uniform,
             radiance,
             cdf,
@@ -143,6 +151,137 @@ pub const ACCUMULATION_HEADER_BYTES: u64 = size_of::<GpuAccumulatedPixel>() as u
 pub fn accumulation_bytes(size: UVec2) -> u64 {
     ACCUMULATION_HEADER_BYTES
         + (size.x as u64) * (size.y as u64) * size_of::<GpuAccumulatedPixel>() as u64
+}
+
+/// The wavefront schedule's paths in flight for one view (`wavefront.wgsl`), sized for
+/// `capacity` paths per wave with `shadow_slots` shadow rays each.
+pub struct WaveBuffers {
+    /// `WaveControl`: counters, then the path queues.
+    pub control: Buffer,
+    /// `WaveArgs`: the indirect dispatch arguments.
+    pub args: Buffer,
+    pub args_bind_group: BindGroup,
+    paths: Buffer,
+    hits: Buffer,
+    shadow_rays: Buffer,
+    capacity: u32,
+    shadow_slots: u32,
+    pub bind_group: BindGroup,
+}
+
+impl WaveBuffers {
+    fn new(
+        device: &RenderDevice,
+        pipeline_cache: &PipelineCache,
+        pipelines: &PathTracePipelines,
+        capacity: u32,
+        shadow_slots: u32,
+        view: (&Buffer, &Buffer, &EnvironmentGpu),
+    ) -> Self {
+        let n = capacity as u64;
+        let storage = |label: &'static str, size: u64, usage: BufferUsages| {
+            device.create_buffer(&BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: BufferUsages::STORAGE | usage,
+                mapped_at_creation: false,
+            })
+        };
+        let control = storage(
+            "path_tracer_wave_control",
+            WAVE_CONTROL_HEADER_BYTES + 12 * n,
+            BufferUsages::COPY_DST,
+        );
+        let args = storage(
+            "path_tracer_wave_args",
+            WAVE_ARGS_BYTES,
+            BufferUsages::INDIRECT | BufferUsages::COPY_DST,
+        );
+        let args_bind_group = device.create_bind_group(
+            "path_tracer_wave_args_bind_group",
+            &pipeline_cache.get_bind_group_layout(&pipelines.wave_args_layout),
+            &BindGroupEntries::single(args.as_entire_binding()),
+        );
+        let paths = storage("path_tracer_wave_paths", WAVE_PATH_BYTES * n, BufferUsages::empty());
+        let hits = storage("path_tracer_wave_hits", WAVE_HIT_BYTES * n, BufferUsages::empty());
+        let shadow_rays = storage(
+            "path_tracer_wave_shadow_rays",
+            WAVE_SHADOW_RAY_BYTES * shadow_slots as u64 * n,
+            BufferUsages::empty(),
+        );
+        let mut buffers = Self {
+            bind_group: wave_bind_group(
+                device,
+                pipeline_cache,
+                pipelines,
+                view,
+                [&control, &paths, &hits, &shadow_rays],
+            ),
+            control,
+            args,
+            args_bind_group,
+            paths,
+            hits,
+            shadow_rays,
+            capacity,
+            shadow_slots,
+        };
+        buffers.rebind(device, pipeline_cache, pipelines, view);
+        buffers
+    }
+
+    fn fits(&self, layout: &WaveLayout) -> bool {
+        self.capacity >= layout.wave_paths && self.shadow_slots == layout.shadow_slots
+    }
+
+    fn rebind(
+        &mut self,
+        device: &RenderDevice,
+        pipeline_cache: &PipelineCache,
+        pipelines: &PathTracePipelines,
+        view: (&Buffer, &Buffer, &EnvironmentGpu),
+    ) {
+        self.bind_group = wave_bind_group(
+            device,
+            pipeline_cache,
+            pipelines,
+            view,
+            [&self.control, &self.paths, &self.hits, &self.shadow_rays],
+        );
+    }
+}
+
+fn wave_bind_group(
+    device: &RenderDevice,
+    pipeline_cache: &PipelineCache,
+    pipelines: &PathTracePipelines,
+    (uniform, buffer, environment): (&Buffer, &Buffer, &EnvironmentGpu),
+    [control, paths, hits, shadow_rays]: [&Buffer; 4],
+) -> BindGroup {
+    device.create_bind_group(
+        "path_tracer_wave_bind_group",
+        &pipeline_cache.get_bind_group_layout(&pipelines.wave_layout),
+        &BindGroupEntries::sequential((
+            uniform.as_entire_binding(),
+            buffer.as_entire_binding(),
+            environment.uniform.as_entire_binding(),
+            &environment.radiance,
+            &environment.cdf,
+            control.as_entire_binding(),
+            paths.as_entire_binding(),
+            hits.as_entire_binding(),
+            shadow_rays.as_entire_binding(),
+        )),
+    )
+}
+
+/// The control header (`WaveControl` in `wavefront.wgsl`) and indirect arguments (`WaveArgs`)
+/// for a frame's first wave of `paths` paths: wave 0, all its paths queued, the rest empty.
+fn wave_first_header(paths: u32) -> ([u32; 8], [u32; 8]) {
+    let mut control = [0u32; 8];
+    control[0] = paths;
+    let groups = paths.div_ceil(super::dispatch::TRACE_WORKGROUP_SIZE);
+    (control, [groups, 1, 1, 0, 0, 1, 1, 0])
 }
 
 /// A view's accumulated samples and the GPU objects that hold them.
@@ -164,6 +303,15 @@ pub struct ViewAccumulation {
     /// The trace dispatch's workgroup grid this frame (`TraceLayout::workgroups` over the
     /// frame's pixel blocks).
     pub workgroups: UVec2,
+    /// This frame's waves where the view traces with the wavefront schedule; `None` for the
+    /// megakernel.
+    pub wave_layout: Option<WaveLayout>,
+    /// Pixel blocks this frame traces (pixels, or preview blocks).
+    pub block_count: u32,
+    /// The bounce limit of this frame's paths (lower while a motion preview is drawn).
+    pub max_bounces: u32,
+    /// The wavefront schedule's buffers, once a frame has used it.
+    pub wave: Option<WaveBuffers>,
     pub trace_bind_group: BindGroup,
     pub resolve_bind_group: BindGroup,
     /// Format of the view target the resolve pass writes.
@@ -225,9 +373,23 @@ pub fn prepare_accumulation(
     queue: Res<RenderQueue>,
 ) {
     let max_texture = device.limits().max_texture_dimension_2d;
-    let target_threads = dispatch_settings
-        .map_or(PathTracerDispatch::default(), |d| *d)
-        .target_threads;
+    let dispatch_settings = dispatch_settings.map_or(PathTracerDispatch::default(), |d| *d);
+    let target_threads = dispatch_settings.target_threads;
+    let limits = device.limits();
+    let wavefront = dispatch_settings.schedule == TraceSchedule::Wavefront
+        && if limits.max_storage_buffers_per_shader_stage >= WAVEFRONT_STORAGE_BUFFERS {
+            true
+        } else {
+            warn_once!(
+                "path tracer: this GPU allows {} storage buffers per shader stage and the \
+                 wavefront schedule needs {WAVEFRONT_STORAGE_BUFFERS}; tracing with the megakernel",
+                limits.max_storage_buffers_per_shader_stage
+            );
+            false
+        };
+    let max_binding = limits
+        .max_storage_buffer_binding_size
+        .min(limits.max_buffer_size);
     for (entity, settings, camera, view, target, ambient_light, environment, accumulation) in
         &mut views
     {
@@ -316,6 +478,15 @@ pub fn prepare_accumulation(
                 &state.buffer,
                 &state.environment,
             );
+            let state = &mut *state;
+            if let Some(wave) = &mut state.wave {
+                wave.rebind(
+                    &device,
+                    &pipeline_cache,
+                    &pipelines,
+                    (&state.uniform, &state.buffer, &state.environment),
+                );
+            }
         }
         let camera_moved = state.key.world_from_clip != key.world_from_clip
             || state.key.size != key.size
@@ -338,8 +509,15 @@ pub fn prepare_accumulation(
         }
         state.target_format = target_format;
 
-        let trace = pipelines.queue_scene(&pipeline_cache, scene.features).trace;
-        let ready = pipeline_cache.get_compute_pipeline(trace).is_some()
+        let trace_ready = if wavefront {
+            pipelines
+                .queue_wave(&pipeline_cache, scene.features)
+                .ready(&pipeline_cache)
+        } else {
+            let trace = pipelines.queue_scene(&pipeline_cache, scene.features).trace;
+            pipeline_cache.get_compute_pipeline(trace).is_some()
+        };
+        let ready = trace_ready
             && !scene.waiting_for_first_build()
             && pipelines
                 .resolve_pipeline(&pipeline_cache, target_format)
@@ -364,7 +542,45 @@ pub fn prepare_accumulation(
             (1, settings.max_bounces)
         };
         let blocks = (size + pixel_size - 1) / pixel_size;
-        let layout = TraceLayout::new(blocks.x * blocks.y, dispatch, target_threads);
+        let block_count = blocks.x * blocks.y;
+        // The wavefront kernels index a frame's paths with 32 bits.
+        let dispatch = if wavefront {
+            dispatch.min((1u32 << 31) / block_count.max(1))
+        } else {
+            dispatch
+        };
+        let layout = TraceLayout::new(block_count, dispatch, target_threads);
+        let wave_layout = (wavefront && dispatch > 0).then(|| {
+            let shadow_slots = u32::from(scene.light_count > 0)
+                + u32::from(state.environment.sampled)
+                + scene.punctual_count;
+            WaveLayout::new(
+                block_count as u64 * dispatch as u64,
+                shadow_slots,
+                dispatch_settings.wave_memory,
+                max_binding,
+            )
+        });
+        if let Some(wave_layout) = &wave_layout {
+            if !state.wave.as_ref().is_some_and(|w| w.fits(wave_layout)) {
+                let state = &mut *state;
+                state.wave = Some(WaveBuffers::new(
+                    &device,
+                    &pipeline_cache,
+                    &pipelines,
+                    wave_layout.wave_paths,
+                    wave_layout.shadow_slots,
+                    (&state.uniform, &state.buffer, &state.environment),
+                ));
+            }
+            let first_wave = wave_layout
+                .wave_paths
+                .min(block_count * dispatch);
+            let wave = state.wave.as_ref().unwrap();
+            let (control, args) = wave_first_header(first_wave);
+            queue.write_buffer(&wave.control, 0, bytemuck::bytes_of(&control));
+            queue.write_buffer(&wave.args, 0, bytemuck::bytes_of(&args));
+        }
         let gpu_view = GpuView {
             world_from_clip: world_from_clip.to_cols_array_2d(),
             origin: origin.to_array(),
@@ -385,12 +601,16 @@ pub fn prepare_accumulation(
             pixel_size,
             sample_lanes: layout.sample_lanes,
             tile_width: layout.tile_width,
-            _pad: [0; 2],
+            wave_paths: wave_layout.map_or(0, |w| w.wave_paths),
+            shadow_slots: wave_layout.map_or(0, |w| w.shadow_slots),
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         state.dispatch_samples = dispatch;
         state.previewing = previewing;
         state.workgroups = layout.workgroups(blocks);
+        state.wave_layout = wave_layout;
+        state.max_bounces = max_bounces;
+        state.block_count = block_count;
         state.samples += dispatch;
         state.converged = settings.max_samples != 0 && state.samples >= settings.max_samples;
     }
@@ -464,6 +684,10 @@ fn create_accumulation(
         converged: false,
         previewing: false,
         workgroups: UVec2::ZERO,
+        wave_layout: None,
+        max_bounces: 0,
+        block_count: 0,
+        wave: None,
         trace_bind_group,
         resolve_bind_group,
         target_format,

@@ -14,6 +14,12 @@
 //! 19 % less time per sample; at 1 sample per frame, where nothing is regenerated, the loop
 //! costs 6 % (docs/BENCHMARKS.md, "Notes table"). Regenerating across several pixels per thread
 //! was measured as well and not kept.
+//!
+//! That is the megakernel schedule. The wavefront schedule ([`TraceSchedule::Wavefront`])
+//! instead keeps a wave of paths in GPU memory and runs each bounce as separate kernels: trace
+//! every live path's ray, shade the hits (queueing shadow rays and the surviving paths), trace
+//! the shadow rays. Traversal then runs without the shading state live beside it, and queue
+//! compaction keeps every warp busy with live paths. [`WaveLayout`] sizes the waves.
 
 use bevy::prelude::*;
 use bevy::render::extract_resource::ExtractResource;
@@ -21,21 +27,111 @@ use bevy::render::extract_resource::ExtractResource;
 /// Threads per trace workgroup (`@workgroup_size(64)` in `path_trace.wgsl`).
 pub const TRACE_WORKGROUP_SIZE: u32 = 64;
 
-/// How many threads a trace dispatch aims for: images with fewer pixels than this share each
-/// pixel's samples between several threads. The default, 2¹⁸, is about what a large desktop GPU
-/// keeps resident (an H100: 132 SMs × 2048). Set it lower for a small GPU; it does not change
-/// the image beyond rounding.
+/// How trace dispatches use the GPU. None of these change the image beyond the order of
+/// floating-point sums.
 #[derive(Resource, ExtractResource, Clone, Copy, Debug, PartialEq, Eq, Reflect)]
 #[reflect(Resource, Default, Clone)]
 pub struct PathTracerDispatch {
+    /// How many threads a megakernel dispatch aims for: images with fewer pixels than this
+    /// share each pixel's samples between several threads. The default, 2¹⁸, is about what a
+    /// large desktop GPU keeps resident (an H100: 132 SMs × 2048). Set it lower for a small GPU.
     pub target_threads: u32,
+    /// How paths are scheduled on the GPU.
+    pub schedule: TraceSchedule,
+    /// The most GPU memory, in bytes, the wavefront schedule keeps per view for paths in
+    /// flight; a frame with more paths traces them in several waves. The default, 768 MiB, holds
+    /// one sample of a 1080p view with three light slots in one wave.
+    pub wave_memory: u64,
 }
 
 impl Default for PathTracerDispatch {
     fn default() -> Self {
         Self {
             target_threads: 1 << 18,
+            schedule: TraceSchedule::default(),
+            wave_memory: 768 << 20,
         }
+    }
+}
+
+/// How a frame's paths are scheduled on the GPU.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Reflect)]
+pub enum TraceSchedule {
+    /// One kernel traces each path from the camera to its end, shading and shadow rays
+    /// included (`path_trace.wgsl`).
+    #[default]
+    Megakernel,
+    /// Each bounce runs apart: a kernel traces every live path's ray, one shades the hits and
+    /// queues shadow rays, one traces those (`wavefront.wgsl`). Paths wait in GPU memory between
+    /// kernels, in waves of at most [`PathTracerDispatch::wave_memory`] bytes. Falls back to
+    /// the megakernel on adapters with fewer than [`WAVEFRONT_STORAGE_BUFFERS`] storage buffers
+    /// per shader stage.
+    Wavefront,
+}
+
+/// Storage buffers the wavefront kernels bind in one stage: seven for the scene, one for
+/// accumulation, four for paths in flight and one for indirect dispatch arguments.
+pub const WAVEFRONT_STORAGE_BUFFERS: u32 = 13;
+
+/// Bytes of the wavefront schedule's control header before its queues (`WaveControl`).
+pub const WAVE_CONTROL_HEADER_BYTES: u64 = 32;
+/// Bytes of the wavefront schedule's indirect dispatch arguments (`WaveArgs`).
+pub const WAVE_ARGS_BYTES: u64 = 32;
+/// Bytes of one path in flight (`PathState`).
+pub const WAVE_PATH_BYTES: u64 = 80;
+/// Bytes of one closest hit (`RayHit`).
+pub const WAVE_HIT_BYTES: u64 = 24;
+/// Bytes of one queued shadow ray (`ShadowRay`).
+pub const WAVE_SHADOW_RAY_BYTES: u64 = 48;
+/// The most paths one wave holds: its extend dispatch must stay within 65 535 workgroups.
+pub const MAX_WAVE_PATHS: u32 = 65_535 * TRACE_WORKGROUP_SIZE;
+
+/// How one frame of the wavefront schedule splits its paths into waves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WaveLayout {
+    /// Paths per wave; the last wave may hold fewer.
+    pub wave_paths: u32,
+    pub waves: u32,
+    /// Shadow rays each path vertex can queue.
+    pub shadow_slots: u32,
+}
+
+impl WaveLayout {
+    /// The layout for `paths` paths whose vertices queue up to `shadow_slots` shadow rays,
+    /// within `memory` bytes and within `max_binding` bytes for any one buffer.
+    pub fn new(paths: u64, shadow_slots: u32, memory: u64, max_binding: u64) -> Self {
+        let shadow_slots = shadow_slots.max(1);
+        let per_path = Self::bytes_per_path(shadow_slots);
+        let shadow_bytes = WAVE_SHADOW_RAY_BYTES * shadow_slots as u64;
+        let fit = (memory / per_path)
+            .min(max_binding / WAVE_PATH_BYTES)
+            .min(max_binding / shadow_bytes)
+            .min(max_binding.saturating_sub(WAVE_CONTROL_HEADER_BYTES) / 12)
+            .clamp(1, MAX_WAVE_PATHS as u64);
+        let wave_paths = paths.clamp(1, fit) as u32;
+        Self {
+            wave_paths,
+            waves: paths.div_ceil(wave_paths as u64) as u32,
+            shadow_slots,
+        }
+    }
+
+    /// GPU bytes one path in flight takes: its state, its hit, three queue entries and its
+    /// shadow-ray slots.
+    pub fn bytes_per_path(shadow_slots: u32) -> u64 {
+        WAVE_PATH_BYTES + WAVE_HIT_BYTES + 12 + WAVE_SHADOW_RAY_BYTES * shadow_slots as u64
+    }
+
+    /// Workgroups of one thread per path of a wave.
+    pub fn path_workgroups(&self) -> u32 {
+        self.wave_paths.div_ceil(TRACE_WORKGROUP_SIZE)
+    }
+
+    /// The gather kernel's grid: one thread per block, in rows of at most 65 535 workgroups.
+    pub fn gather_workgroups(blocks: u32) -> UVec2 {
+        let groups = blocks.div_ceil(TRACE_WORKGROUP_SIZE).max(1);
+        let rows = groups.div_ceil(65_535);
+        UVec2::new(groups.div_ceil(rows), rows)
     }
 }
 
@@ -85,6 +181,33 @@ impl TraceLayout {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn waves_fit_their_memory_and_cover_every_path() {
+        let hd = 1920 * 1080;
+        let one = WaveLayout::new(hd, 1, 768 << 20, 2 << 30);
+        assert_eq!((one.wave_paths, one.waves), (hd as u32, 1));
+        let sixteen = WaveLayout::new(16 * hd, 3, 768 << 20, 2 << 30);
+        let per_path = WaveLayout::bytes_per_path(3);
+        assert!(sixteen.wave_paths as u64 * per_path <= 768 << 20);
+        assert!(sixteen.waves as u64 * sixteen.wave_paths as u64 >= 16 * hd);
+        assert!((sixteen.waves as u64 - 1) * (sixteen.wave_paths as u64) < 16 * hd);
+        // A 128 MiB binding limit (lavapipe) caps the path buffer.
+        let small = WaveLayout::new(hd, 1, 1 << 40, 128 << 20);
+        assert!(small.wave_paths as u64 * WAVE_PATH_BYTES <= 128 << 20);
+        assert!(WaveLayout::new(u64::MAX / 2, 1, 1 << 50, 1 << 50).wave_paths <= MAX_WAVE_PATHS);
+        assert_eq!(WaveLayout::new(0, 0, 0, 0).wave_paths, 1);
+        assert_eq!(WaveLayout::new(10, 0, 1 << 20, 1 << 20).shadow_slots, 1);
+    }
+
+    #[test]
+    fn gather_grid_covers_every_block() {
+        for blocks in [1u32, 63, 64, 65, 1920 * 1080, 3840 * 2160, 7680 * 4320] {
+            let g = WaveLayout::gather_workgroups(blocks);
+            assert!(g.x <= 65_535 && g.y <= 65_535, "{blocks} {g}");
+            assert!(g.x * g.y * TRACE_WORKGROUP_SIZE >= blocks, "{blocks} {g}");
+        }
+    }
 
     const TARGET: u32 = 1 << 18;
 

@@ -1,6 +1,9 @@
 //! Pipelines and the `Core3d` system that traces a view and writes it over the raster image.
 
 use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
+use super::dispatch::{
+    WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_SHADOW_RAY_BYTES, WaveLayout,
+};
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{
@@ -17,7 +20,7 @@ use bevy::render::{
     diagnostic::RecordDiagnostics,
     render_resource::{
         BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
-        CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
+        CachedRenderPipelineId, ColorTargetState, ComputePipeline, ColorWrites, ComputePassDescriptor,
         ComputePipelineDescriptor, FragmentState, LoadOp, Operations, PipelineCache,
         RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor,
         ShaderStages, StoreOp, TextureFormat, TextureSampleType,
@@ -38,6 +41,39 @@ pub struct ScenePipelines {
     pub cast: CachedComputePipelineId,
 }
 
+/// The wavefront schedule's kernels (`wavefront.wgsl`) for one set of scene features.
+#[derive(Clone, Copy, Debug)]
+pub struct WavePipelines {
+    pub generate: CachedComputePipelineId,
+    pub extend: CachedComputePipelineId,
+    pub shade: CachedComputePipelineId,
+    pub advance: CachedComputePipelineId,
+    pub shadow: CachedComputePipelineId,
+    pub gather: CachedComputePipelineId,
+    pub next: CachedComputePipelineId,
+}
+
+impl WavePipelines {
+    fn all(&self) -> [CachedComputePipelineId; 7] {
+        [
+            self.generate,
+            self.extend,
+            self.shade,
+            self.advance,
+            self.shadow,
+            self.gather,
+            self.next,
+        ]
+    }
+
+    /// Whether every kernel has compiled.
+    pub fn ready(&self, cache: &PipelineCache) -> bool {
+        self.all()
+            .iter()
+            .all(|id| cache.get_compute_pipeline(*id).is_some())
+    }
+}
+
 /// The ray-throughput benchmark's three dispatches (`ray_bench.wgsl`).
 #[derive(Clone, Copy, Debug)]
 pub struct ThroughputPipelines {
@@ -52,6 +88,8 @@ pub struct ThroughputPipelines {
 pub struct PathTracePipelines {
     pub scene_layout: BindGroupLayoutDescriptor,
     pub trace_layout: BindGroupLayoutDescriptor,
+    pub wave_layout: BindGroupLayoutDescriptor,
+    pub wave_args_layout: BindGroupLayoutDescriptor,
     pub resolve_layout: BindGroupLayoutDescriptor,
     pub cast_layout: BindGroupLayoutDescriptor,
     pub probe_layout: BindGroupLayoutDescriptor,
@@ -59,6 +97,7 @@ pub struct PathTracePipelines {
     probe: Option<CachedComputePipelineId>,
     throughput: HashMap<SceneFeatures, ThroughputPipelines>,
     scene: HashMap<SceneFeatures, ScenePipelines>,
+    wave: HashMap<SceneFeatures, WavePipelines>,
     resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
     shaders: PathTracerShaders,
     fullscreen: FullscreenShader,
@@ -94,6 +133,47 @@ impl PathTracePipelines {
         let p = ScenePipelines { trace, cast };
         self.scene.insert(features, p);
         p
+    }
+
+    /// Queues the wavefront schedule's kernels for `features` unless they already are: only
+    /// views that use the schedule compile them.
+    pub fn queue_wave(&mut self, cache: &PipelineCache, features: SceneFeatures) -> WavePipelines {
+        if let Some(p) = self.wave.get(&features) {
+            return *p;
+        }
+        let mut shader_defs = features.shader_defs();
+        shader_defs.push("WAVEFRONT".into());
+        // Only the kernels that write the indirect arguments bind them (group 2).
+        let queue = |entry_point: &'static str| {
+            let mut layout = vec![self.scene_layout.clone(), self.wave_layout.clone()];
+            if matches!(entry_point, "wave_advance" | "wave_next") {
+                layout.push(self.wave_args_layout.clone());
+            }
+            cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some(format!("path_tracer_{entry_point}_pipeline").into()),
+                layout,
+                shader: self.shaders.wavefront.clone(),
+                shader_defs: shader_defs.clone(),
+                entry_point: Some(entry_point.into()),
+                ..default()
+            })
+        };
+        let p = WavePipelines {
+            generate: queue("wave_generate"),
+            extend: queue("wave_extend"),
+            shade: queue("wave_shade"),
+            advance: queue("wave_advance"),
+            shadow: queue("wave_shadow"),
+            gather: queue("wave_gather"),
+            next: queue("wave_next"),
+        };
+        self.wave.insert(features, p);
+        p
+    }
+
+    /// The wavefront kernels queued for `features`, if any.
+    pub fn wave_pipelines(&self, features: SceneFeatures) -> Option<WavePipelines> {
+        self.wave.get(&features).copied()
     }
 
     /// Queues the BSDF probe (`offline::probe_bsdf`) on first use: apps that never probe never
@@ -150,6 +230,7 @@ impl PathTracePipelines {
         self.scene
             .values()
             .flat_map(|p| [p.trace, p.cast])
+            .chain(self.wave.values().flat_map(|p| p.all()))
             .chain(self.probe)
             .chain(
                 self.throughput
@@ -218,6 +299,30 @@ pub fn init_path_trace_pipelines(
             ),
         ),
     );
+    let wave_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_wave_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (
+                uniform::<GpuView>(),
+                storage_buffer_sized(false, accumulation_min_size()),
+                uniform::<GpuEnvironment>(),
+                texture_2d(TextureSampleType::Float { filterable: false }),
+                texture_2d(TextureSampleType::Float { filterable: false }),
+                storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_CONTROL_HEADER_BYTES + 12)),
+                storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_PATH_BYTES)),
+                storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_HIT_BYTES)),
+                storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_SHADOW_RAY_BYTES)),
+            ),
+        ),
+    );
+    let wave_args_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_wave_args_bind_group_layout",
+        &BindGroupLayoutEntries::single(
+            ShaderStages::COMPUTE,
+            storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_ARGS_BYTES)),
+        ),
+    );
     let resolve_layout = BindGroupLayoutDescriptor::new(
         "path_tracer_resolve_bind_group_layout",
         &BindGroupLayoutEntries::sequential(
@@ -263,6 +368,8 @@ pub fn init_path_trace_pipelines(
     let mut pipelines = PathTracePipelines {
         scene_layout: scene_layout.0.clone(),
         trace_layout,
+        wave_layout,
+        wave_args_layout,
         resolve_layout,
         cast_layout,
         probe_layout,
@@ -270,6 +377,7 @@ pub fn init_path_trace_pipelines(
         probe: None,
         throughput: HashMap::default(),
         scene: HashMap::default(),
+        wave: HashMap::default(),
         resolve: HashMap::default(),
         shaders: shaders.clone(),
         fullscreen: fullscreen.clone(),
@@ -277,6 +385,38 @@ pub fn init_path_trace_pipelines(
     // The plainest scene's pipelines compile while the first scene is still being extracted.
     pipelines.queue_scene(&pipeline_cache, SceneFeatures::default());
     commands.insert_resource(pipelines);
+}
+
+/// The compiled kernels of one frame's trace.
+enum TraceKernels<'a> {
+    Megakernel(&'a ComputePipeline),
+    Wavefront(WaveLayout, WaveKernels<'a>),
+}
+
+/// The wavefront schedule's compiled kernels.
+struct WaveKernels<'a> {
+    generate: &'a ComputePipeline,
+    extend: &'a ComputePipeline,
+    shade: &'a ComputePipeline,
+    advance: &'a ComputePipeline,
+    shadow: &'a ComputePipeline,
+    gather: &'a ComputePipeline,
+    next: &'a ComputePipeline,
+}
+
+impl<'a> WaveKernels<'a> {
+    fn get(p: &WavePipelines, cache: &'a PipelineCache) -> Option<Self> {
+        let get = |id| cache.get_compute_pipeline(id);
+        Some(Self {
+            generate: get(p.generate)?,
+            extend: get(p.extend)?,
+            shade: get(p.shade)?,
+            advance: get(p.advance)?,
+            shadow: get(p.shadow)?,
+            gather: get(p.gather)?,
+            next: get(p.next)?,
+        })
+    }
 }
 
 /// The path-trace pass: adds this frame's samples, then writes the running mean (times
@@ -300,22 +440,43 @@ pub fn path_trace(
     if accumulation.samples == 0 {
         return;
     }
-    let Some(scene_pipelines) = pipelines.scene_pipelines(scene.features) else {
-        return;
-    };
-    let (Some(scene_bind_group), Some(trace), Some(resolve)) = (
+    let (Some(scene_bind_group), Some(resolve)) = (
         &scene.bind_group,
-        pipeline_cache.get_compute_pipeline(scene_pipelines.trace),
         pipelines.resolve_pipeline(&pipeline_cache, accumulation.target_format),
     ) else {
         return;
+    };
+    // Only a frame that traces needs its kernels: a converged view still resolves.
+    let trace = if accumulation.dispatch_samples == 0 {
+        None
+    } else {
+        match accumulation.wave_layout {
+            Some(layout) => {
+                let Some(kernels) = pipelines
+                    .wave_pipelines(scene.features)
+                    .and_then(|p| WaveKernels::get(&p, &pipeline_cache))
+                else {
+                    return;
+                };
+                Some(TraceKernels::Wavefront(layout, kernels))
+            }
+            None => {
+                let Some(trace) = pipelines
+                    .scene_pipelines(scene.features)
+                    .and_then(|p| pipeline_cache.get_compute_pipeline(p.trace))
+                else {
+                    return;
+                };
+                Some(TraceKernels::Megakernel(trace))
+            }
+        }
     };
     // Only a frame that copies the image out needs the device beside the encoder.
     let device = read.then(|| ctx.render_device().clone());
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
     let encoder = ctx.command_encoder();
-    if accumulation.dispatch_samples > 0 {
+    if let Some(trace) = trace {
         if accumulation.samples == accumulation.dispatch_samples {
             // The first dispatch since a reset: the ray count starts over.
             encoder.clear_buffer(&accumulation.buffer, 0, Some(ACCUMULATION_HEADER_BYTES));
@@ -325,11 +486,42 @@ pub fn path_trace(
             timestamp_writes: None,
         });
         let span = diagnostics.pass_span(&mut pass, "path_tracer/trace");
-        pass.set_pipeline(trace);
         pass.set_bind_group(0, scene_bind_group, &[]);
-        pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
-        let groups = accumulation.workgroups;
-        pass.dispatch_workgroups(groups.x, groups.y, 1);
+        match trace {
+            TraceKernels::Megakernel(trace) => {
+                pass.set_pipeline(trace);
+                pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
+                let groups = accumulation.workgroups;
+                pass.dispatch_workgroups(groups.x, groups.y, 1);
+            }
+            TraceKernels::Wavefront(layout, k) => {
+                let wave = accumulation
+                    .wave
+                    .as_ref()
+                    .expect("wave buffers exist wherever a wave layout does");
+                pass.set_bind_group(1, &wave.bind_group, &[]);
+                pass.set_bind_group(2, &wave.args_bind_group, &[]);
+                let gather = WaveLayout::gather_workgroups(accumulation.block_count);
+                for _ in 0..layout.waves {
+                    pass.set_pipeline(k.generate);
+                    pass.dispatch_workgroups(layout.path_workgroups(), 1, 1);
+                    for _ in 0..=accumulation.max_bounces {
+                        pass.set_pipeline(k.extend);
+                        pass.dispatch_workgroups_indirect(&wave.args, 0);
+                        pass.set_pipeline(k.shade);
+                        pass.dispatch_workgroups_indirect(&wave.args, 0);
+                        pass.set_pipeline(k.advance);
+                        pass.dispatch_workgroups(1, 1, 1);
+                        pass.set_pipeline(k.shadow);
+                        pass.dispatch_workgroups_indirect(&wave.args, 16);
+                    }
+                    pass.set_pipeline(k.gather);
+                    pass.dispatch_workgroups(gather.x, gather.y, 1);
+                    pass.set_pipeline(k.next);
+                    pass.dispatch_workgroups(1, 1, 1);
+                }
+            }
+        }
         span.end(&mut pass);
         drop(pass);
         // The running ray total, read back by Bevy's render diagnostics where they are on.

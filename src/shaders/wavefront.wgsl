@@ -1,0 +1,256 @@
+#import bevy_path_tracer::path::{PathState, ShadowRay, start_path, shade_hit, add_sample, accumulate_block, begin_ray_count, end_ray_count, view, rays_traced, wave_path, wave_shadow_count, shadow_rays}
+#import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
+#import bevy_path_tracer::rng::rng_seed
+
+// The wavefront schedule (`trace::dispatch::TraceSchedule::Wavefront`; Laine, Karras and Aila,
+// "Megakernels Considered Harmful: Wavefront Path Tracing on GPUs", HPG 2013). A wave of paths
+// lives in `paths`; each bounce runs three kernels over queues of path indices: `wave_extend`
+// traces every live path's ray, `wave_shade` scatters at the hits and queues shadow rays and
+// the next bounce's paths, `wave_shadow` traces the shadow rays. The traversal kernels hold no
+// shading state and the shading kernel holds no traversal state, and compaction keeps every
+// warp full of live paths, however long each path turns out to be.
+//
+// Per frame: for each wave, `wave_generate`, then for each bounce `wave_extend`, `wave_shade`,
+// `wave_advance` and `wave_shadow`, then `wave_gather` and `wave_next` (`trace::pass`).
+
+/// The schedule's counters and queues. The CPU writes the header for the frame's first wave;
+/// `wave_advance` and `wave_next` keep it from then on.
+struct WaveControl {
+    /// Paths in the current queue.
+    active_paths: u32,
+    /// Paths `wave_shade` has queued for the next bounce so far.
+    next_count: atomic<u32>,
+    /// Paths in the shadow queue.
+    shadows: u32,
+    /// Paths `wave_shade` has queued shadow rays for so far.
+    shadow_next: atomic<u32>,
+    /// Which of the two path queues is current.
+    parity: u32,
+    /// The wave being traced: it covers paths [wave · wave_paths, (wave + 1) · wave_paths) of
+    /// the frame, ordered by sample, then block (`wave_block`).
+    wave: u32,
+    spare: vec2<u32>,
+    /// Two path queues of `view.wave_paths` entries each, then the shadow queue.
+    entries: array<u32>,
+}
+
+@group(1) @binding(5) var<storage, read_write> control: WaveControl;
+@group(1) @binding(6) var<storage, read_write> paths: array<PathState>;
+@group(1) @binding(7) var<storage, read_write> hits: array<RayHit>;
+
+/// Indirect dispatch arguments (x, y, z and an unused word). A group of its own, bound only by
+/// `wave_advance` and `wave_next`: a dispatch cannot read its own arguments as storage.
+struct WaveArgs {
+    /// Workgroups of `wave_extend` and `wave_shade`.
+    extend: array<u32, 4>,
+    /// Workgroups of `wave_shadow`.
+    shadow: array<u32, 4>,
+}
+
+@group(2) @binding(0) var<storage, read_write> wave_args: WaveArgs;
+
+const WAVE_WORKGROUP_SIZE: u32 = 64u;
+
+var<workgroup> group_next: atomic<u32>;
+var<workgroup> group_shadows: atomic<u32>;
+var<workgroup> group_next_base: u32;
+var<workgroup> group_shadow_base: u32;
+
+/// Pixel blocks of the frame (one pixel each at full quality; see `View::pixel_size`).
+fn wave_blocks() -> vec2<u32> {
+    let block = max(view.pixel_size, 1u);
+    return (view.size + block - 1u) / block;
+}
+
+/// The block of the frame's `b`-th block in a tiled order: bands of eight rows, each cut into
+/// tiles of 8 × 8 (narrower at the right edge, lower in the last band), so that the paths of a
+/// warp start from neighbouring pixels, as in the megakernel's tiles.
+fn wave_block(b: u32, blocks: vec2<u32>) -> vec2<u32> {
+    let band = b / (8u * blocks.x);
+    let band_y = band * 8u;
+    let h = min(8u, blocks.y - band_y);
+    let j = b - band * 8u * blocks.x;
+    let tx = j / (8u * h);
+    let w = min(8u, blocks.x - tx * 8u);
+    let local = j - tx * 8u * h;
+    return vec2(tx * 8u + local % w, band_y + local / w);
+}
+
+fn workgroups_for(n: u32) -> array<u32, 4> {
+    return array((n + WAVE_WORKGROUP_SIZE - 1u) / WAVE_WORKGROUP_SIZE, 1u, 1u, 0u);
+}
+
+/// Paths of the frame: every block's `view.sample_count` samples.
+fn frame_paths() -> u32 {
+    let blocks = wave_blocks();
+    return blocks.x * blocks.y * view.sample_count;
+}
+
+/// Starts the wave's paths at the camera and queues them all.
+@compute @workgroup_size(64, 1, 1)
+fn wave_generate(@builtin(global_invocation_id) id: vec3<u32>) {
+    let i = id.x;
+    let g = control.wave * view.wave_paths + i;
+    if i >= view.wave_paths || g >= frame_paths() {
+        return;
+    }
+    let blocks = wave_blocks();
+    let count = blocks.x * blocks.y;
+    let sample = g / count;
+    let block = max(view.pixel_size, 1u);
+    let corner = wave_block(g % count, blocks) * block;
+    let pixel_index = corner.y * view.size.x + corner.x;
+    let span = vec2<f32>(min(vec2(block), view.size - corner));
+    var rng = rng_seed(pixel_index, view.sample_base + sample, view.seed);
+    var p = start_path(vec2<f32>(corner), span, &rng);
+    p.rng = rng;
+    paths[i] = p;
+    control.entries[i] = i;
+}
+
+/// Traces the ray of every path in the current queue to its closest hit.
+@compute @workgroup_size(64, 1, 1)
+fn wave_extend(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    begin_ray_count(local);
+    let i = id.x;
+    if i < control.active_paths {
+        let path = control.entries[control.parity * view.wave_paths + i];
+        let o = paths[path].o;
+        let d = paths[path].d;
+        let bounce = paths[path].bounce;
+        rays_traced += 1u;
+        hits[path] = trace_ray(o, d, RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
+    }
+    end_ray_count(local);
+}
+
+/// Scatters every path of the current queue at its hit: queues its shadow rays, and the path
+/// itself for the next bounce if it goes on. Queue slots are taken per workgroup, with one
+/// global atomic per queue.
+@compute @workgroup_size(64, 1, 1)
+fn wave_shade(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    if local == 0u {
+        atomicStore(&group_next, 0u);
+        atomicStore(&group_shadows, 0u);
+    }
+    workgroupBarrier();
+    let i = id.x;
+    var path = 0u;
+    var alive = false;
+    var queued = false;
+    var next_slot = 0u;
+    var shadow_slot = 0u;
+    if i < control.active_paths {
+        path = control.entries[control.parity * view.wave_paths + i];
+        var p = paths[path];
+        var rng = p.rng;
+        wave_path = path;
+        wave_shadow_count = 0u;
+        alive = shade_hit(&p, hits[path], &rng);
+        p.rng = rng;
+        p.shadow_count = wave_shadow_count;
+        paths[path] = p;
+        queued = wave_shadow_count > 0u;
+        if alive {
+            next_slot = atomicAdd(&group_next, 1u);
+        }
+        if queued {
+            shadow_slot = atomicAdd(&group_shadows, 1u);
+        }
+    }
+    workgroupBarrier();
+    if local == 0u {
+        group_next_base = atomicAdd(&control.next_count, atomicLoad(&group_next));
+        group_shadow_base = atomicAdd(&control.shadow_next, atomicLoad(&group_shadows));
+    }
+    workgroupBarrier();
+    if alive {
+        control.entries[(1u - control.parity) * view.wave_paths + group_next_base + next_slot] = path;
+    }
+    if queued {
+        control.entries[2u * view.wave_paths + group_shadow_base + shadow_slot] = path;
+    }
+}
+
+/// Between `wave_shade` and `wave_shadow`: the queued paths become the current queue and the
+/// queued shadow rays the shadow queue, with their dispatch sizes.
+@compute @workgroup_size(1, 1, 1)
+fn wave_advance() {
+    let next = atomicLoad(&control.next_count);
+    atomicStore(&control.next_count, 0u);
+    control.active_paths = next;
+    wave_args.extend = workgroups_for(next);
+    let shadows = atomicLoad(&control.shadow_next);
+    atomicStore(&control.shadow_next, 0u);
+    control.shadows = shadows;
+    wave_args.shadow = workgroups_for(shadows);
+    control.parity = 1u - control.parity;
+}
+
+/// Traces the shadow rays of every path in the shadow queue and adds what reaches the path,
+/// in the order `shade_hit` queued them.
+@compute @workgroup_size(64, 1, 1)
+fn wave_shadow(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    begin_ray_count(local);
+    let i = id.x;
+    if i < control.shadows {
+        let path = control.entries[2u * view.wave_paths + i];
+        let n = paths[path].shadow_count;
+        var radiance = paths[path].radiance;
+        for (var j = 0u; j < n; j += 1u) {
+            let r = shadow_rays[path * view.shadow_slots + j];
+            rays_traced += 1u;
+            if !trace_occluded(r.origin, r.direction, r.distance) {
+                radiance += r.contribution;
+            }
+        }
+        paths[path].radiance = radiance;
+    }
+    end_ray_count(local);
+}
+
+/// Adds each block's samples in this wave to its pixels, in sample order. One thread per block,
+/// over a two-dimensional grid of workgroups (`trace::dispatch::WaveLayout::gather_workgroups`).
+@compute @workgroup_size(64, 1, 1)
+fn wave_gather(@builtin(workgroup_id) group: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    let blocks = wave_blocks();
+    let count = blocks.x * blocks.y;
+    let b = (group.y * groups.x + group.x) * WAVE_WORKGROUP_SIZE + local;
+    if b >= count {
+        return;
+    }
+    let start = control.wave * view.wave_paths;
+    let end = min(start + view.wave_paths, count * view.sample_count);
+    // This wave holds sample s of block b where start <= s · count + b < end.
+    var first = 0u;
+    if start > b {
+        first = (start - b + count - 1u) / count;
+    }
+    var last = 0u;
+    if end > b {
+        last = (end - b + count - 1u) / count;
+    }
+    if first >= last {
+        return;
+    }
+    var share = vec4(0.0);
+    var rejected = 0.0;
+    for (var s = first; s < last; s += 1u) {
+        add_sample(paths[s * count + b - start].radiance, &share, &rejected);
+    }
+    let block = max(view.pixel_size, 1u);
+    let corner = wave_block(b, blocks) * block;
+    accumulate_block(corner, block, share, rejected, view.sample_base == 0u && first == 0u);
+}
+
+/// After a wave: the next one starts with all its paths queued.
+@compute @workgroup_size(1, 1, 1)
+fn wave_next() {
+    control.wave += 1u;
+    control.parity = 0u;
+    let start = control.wave * view.wave_paths;
+    let total = frame_paths();
+    let paths_left = select(0u, min(view.wave_paths, total - start), total > start);
+    control.active_paths = paths_left;
+    wave_args.extend = workgroups_for(paths_left);
+}
