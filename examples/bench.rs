@@ -6,6 +6,9 @@
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
 //! [--schedule megakernel|wavefront] [--all-features]`
 //!
+//! `GPU ms per spp` is the trace pass's median time per frame from GPU timestamps (Bevy's render
+//! diagnostics), where the adapter has them: the GPU's share of a frame without Bevy's CPU side.
+//!
 //! `--target-threads` and `--schedule` set [`PathTracerDispatch`]: how many threads the
 //! megakernel aims for, and which schedule traces the paths.
 //!
@@ -24,7 +27,9 @@ use bevy::render::{
     render_resource::PollType,
     renderer::{RenderAdapterInfo, RenderDevice},
 };
-use bevy_path_tracer::offline::{headless_app, image_target, read_accumulation};
+use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
+use bevy::render::diagnostic::RenderDiagnosticsPlugin;
+use bevy_path_tracer::offline::{headless_app_with, image_target, read_accumulation};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::CornellBox;
 use std::time::Instant;
@@ -35,6 +40,25 @@ fn wait_for_gpu(app: &App) {
         submission_index: None,
         timeout: None,
     });
+}
+
+/// Appends the trace pass's GPU times (timestamp queries, ms) that Bevy's render diagnostics
+/// have read back since `seen`.
+fn collect_gpu_times(app: &App, seen: &mut Option<std::time::Instant>, out: &mut Vec<f64>) {
+    let Some(store) = app.world().get_resource::<DiagnosticsStore>() else {
+        return;
+    };
+    let Some(d) = store.get(&DiagnosticPath::const_new(
+        "render/path_tracer/trace/elapsed_gpu",
+    )) else {
+        return;
+    };
+    for m in d.measurements() {
+        if seen.is_none_or(|s| m.time > s) {
+            out.push(m.value);
+            *seen = Some(m.time);
+        }
+    }
 }
 
 fn main() {
@@ -90,7 +114,8 @@ fn main() {
         }
     }
 
-    let mut app = headless_app();
+    // Render diagnostics time the trace pass with GPU timestamps where the adapter has them.
+    let mut app = headless_app_with(RenderDiagnosticsPlugin);
     app.insert_resource(dispatch);
     app.insert_resource(bevy::light::GlobalAmbientLight {
         brightness: 0.0,
@@ -179,16 +204,29 @@ fn main() {
             .get_mut::<PathTracer>(camera)
             .unwrap()
             .samples_per_frame = spp;
+        let mut seen = None;
+        let mut gpu_times = Vec::new();
         for _ in 0..10 {
             app.update();
         }
         wait_for_gpu(&app);
+        collect_gpu_times(&app, &mut seen, &mut gpu_times);
+        gpu_times.clear();
         let t0 = Instant::now();
         for _ in 0..frames {
             app.update();
+            collect_gpu_times(&app, &mut seen, &mut gpu_times);
         }
         wait_for_gpu(&app);
         let elapsed = t0.elapsed().as_secs_f64();
+        // Readbacks lag a frame or two: the last measurements arrive with later updates, which
+        // trace more samples but are not on the clock.
+        for _ in 0..3 {
+            app.update();
+            collect_gpu_times(&app, &mut seen, &mut gpu_times);
+        }
+        gpu_times.sort_by(f64::total_cmp);
+        let gpu_ms_spp = (!gpu_times.is_empty()).then(|| gpu_times[gpu_times.len() / 2] / spp as f64);
         let ms_frame = elapsed * 1e3 / frames as f64;
         let ms_spp = ms_frame / spp as f64;
         let mpaths = (size.x as f64 * size.y as f64 * spp as f64 * frames as f64) / elapsed / 1e6;
@@ -197,15 +235,18 @@ fn main() {
         let image = read_accumulation(&mut app, camera).expect("the camera traces");
         let rays_per_path =
             image.rays as f64 / (size.x as f64 * size.y as f64 * image.samples.max(1) as f64);
-        rows.push((spp, ms_frame, ms_spp, mpaths, rays_per_path));
+        rows.push((spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path));
     }
     println!();
-    println!("| spp/frame | ms/frame | ms per spp | Mpaths/s | rays per path | G rays/s |");
-    println!("| --- | --- | --- | --- | --- | --- |");
-    for (spp, ms_frame, ms_spp, mpaths, rays_per_path) in rows {
+    println!(
+        "| spp/frame | ms/frame | ms per spp | GPU ms per spp (median frame) | Mpaths/s | rays per path | G rays/s |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for (spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path) in rows {
         let grays = mpaths * rays_per_path * 1e-3;
+        let gpu = gpu_ms_spp.map_or("–".into(), |g| format!("{g:.3}"));
         println!(
-            "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {mpaths:.1} | {rays_per_path:.2} | {grays:.2} |"
+            "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {gpu} | {mpaths:.1} | {rays_per_path:.2} | {grays:.2} |"
         );
     }
 

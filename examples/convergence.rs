@@ -11,8 +11,9 @@
 //!
 //! Defaults: the glTF Cornell box of `../shared/scenes` against
 //! `tests/fixtures/reference/cornell_box_64.exr`, depth 8, up to 1024 spp, output in
-//! `docs/data/`, and as many samples per frame as `offline::batch_samples` gives the image (64
-//! at 64²), which the small image's threads share (`gpu_types::sample_lanes`). The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
+//! `docs/data/`, and as many samples per frame as `offline::batch_samples` gives the image and
+//! the schedule (1024 at 64² with the wavefront schedule, 64 with the megakernel, whose lanes
+//! share them). The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
 //! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the
 //! plot and the table. The clock runs only while frames render: readbacks and metrics are not
 //! counted. relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
@@ -163,7 +164,7 @@ fn main() {
     let tracer = PathTracer {
         max_bounces,
         max_samples: 1,
-        samples_per_frame: batch.unwrap_or_else(|| batch_samples(size)),
+        samples_per_frame: batch.unwrap_or_else(|| batch_samples(size, &dispatch)),
         russian_roulette_depth: roulette,
         seed: 7,
         ..default()

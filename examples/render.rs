@@ -201,7 +201,10 @@ fn run(o: &Options) -> Result<(), String> {
     let tracer = PathTracer {
         max_bounces: o.max_bounces,
         max_samples: o.spp,
-        samples_per_frame: bevy_path_tracer::offline::batch_samples(o.size),
+        samples_per_frame: bevy_path_tracer::offline::batch_samples(
+            o.size,
+            &bevy_path_tracer::PathTracerDispatch::default(),
+        ),
         seed: o.seed,
         ..default()
     };

@@ -12,7 +12,7 @@ use crate::scene_file::{
     CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
 };
 use crate::trace::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation, accumulation_bytes};
-use crate::trace::dispatch::PathTracerDispatch;
+use crate::trace::dispatch::{PathTracerDispatch, TraceSchedule};
 use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
 use crate::{MotionPreview, PathTracer, PathTracerPlugin, PathTracerStats};
 use bevy::app::{PluginGroupBuilder, Plugins};
@@ -233,16 +233,26 @@ impl fmt::Display for OfflineError {
 
 impl std::error::Error for OfflineError {}
 
-/// Samples per frame for an offline render of `size` pixels: enough for a dispatch of about
-/// [`PathTracerDispatch`]'s default target of paths (one sample per frame for 512² and larger,
-/// 64 for 64²), so that a small image is not bound by the frame rate. Each frame's GPU work stays
-/// about that of one 512² sample.
-pub fn batch_samples(size: UVec2) -> u32 {
+/// Samples per frame for an offline render of `size` pixels under `dispatch`, so that a small
+/// image is not bound by the frame rate: enough for about [`PathTracerDispatch::target_threads`]
+/// paths per frame with the megakernel (one sample per frame for 512² and larger, 64 for 64²),
+/// and about 2²² with the wavefront schedule, which needs no threads per path to spare and so
+/// takes whole waves (two samples at 1080p, 1024 at 64²). Each frame's GPU work stays about that
+/// of one or two 1080p samples.
+pub fn batch_samples(size: UVec2, dispatch: &PathTracerDispatch) -> u32 {
     let pixels = (size.x.max(1) as u64 * size.y.max(1) as u64).max(1);
-    (PathTracerDispatch::default().target_threads as u64)
-        .div_ceil(pixels)
-        .clamp(1, crate::trace::dispatch::TRACE_WORKGROUP_SIZE as u64) as u32
+    let (paths, most) = match dispatch.schedule {
+        TraceSchedule::Megakernel => (
+            dispatch.target_threads.max(1) as u64,
+            crate::trace::dispatch::TRACE_WORKGROUP_SIZE as u64,
+        ),
+        TraceSchedule::Wavefront => (WAVEFRONT_BATCH_PATHS, 1024),
+    };
+    paths.div_ceil(pixels).clamp(1, most) as u32
 }
+
+/// Paths per frame [`batch_samples`] aims for under the wavefront schedule.
+const WAVEFRONT_BATCH_PATHS: u64 = 1 << 22;
 
 /// Renders `samples` samples per pixel through `camera` (restarting its accumulation) and
 /// returns the image. The camera gets a [`PathTracer`] if it has none; its other settings are

@@ -54,18 +54,20 @@ impl Default for PathTracerDispatch {
     }
 }
 
-/// How a frame's paths are scheduled on the GPU.
+/// How a frame's paths are scheduled on the GPU. The wavefront schedule is the default: on an
+/// H200 it traced the Cornell box at 1080p, depth 8, 3.3–4.1× faster than the megakernel
+/// (docs/BENCHMARKS.md).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Reflect)]
 pub enum TraceSchedule {
     /// One kernel traces each path from the camera to its end, shading and shadow rays
     /// included (`path_trace.wgsl`).
-    #[default]
     Megakernel,
     /// Each bounce runs apart: a kernel traces every live path's ray, one shades the hits and
     /// queues shadow rays, one traces those (`wavefront.wgsl`). Paths wait in GPU memory between
     /// kernels, in waves of at most [`PathTracerDispatch::wave_memory`] bytes. Falls back to
     /// the megakernel on adapters with fewer than [`WAVEFRONT_STORAGE_BUFFERS`] storage buffers
     /// per shader stage.
+    #[default]
     Wavefront,
 }
 
