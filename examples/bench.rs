@@ -22,14 +22,15 @@
 
 use bevy::camera::RenderTarget;
 use bevy::prelude::*;
+use bevy::render::diagnostic::RenderDiagnosticsPlugin;
 use bevy::render::{
     RenderApp,
     render_resource::PollType,
     renderer::{RenderAdapterInfo, RenderDevice},
 };
-use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
-use bevy::render::diagnostic::RenderDiagnosticsPlugin;
-use bevy_path_tracer::offline::{headless_app_with, image_target, read_accumulation};
+use bevy_path_tracer::offline::{
+    headless_app_with, image_target, read_accumulation, trace_gpu_times,
+};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::CornellBox;
 use std::time::Instant;
@@ -40,25 +41,6 @@ fn wait_for_gpu(app: &App) {
         submission_index: None,
         timeout: None,
     });
-}
-
-/// Appends the trace pass's GPU times (timestamp queries, ms) that Bevy's render diagnostics
-/// have read back since `seen`.
-fn collect_gpu_times(app: &App, seen: &mut Option<std::time::Instant>, out: &mut Vec<f64>) {
-    let Some(store) = app.world().get_resource::<DiagnosticsStore>() else {
-        return;
-    };
-    let Some(d) = store.get(&DiagnosticPath::const_new(
-        "render/path_tracer/trace/elapsed_gpu",
-    )) else {
-        return;
-    };
-    for m in d.measurements() {
-        if seen.is_none_or(|s| m.time > s) {
-            out.push(m.value);
-            *seen = Some(m.time);
-        }
-    }
 }
 
 fn main() {
@@ -210,12 +192,12 @@ fn main() {
             app.update();
         }
         wait_for_gpu(&app);
-        collect_gpu_times(&app, &mut seen, &mut gpu_times);
+        gpu_times.extend(trace_gpu_times(&app, &mut seen));
         gpu_times.clear();
         let t0 = Instant::now();
         for _ in 0..frames {
             app.update();
-            collect_gpu_times(&app, &mut seen, &mut gpu_times);
+            gpu_times.extend(trace_gpu_times(&app, &mut seen));
         }
         wait_for_gpu(&app);
         let elapsed = t0.elapsed().as_secs_f64();
@@ -223,10 +205,11 @@ fn main() {
         // trace more samples but are not on the clock.
         for _ in 0..3 {
             app.update();
-            collect_gpu_times(&app, &mut seen, &mut gpu_times);
+            gpu_times.extend(trace_gpu_times(&app, &mut seen));
         }
         gpu_times.sort_by(f64::total_cmp);
-        let gpu_ms_spp = (!gpu_times.is_empty()).then(|| gpu_times[gpu_times.len() / 2] / spp as f64);
+        let gpu_ms_spp =
+            (!gpu_times.is_empty()).then(|| gpu_times[gpu_times.len() / 2] / spp as f64);
         let ms_frame = elapsed * 1e3 / frames as f64;
         let ms_spp = ms_frame / spp as f64;
         let mpaths = (size.x as f64 * size.y as f64 * spp as f64 * frames as f64) / elapsed / 1e6;

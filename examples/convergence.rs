@@ -20,13 +20,12 @@
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
 //! reference's mean luminance at 0.18, then sRGB.
 
-use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
     RenderedImage, batch_samples, gltf_camera, headless_app_with, luminance, read_accumulation,
-    spawn_gltf,
+    spawn_gltf, trace_gpu_times,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
@@ -216,18 +215,9 @@ fn main() {
         let started = Instant::now();
         let image: RenderedImage = loop {
             app.update();
-            if let Some(store) = app.world().get_resource::<DiagnosticsStore>()
-                && let Some(d) = store.get(&DiagnosticPath::const_new(
-                    "render/path_tracer/trace/elapsed_gpu",
-                ))
-            {
-                for m in d.measurements() {
-                    if seen.is_none_or(|s| m.time > s) {
-                        gpu += m.value * 1e-3;
-                        seen = Some(m.time);
-                        gpu_measured = true;
-                    }
-                }
+            for ms in trace_gpu_times(&app, &mut seen) {
+                gpu += ms * 1e-3;
+                gpu_measured = true;
             }
             let done = app
                 .world()

@@ -17,12 +17,12 @@
 //! message, never a panic.
 
 use bevy::camera::Exposure;
-use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
     gltf_camera, headless_app_with, read_accumulation, read_image_target, spawn_gltf,
+    trace_gpu_times,
 };
 use bevy_path_tracer::output::write_exr;
 use bevy_path_tracer::prelude::*;
@@ -169,21 +169,6 @@ fn main() -> ExitCode {
     }
 }
 
-/// Sums the trace pass's GPU time over measurements newer than `seen`.
-fn gpu_time(store: &DiagnosticsStore, seen: &mut Option<Instant>, total: &mut Option<f64>) {
-    let Some(d) = store.get(&DiagnosticPath::const_new(
-        "render/path_tracer/trace/elapsed_gpu",
-    )) else {
-        return;
-    };
-    for m in d.measurements() {
-        if seen.is_none_or(|s| m.time > s) {
-            *total = Some(total.unwrap_or(0.0) + m.value * 1e-3);
-            *seen = Some(m.time);
-        }
-    }
-}
-
 fn run(o: &Options) -> Result<(), String> {
     check_scene_path(&o.scene).map_err(|e| e.to_string())?;
     let started = Instant::now();
@@ -265,8 +250,8 @@ fn run(o: &Options) -> Result<(), String> {
             .get::<PathTracerStats>(camera)
             .cloned()
             .unwrap_or_default();
-        if let Some(store) = app.world().get_resource::<DiagnosticsStore>() {
-            gpu_time(store, &mut seen, &mut gpu_seconds);
+        for ms in trace_gpu_times(&app, &mut seen) {
+            gpu_seconds = Some(gpu_seconds.unwrap_or(0.0) + ms * 1e-3);
         }
         if stats.samples > samples {
             samples = stats.samples;

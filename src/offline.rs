@@ -233,6 +233,32 @@ impl fmt::Display for OfflineError {
 
 impl std::error::Error for OfflineError {}
 
+/// The trace pass's GPU times in milliseconds, one per traced frame, that Bevy's render
+/// diagnostics have read back since `seen` (which moves past them). Empty unless the app has
+/// `RenderDiagnosticsPlugin` and the adapter has timestamp queries. Readbacks lag a frame or
+/// two behind the frame they time.
+pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
+    let Some(d) = app
+        .world()
+        .get_resource::<bevy::diagnostic::DiagnosticsStore>()
+        .and_then(|store| {
+            store.get(&bevy::diagnostic::DiagnosticPath::const_new(
+                "render/path_tracer/trace/elapsed_gpu",
+            ))
+        })
+    else {
+        return Vec::new();
+    };
+    let mut times = Vec::new();
+    for m in d.measurements() {
+        if seen.is_none_or(|s| m.time > s) {
+            times.push(m.value);
+            *seen = Some(m.time);
+        }
+    }
+    times
+}
+
 /// Samples per frame for an offline render of `size` pixels under `dispatch`, so that a small
 /// image is not bound by the frame rate: enough for about [`PathTracerDispatch::target_threads`]
 /// paths per frame with the megakernel (one sample per frame for 512² and larger, 64 for 64²),

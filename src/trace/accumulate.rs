@@ -2,8 +2,8 @@
 //! and the key of everything that, when it changes, makes those samples wrong.
 
 use super::dispatch::{
-    PathTracerDispatch, TraceLayout, TraceSchedule, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES,
-    WAVE_ARGS_BYTES, WAVE_PATH_BYTES, WAVE_SHADOW_RAY_BYTES, WAVEFRONT_STORAGE_BUFFERS, WaveLayout,
+    PathTracerDispatch, TraceLayout, TraceSchedule, WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES,
+    WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_SHADOW_RAY_BYTES, WAVEFRONT_STORAGE_BUFFERS, WaveLayout,
 };
 use super::environment::EnvironmentMap;
 use super::pass::PathTracePipelines;
@@ -202,8 +202,16 @@ impl WaveBuffers {
             &pipeline_cache.get_bind_group_layout(&pipelines.wave_args_layout),
             &BindGroupEntries::single(args.as_entire_binding()),
         );
-        let paths = storage("path_tracer_wave_paths", WAVE_PATH_BYTES * n, BufferUsages::empty());
-        let hits = storage("path_tracer_wave_hits", WAVE_HIT_BYTES * n, BufferUsages::empty());
+        let paths = storage(
+            "path_tracer_wave_paths",
+            WAVE_PATH_BYTES * n,
+            BufferUsages::empty(),
+        );
+        let hits = storage(
+            "path_tracer_wave_hits",
+            WAVE_HIT_BYTES * n,
+            BufferUsages::empty(),
+        );
         let shadow_rays = storage(
             "path_tracer_wave_shadow_rays",
             WAVE_SHADOW_RAY_BYTES * shadow_slots as u64 * n,
@@ -573,9 +581,7 @@ pub fn prepare_accumulation(
                     (&state.uniform, &state.buffer, &state.environment),
                 ));
             }
-            let first_wave = wave_layout
-                .wave_paths
-                .min(block_count * dispatch);
+            let first_wave = wave_layout.wave_paths.min(block_count * dispatch);
             let wave = state.wave.as_ref().unwrap();
             let (control, args) = wave_first_header(first_wave);
             queue.write_buffer(&wave.control, 0, bytemuck::bytes_of(&control));

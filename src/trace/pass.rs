@@ -2,7 +2,8 @@
 
 use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
 use super::dispatch::{
-    WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_SHADOW_RAY_BYTES, WaveLayout,
+    WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES,
+    WAVE_SHADOW_RAY_BYTES, WaveLayout,
 };
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
@@ -20,10 +21,10 @@ use bevy::render::{
     diagnostic::RecordDiagnostics,
     render_resource::{
         BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
-        CachedRenderPipelineId, ColorTargetState, ComputePipeline, ColorWrites, ComputePassDescriptor,
-        ComputePipelineDescriptor, FragmentState, LoadOp, Operations, PipelineCache,
-        RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor,
-        ShaderStages, StoreOp, TextureFormat, TextureSampleType,
+        CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
+        ComputePipeline, ComputePipelineDescriptor, FragmentState, LoadOp, Operations,
+        PipelineCache, RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline,
+        RenderPipelineDescriptor, ShaderStages, StoreOp, TextureFormat, TextureSampleType,
         binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
     },
     renderer::{RenderContext, ViewQuery},
@@ -309,7 +310,10 @@ pub fn init_path_trace_pipelines(
                 uniform::<GpuEnvironment>(),
                 texture_2d(TextureSampleType::Float { filterable: false }),
                 texture_2d(TextureSampleType::Float { filterable: false }),
-                storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_CONTROL_HEADER_BYTES + 12)),
+                storage_buffer_sized(
+                    false,
+                    std::num::NonZeroU64::new(WAVE_CONTROL_HEADER_BYTES + 12),
+                ),
                 storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_PATH_BYTES)),
                 storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_HIT_BYTES)),
                 storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_SHADOW_RAY_BYTES)),
