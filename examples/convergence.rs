@@ -6,7 +6,7 @@
 //! cargo run --release --example convergence -- [--scene FILE.glb] [--reference REF.exr]
 //!     [--max-bounces B] [--max-spp N] [--rr-depth D] [--label NAME] [--out-dir DIR]
 //!     [--mitsuba MITSUBA.csv] [--spp-per-frame N] [--target-threads N]
-//!     [--schedule megakernel|wavefront]
+//!     [--schedule megakernel|wavefront] [--independent]
 //! ```
 //!
 //! Defaults: the glTF Cornell box of `../shared/scenes` against
@@ -14,6 +14,10 @@
 //! `docs/data/`, and as many samples per frame as `offline::batch_samples` gives the image and
 //! the schedule (1024 at 64² with the wavefront schedule, 64 with the megakernel, whose lanes
 //! share them). The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
+//! By default the spp levels are one progressive render, read back at each level, with the
+//! clock summing the frames so far. `--independent` renders each level from scratch instead
+//! (with its own seed) and times it alone: the protocol of `tools/reference/convergence.py`,
+//! so that the two renderers' times to an error compare like for like.
 //! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the
 //! plot and the table. The clock runs only while frames render: readbacks and metrics are not
 //! counted. relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
@@ -103,7 +107,12 @@ fn main() {
     let mut mitsuba = None;
     let mut batch = None;
     let mut dispatch = PathTracerDispatch::default();
+    let mut independent = false;
     while let Some(arg) = args.next() {
+        if arg == "--independent" {
+            independent = true;
+            continue;
+        }
         let value = args.next().unwrap_or_else(|| {
             eprintln!("convergence: {arg} needs a value");
             std::process::exit(2)
@@ -211,6 +220,12 @@ fn main() {
             let mut tracer = app.world_mut().get_mut::<PathTracer>(camera).unwrap();
             tracer.max_samples = spp;
             tracer.paused = false;
+            if independent {
+                tracer.reset = true;
+                tracer.seed = 1000 + spp.trailing_zeros();
+                clock = Duration::ZERO;
+                gpu = 0.0;
+            }
         }
         let started = Instant::now();
         let image: RenderedImage = loop {
@@ -225,6 +240,16 @@ fn main() {
                 .is_some_and(|s| s.samples >= spp);
             if done {
                 clock += started.elapsed();
+                if independent {
+                    // Off the clock: the GPU times of this render's last frames arrive late.
+                    app.world_mut().get_mut::<PathTracer>(camera).unwrap().paused = true;
+                    for _ in 0..3 {
+                        app.update();
+                        for ms in trace_gpu_times(&app, &mut seen) {
+                            gpu += ms * 1e-3;
+                        }
+                    }
+                }
                 break read_accumulation(&mut app, camera).expect("the camera traces");
             }
         };
