@@ -9,6 +9,7 @@ use crate::offline::RenderedImage;
 use crate::output::{write_exr, write_png};
 use crate::readback::{AccumulationRead, ReadAccumulation};
 use crate::settings::{LightSampling, PathTracer, PathTracerStats};
+use crate::trace::dispatch::{PathTracerDispatch, TraceSchedule};
 use bevy::camera::{Exposure, RenderTarget};
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
@@ -472,6 +473,7 @@ fn panel(
     diagnostics: Option<Res<DiagnosticsStore>>,
     adapter: Option<Res<RenderAdapterInfo>>,
     progress: Res<Progress>,
+    mut dispatch: Option<ResMut<PathTracerDispatch>>,
     mut actions: MessageWriter<PathTracerAction>,
     mut commands: Commands,
 ) -> Result {
@@ -486,6 +488,7 @@ fn panel(
     }
     let ctx = contexts.ctx_mut()?;
     let mut settings = tracer.clone();
+    let mut schedule = dispatch.as_ref().map(|d| d.schedule);
     egui::Window::new("Path tracer")
         .default_pos([12.0, 12.0])
         .default_width(280.0)
@@ -636,6 +639,19 @@ fn panel(
                             ui.selectable_value(&mut settings.light_sampling, v, name);
                         }
                     });
+                if let Some(schedule) = &mut schedule {
+                    // The same image either way; only the speed differs.
+                    egui::ComboBox::from_label("schedule")
+                        .selected_text(format!("{schedule:?}"))
+                        .show_ui(ui, |ui| {
+                            for (v, name) in [
+                                (TraceSchedule::Wavefront, "wavefront"),
+                                (TraceSchedule::Megakernel, "megakernel"),
+                            ] {
+                                ui.selectable_value(schedule, v, name);
+                            }
+                        });
+                }
                 ui.checkbox(&mut settings.preview.enabled, "preview while moving");
                 ui.add_enabled(
                     settings.preview.enabled,
@@ -707,6 +723,11 @@ fn panel(
         });
     if settings != *tracer {
         *tracer = settings;
+    }
+    if let (Some(dispatch), Some(schedule)) = (&mut dispatch, schedule)
+        && dispatch.schedule != schedule
+    {
+        dispatch.schedule = schedule;
     }
     Ok(())
 }
