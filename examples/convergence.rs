@@ -242,7 +242,10 @@ fn main() {
                 clock += started.elapsed();
                 if independent {
                     // Off the clock: the GPU times of this render's last frames arrive late.
-                    app.world_mut().get_mut::<PathTracer>(camera).unwrap().paused = true;
+                    app.world_mut()
+                        .get_mut::<PathTracer>(camera)
+                        .unwrap()
+                        .paused = true;
                     for _ in 0..3 {
                         app.update();
                         for ms in trace_gpu_times(&app, &mut seen) {

@@ -515,3 +515,51 @@ fn dispatch_layouts_match_one_sample_per_frame() {
         }
     }
 }
+
+/// Switching the schedule while a view accumulates does not restart it, and the samples traced
+/// by each schedule add up to the image either alone gives: sample i is the same path under
+/// both.
+#[test]
+fn switching_the_schedule_keeps_accumulating() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let tracer = PathTracer {
+        max_bounces: 3,
+        samples_per_frame: 4,
+        max_samples: 16,
+        russian_roulette_depth: 1,
+        ..default()
+    };
+    let schedule = |schedule| PathTracerDispatch {
+        schedule,
+        ..default()
+    };
+    let (mut t, _, _) = cube_on_plane(UVec2::new(16, 12), tracer.clone());
+    t.app.insert_resource(schedule(TraceSchedule::Megakernel));
+    let halfway = run_to(&mut t.app, t.camera, 8);
+    assert_eq!(halfway.samples, 8);
+    t.app.insert_resource(schedule(TraceSchedule::Wavefront));
+    let done = run_to(&mut t.app, t.camera, 16);
+    assert_eq!(
+        done.resets, halfway.resets,
+        "the switch restarted accumulation"
+    );
+    let switched = read_accumulation(&mut t.app, t.camera).unwrap();
+    assert_eq!(switched.samples, 16);
+
+    let (mut t, _, _) = cube_on_plane(UVec2::new(16, 12), tracer);
+    t.app.insert_resource(schedule(TraceSchedule::Wavefront));
+    let alone = bevy_path_tracer::offline::render(&mut t.app, t.camera, 16).unwrap();
+    assert_eq!(switched.rays, alone.rays, "other rays were traced");
+    let peak = alone
+        .radiance
+        .iter()
+        .map(|c| c.max_element())
+        .fold(0.0, f32::max);
+    assert!(peak > 0.0, "the scene renders black");
+    for (i, (a, b)) in alone.radiance.iter().zip(&switched.radiance).enumerate() {
+        assert!(
+            (*a - *b).abs().max_element() <= 1e-5 * peak.max(a.max_element()),
+            "pixel {i}: {b} after switching, {a} with the wavefront alone"
+        );
+    }
+}
