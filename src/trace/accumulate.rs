@@ -3,7 +3,8 @@
 
 use super::dispatch::{
     PathTracerDispatch, TraceLayout, TraceSchedule, WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES,
-    WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_SHADOW_RAY_BYTES, WAVEFRONT_STORAGE_BUFFERS, WaveLayout,
+    WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_QUEUE_BYTES, WAVE_SHADOW_RAY_BYTES,
+    WAVEFRONT_STORAGE_BUFFERS, WaveLayout,
 };
 use super::environment::EnvironmentMap;
 use super::pass::PathTracePipelines;
@@ -189,7 +190,7 @@ impl WaveBuffers {
         };
         let control = storage(
             "path_tracer_wave_control",
-            WAVE_CONTROL_HEADER_BYTES + 12 * n,
+            WAVE_CONTROL_HEADER_BYTES + WAVE_QUEUE_BYTES * n,
             BufferUsages::COPY_DST,
         );
         let args = storage(
@@ -217,7 +218,7 @@ impl WaveBuffers {
             WAVE_SHADOW_RAY_BYTES * shadow_slots as u64 * n,
             BufferUsages::empty(),
         );
-        let mut buffers = Self {
+        Self {
             bind_group: wave_bind_group(
                 device,
                 pipeline_cache,
@@ -233,9 +234,7 @@ impl WaveBuffers {
             shadow_rays,
             capacity,
             shadow_slots,
-        };
-        buffers.rebind(device, pipeline_cache, pipelines, view);
-        buffers
+        }
     }
 
     fn fits(&self, layout: &WaveLayout) -> bool {

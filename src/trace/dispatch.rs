@@ -83,6 +83,9 @@ pub const WAVE_ARGS_BYTES: u64 = 32;
 pub const WAVE_PATH_BYTES: u64 = 80;
 /// Bytes of one closest hit (`RayHit`).
 pub const WAVE_HIT_BYTES: u64 = 24;
+/// Bytes of one path's queue entries: one in each of the two path queues and one in the shadow
+/// queue (`WaveControl::entries`).
+pub const WAVE_QUEUE_BYTES: u64 = 12;
 /// Bytes of one queued shadow ray (`ShadowRay`).
 pub const WAVE_SHADOW_RAY_BYTES: u64 = 48;
 /// The most paths one wave holds: its extend dispatch must stay within 65 535 workgroups.
@@ -108,7 +111,7 @@ impl WaveLayout {
         let fit = (memory / per_path)
             .min(max_binding / WAVE_PATH_BYTES)
             .min(max_binding / shadow_bytes)
-            .min(max_binding.saturating_sub(WAVE_CONTROL_HEADER_BYTES) / 12)
+            .min(max_binding.saturating_sub(WAVE_CONTROL_HEADER_BYTES) / WAVE_QUEUE_BYTES)
             .clamp(1, MAX_WAVE_PATHS as u64);
         let wave_paths = paths.clamp(1, fit) as u32;
         Self {
@@ -121,7 +124,10 @@ impl WaveLayout {
     /// GPU bytes one path in flight takes: its state, its hit, three queue entries and its
     /// shadow-ray slots.
     pub fn bytes_per_path(shadow_slots: u32) -> u64 {
-        WAVE_PATH_BYTES + WAVE_HIT_BYTES + 12 + WAVE_SHADOW_RAY_BYTES * shadow_slots as u64
+        WAVE_PATH_BYTES
+            + WAVE_HIT_BYTES
+            + WAVE_QUEUE_BYTES
+            + WAVE_SHADOW_RAY_BYTES * shadow_slots as u64
     }
 
     /// Workgroups of one thread per path of a wave.

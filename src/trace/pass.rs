@@ -2,7 +2,7 @@
 
 use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
 use super::dispatch::{
-    WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES,
+    WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_QUEUE_BYTES,
     WAVE_SHADOW_RAY_BYTES, WaveLayout,
 };
 use crate::PathTracerShaders;
@@ -42,20 +42,24 @@ pub struct ScenePipelines {
     pub cast: CachedComputePipelineId,
 }
 
-/// The wavefront schedule's kernels (`wavefront.wgsl`) for one set of scene features.
+/// The wavefront schedule's seven kernels (`wavefront.wgsl`): their pipeline ids for one set of
+/// scene features ([`WavePipelines`]), or the compiled pipelines a frame dispatches.
 #[derive(Clone, Copy, Debug)]
-pub struct WavePipelines {
-    pub generate: CachedComputePipelineId,
-    pub extend: CachedComputePipelineId,
-    pub shade: CachedComputePipelineId,
-    pub advance: CachedComputePipelineId,
-    pub shadow: CachedComputePipelineId,
-    pub gather: CachedComputePipelineId,
-    pub next: CachedComputePipelineId,
+pub struct WaveKernels<T> {
+    pub generate: T,
+    pub extend: T,
+    pub shade: T,
+    pub advance: T,
+    pub shadow: T,
+    pub gather: T,
+    pub next: T,
 }
 
-impl WavePipelines {
-    fn all(&self) -> [CachedComputePipelineId; 7] {
+/// The wavefront kernels' pipeline ids.
+pub type WavePipelines = WaveKernels<CachedComputePipelineId>;
+
+impl<T: Copy> WaveKernels<T> {
+    fn all(&self) -> [T; 7] {
         [
             self.generate,
             self.extend,
@@ -67,11 +71,24 @@ impl WavePipelines {
         ]
     }
 
+    /// Each kernel through `f`, or `None` if `f` gives `None` for any.
+    fn try_map<U>(&self, mut f: impl FnMut(T) -> Option<U>) -> Option<WaveKernels<U>> {
+        Some(WaveKernels {
+            generate: f(self.generate)?,
+            extend: f(self.extend)?,
+            shade: f(self.shade)?,
+            advance: f(self.advance)?,
+            shadow: f(self.shadow)?,
+            gather: f(self.gather)?,
+            next: f(self.next)?,
+        })
+    }
+}
+
+impl WavePipelines {
     /// Whether every kernel has compiled.
     pub fn ready(&self, cache: &PipelineCache) -> bool {
-        self.all()
-            .iter()
-            .all(|id| cache.get_compute_pipeline(*id).is_some())
+        self.try_map(|id| cache.get_compute_pipeline(id)).is_some()
     }
 }
 
@@ -312,7 +329,7 @@ pub fn init_path_trace_pipelines(
                 texture_2d(TextureSampleType::Float { filterable: false }),
                 storage_buffer_sized(
                     false,
-                    std::num::NonZeroU64::new(WAVE_CONTROL_HEADER_BYTES + 12),
+                    std::num::NonZeroU64::new(WAVE_CONTROL_HEADER_BYTES + WAVE_QUEUE_BYTES),
                 ),
                 storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_PATH_BYTES)),
                 storage_buffer_sized(false, std::num::NonZeroU64::new(WAVE_HIT_BYTES)),
@@ -394,33 +411,7 @@ pub fn init_path_trace_pipelines(
 /// The compiled kernels of one frame's trace.
 enum TraceKernels<'a> {
     Megakernel(&'a ComputePipeline),
-    Wavefront(WaveLayout, WaveKernels<'a>),
-}
-
-/// The wavefront schedule's compiled kernels.
-struct WaveKernels<'a> {
-    generate: &'a ComputePipeline,
-    extend: &'a ComputePipeline,
-    shade: &'a ComputePipeline,
-    advance: &'a ComputePipeline,
-    shadow: &'a ComputePipeline,
-    gather: &'a ComputePipeline,
-    next: &'a ComputePipeline,
-}
-
-impl<'a> WaveKernels<'a> {
-    fn get(p: &WavePipelines, cache: &'a PipelineCache) -> Option<Self> {
-        let get = |id| cache.get_compute_pipeline(id);
-        Some(Self {
-            generate: get(p.generate)?,
-            extend: get(p.extend)?,
-            shade: get(p.shade)?,
-            advance: get(p.advance)?,
-            shadow: get(p.shadow)?,
-            gather: get(p.gather)?,
-            next: get(p.next)?,
-        })
-    }
+    Wavefront(WaveLayout, WaveKernels<&'a ComputePipeline>),
 }
 
 /// The path-trace pass: adds this frame's samples, then writes the running mean (times
@@ -458,7 +449,7 @@ pub fn path_trace(
             Some(layout) => {
                 let Some(kernels) = pipelines
                     .wave_pipelines(scene.features)
-                    .and_then(|p| WaveKernels::get(&p, &pipeline_cache))
+                    .and_then(|p| p.try_map(|id| pipeline_cache.get_compute_pipeline(id)))
                 else {
                     return;
                 };
