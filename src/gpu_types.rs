@@ -21,6 +21,34 @@ pub struct GpuBvhNode {
     pub right_count: u32,
 }
 
+/// See `CwbvhNode` in `scene_bindings.wgsl`: obvhs's compressed 8-wide node
+/// (`obvhs::cwbvh::node::CwBvhNode`, Ylitie, Karras and Laine, "Efficient Incoherent Ray
+/// Traversal on GPUs Through Compressed Wide BVHs", HPG 2017), byte for byte, with its byte
+/// arrays read as little-endian words. 80 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCwbvhNode {
+    /// The origin of the children's quantisation grid (the node box's minimum).
+    pub p: [f32; 3],
+    /// Bytes 0–2: the biased exponents of the grid's cell size per axis; byte 3: which child
+    /// slots are inner nodes.
+    pub e_imask: u32,
+    /// First child node, relative to the mesh's first node.
+    pub child_base: u32,
+    /// First triangle of the node's leaves, in the mesh's leaf order.
+    pub triangle_base: u32,
+    /// One byte per child slot: for leaves, the triangle offset (low 5 bits) and the count in
+    /// unary (high 3); for inner nodes, 24 + the slot; 0 for an empty slot.
+    pub child_meta: [u32; 2],
+    /// Quantised child boxes, one byte per slot.
+    pub min_x: [u32; 2],
+    pub max_x: [u32; 2],
+    pub min_y: [u32; 2],
+    pub max_y: [u32; 2],
+    pub min_z: [u32; 2],
+    pub max_z: [u32; 2],
+}
+
 /// See `Triangle` in `types.wgsl`. 48 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -366,6 +394,7 @@ const _: () = assert!(size_of::<GpuShadingMaterial>() == 80);
 const _: () = assert!(size_of::<GpuProbeQuery>() == 128);
 const _: () = assert!(size_of::<GpuProbeResult>() == 80);
 const _: () = assert!(size_of::<GpuBvhNode>() == 64);
+const _: () = assert!(size_of::<GpuCwbvhNode>() == 80);
 const _: () = assert!(size_of::<GpuTriangle>() == 48);
 const _: () = assert!(size_of::<GpuVertex>() == 16);
 const _: () = assert!(size_of::<GpuInstance>() == 112);
@@ -386,6 +415,7 @@ const _: () = assert!(size_of::<GpuThroughputHit>() == 16);
 /// Every shared struct's WGSL name and Rust size, for the layout test.
 pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("BvhNode", size_of::<GpuBvhNode>()),
+    ("CwbvhNode", size_of::<GpuCwbvhNode>()),
     ("Triangle", size_of::<GpuTriangle>()),
     ("Vertex", size_of::<GpuVertex>()),
     ("Instance", size_of::<GpuInstance>()),

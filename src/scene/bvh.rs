@@ -1,24 +1,27 @@
-//! BLAS and TLAS construction with obvhs, flattened into the GPU's two-children-per-node layout.
+//! BLAS and TLAS construction with obvhs. BLASes are compressed 8-wide BVHs (obvhs's CWBVH,
+//! uploaded as built); the TLAS, over a handful of instances, is a BVH2 flattened into the
+//! GPU's two-children-per-node layout.
 //!
 //! obvhs 0.4 uses glam 0.34 while Bevy 0.19 uses glam 0.32; positions cross that boundary as
 //! plain arrays here, so no other module sees obvhs's types.
 
 use super::mesh::{MeshGeometry, encode_octahedral, encode_tangent};
-use crate::gpu_types::{GpuBvhNode, GpuTriangle, GpuVertex};
+use crate::gpu_types::{GpuBvhNode, GpuCwbvhNode, GpuTriangle, GpuVertex};
 use bevy::prelude::*;
 use obvhs::{
     BvhBuildParams,
     aabb::Aabb,
-    bvh2::{Bvh2, builder::build_bvh2, builder::build_bvh2_from_tris},
+    bvh2::{Bvh2, builder::build_bvh2},
+    cwbvh::builder::build_cwbvh_from_tris,
     triangle::Triangle,
 };
 use obvhs_glam::Vec3A;
 use std::time::{Duration, Instant};
 
 /// The largest stacks of the WGSL traversal loops (`bvh.wgsl`; scenes get smaller ones sized to
-/// their trees, `SceneFeatures::with_stacks`). Ordered traversal pushes at most one node per
-/// level and the loop keeps one slot as an overflow guard, so a tree shallower than this never
-/// overflows the stack.
+/// their trees, `SceneFeatures::with_stacks`). Both traversals push at most one entry per level
+/// (a BVH2 node, or a CWBVH node's remaining children) and the loop keeps one slot as an
+/// overflow guard, so a tree shallower than this never overflows the stack.
 pub const BLAS_STACK_SIZE: usize = 64;
 /// See [`BLAS_STACK_SIZE`].
 pub const TLAS_STACK_SIZE: usize = 32;
@@ -27,10 +30,20 @@ pub const TLAS_STACK_SIZE: usize = 32;
 /// tracer uses, so the slab test rejects it without a special case in the hot loop.
 const EMPTY_CHILD_POSITION: f32 = 1e35;
 
+/// How far the traversal widens each quantised CWBVH child box, in grid cells, on every side
+/// (`CWBVH_PAD` in `bvh.wgsl`). obvhs rounds boxes outwards to the grid, but in f32, and the
+/// shader evaluates the slabs as q·(cell/d) + (p − o)/d, whose rounding is relative to the
+/// node's size rather than to t: without a margin a ray through a shared edge on a cell
+/// boundary could miss both neighbours. 1/16 of a cell is 1/4080 of the node and far above
+/// that rounding for any origin within a few thousand node sizes; beyond that the relative
+/// scale on the exit distance covers it.
+pub const CWBVH_PAD: f32 = 1.0 / 16.0;
+
 /// One mesh's bottom-level acceleration structure and the attributes its hits read.
 #[derive(Clone, Debug, Default)]
 pub struct Blas {
-    pub nodes: Vec<GpuBvhNode>,
+    /// Compressed 8-wide nodes, the root first; child and triangle indices are mesh-local.
+    pub nodes: Vec<GpuCwbvhNode>,
     /// Triangles in leaf order, as the traversal visits them.
     pub triangles: Vec<GpuTriangle>,
     pub vertices: Vec<GpuVertex>,
@@ -89,8 +102,14 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
             }
         })
         .collect();
-    let bvh = build_bvh2_from_tris(&tris, params, &mut Duration::default());
-    let (nodes, depth) = flatten(&bvh);
+    let bvh = build_cwbvh_from_tris(&tris, params, &mut Duration::default());
+    // An empty node (every slot's meta 0) stands for a mesh without triangles: no ray enters it.
+    let nodes: Vec<GpuCwbvhNode> = if bvh.nodes.is_empty() {
+        vec![GpuCwbvhNode::default()]
+    } else {
+        bytemuck::cast_slice(&bvh.nodes).to_vec()
+    };
+    let depth = cwbvh_depth(&nodes);
     if depth >= BLAS_STACK_SIZE {
         return Err(BvhError::TooDeep {
             depth,
@@ -263,20 +282,97 @@ fn flatten(bvh: &Bvh2) -> (Vec<GpuBvhNode>, usize) {
     (out, depth)
 }
 
-/// Ray/box slab test matching `intersect_aabb` in `bvh.wgsl`.
-fn ray_box(o: Vec3, inv_d: Vec3, t_max: f32, lo: [f32; 3], hi: [f32; 3]) -> bool {
-    let t0 = (Vec3::from(lo) - o) * inv_d;
-    let t1 = (Vec3::from(hi) - o) * inv_d;
-    let near = t0.min(t1).max_element().max(0.0);
-    // 1 + 2γ(3), as `SLAB_EXIT_SCALE` in the shader.
-    let far = t0.max(t1).min_element() * 1.0000004;
-    near <= far && near <= t_max
+/// Levels of a CWBVH, the root counting one.
+fn cwbvh_depth(nodes: &[GpuCwbvhNode]) -> usize {
+    let mut depth = 1;
+    let mut stack = vec![(0u32, 1usize)];
+    while let Some((i, level)) = stack.pop() {
+        depth = depth.max(level);
+        let n = &nodes[i as usize];
+        for c in 0..(n.e_imask >> 24).count_ones() {
+            stack.push((n.child_base + c, level + 1));
+        }
+    }
+    depth
 }
 
-/// Visits every leaf a ray can enter, in the GPU layout: the CPU mirror of the WGSL traversal,
-/// used to test the flattened trees against brute force.
+/// Byte `slot` of a pair of words holding one byte per child slot.
+fn slot_byte(words: [u32; 2], slot: usize) -> u32 {
+    (words[slot / 4] >> (8 * (slot % 4))) & 0xff
+}
+
+/// What child `slot` of a CWBVH node holds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CwbvhChild {
+    Empty,
+    /// Node index, mesh-local.
+    Inner(u32),
+    /// `count` triangles from leaf-order index `first`.
+    Leaf {
+        first: u32,
+        count: u32,
+    },
+}
+
+/// Decodes child `slot` of `n` (obvhs's `child_meta`; see `GpuCwbvhNode::child_meta`).
+pub fn cwbvh_child(n: &GpuCwbvhNode, slot: usize) -> CwbvhChild {
+    let meta = slot_byte(n.child_meta, slot);
+    if meta == 0 {
+        CwbvhChild::Empty
+    } else if meta >> 5 == 1 && meta & 0x1f >= 24 {
+        let imask = n.e_imask >> 24;
+        // Inner children are stored in slot order.
+        CwbvhChild::Inner(n.child_base + (imask & ((1 << slot) - 1)).count_ones())
+    } else {
+        CwbvhChild::Leaf {
+            first: n.triangle_base + (meta & 0x1f),
+            count: (meta >> 5).count_ones(),
+        }
+    }
+}
+
+/// Child `slot`'s quantised box in world units, widened by [`CWBVH_PAD`] cells.
+pub fn cwbvh_child_box(n: &GpuCwbvhNode, slot: usize) -> ([f64; 3], [f64; 3]) {
+    let words = [[n.min_x, n.max_x], [n.min_y, n.max_y], [n.min_z, n.max_z]];
+    let mut lo = [0.0; 3];
+    let mut hi = [0.0; 3];
+    for a in 0..3 {
+        let cell = f32::from_bits(((n.e_imask >> (8 * a)) & 0xff) << 23) as f64;
+        let pad = CWBVH_PAD as f64;
+        lo[a] = n.p[a] as f64 + (slot_byte(words[a][0], slot) as f64 - pad) * cell;
+        hi[a] = n.p[a] as f64 + (slot_byte(words[a][1], slot) as f64 + pad) * cell;
+    }
+    (lo, hi)
+}
+
+/// The shader's CWBVH child test (`intersect_cwbvh_node` in `bvh.wgsl`), in the same f32
+/// arithmetic and order: whether the ray enters child `slot` within [0, t_max].
+fn cwbvh_child_hit(n: &GpuCwbvhNode, slot: usize, o: Vec3, inv_d: Vec3, t_max: f32) -> bool {
+    let words = [[n.min_x, n.max_x], [n.min_y, n.max_y], [n.min_z, n.max_z]];
+    let mut near = 0.0f32;
+    let mut far = f32::INFINITY;
+    for a in 0..3 {
+        let cell = f32::from_bits(((n.e_imask >> (8 * a)) & 0xff) << 23);
+        let scale = cell * inv_d[a];
+        let offset = (n.p[a] - o[a]) * inv_d[a];
+        let pad = CWBVH_PAD * scale.abs();
+        let (mut q_near, mut q_far) = (
+            slot_byte(words[a][0], slot) as f32,
+            slot_byte(words[a][1], slot) as f32,
+        );
+        if inv_d[a] < 0.0 {
+            std::mem::swap(&mut q_near, &mut q_far);
+        }
+        near = near.max(q_near.mul_add(scale, offset - pad));
+        far = far.min(q_far.mul_add(scale, offset + pad));
+    }
+    near <= (far * 1.0000004).min(t_max)
+}
+
+/// Visits every leaf a ray can enter, in the GPU layout: the CPU mirror of the WGSL node test,
+/// used to test the built trees against brute force.
 pub fn for_each_leaf_hit(
-    nodes: &[GpuBvhNode],
+    nodes: &[GpuCwbvhNode],
     o: Vec3,
     d: Vec3,
     t_max: f32,
@@ -286,16 +382,15 @@ pub fn for_each_leaf_hit(
     let mut stack = vec![0u32];
     while let Some(i) = stack.pop() {
         let n = &nodes[i as usize];
-        for (lo, hi, index, count) in [
-            (n.left_min, n.left_max, n.left_index, n.left_count),
-            (n.right_min, n.right_max, n.right_index, n.right_count),
-        ] {
-            if ray_box(o, inv_d, t_max, lo, hi) {
-                if count > 0 {
-                    leaf(index, count);
-                } else {
-                    stack.push(index);
-                }
+        for slot in 0..8 {
+            let child = cwbvh_child(n, slot);
+            if child == CwbvhChild::Empty || !cwbvh_child_hit(n, slot, o, inv_d, t_max) {
+                continue;
+            }
+            match child {
+                CwbvhChild::Inner(c) => stack.push(c),
+                CwbvhChild::Leaf { first, count } => leaf(first, count),
+                CwbvhChild::Empty => {}
             }
         }
     }
@@ -339,10 +434,11 @@ mod tests {
         ]
     }
 
-    /// Every triangle is reachable exactly once through the flattened tree (or, with spatial
-    /// splits, at least once), and every leaf box contains its triangles.
+    /// Every triangle is reachable exactly once through the CWBVH (or, with spatial splits, at
+    /// least once), and every quantised leaf box, as the shader widens it, contains its
+    /// triangles.
     #[test]
-    fn flattened_blas_covers_every_triangle_under_every_preset() {
+    fn blas_covers_every_triangle_under_every_preset() {
         for (p, params) in all_presets().into_iter().enumerate() {
             for n in [1, 2, 3, 17, 1000] {
                 let g = random_geometry(n, 7 + n as u64);
@@ -351,38 +447,26 @@ mod tests {
                 let mut stack = vec![0u32];
                 while let Some(i) = stack.pop() {
                     let node = blas.nodes[i as usize];
-                    for (lo, hi, index, count) in [
-                        (
-                            node.left_min,
-                            node.left_max,
-                            node.left_index,
-                            node.left_count,
-                        ),
-                        (
-                            node.right_min,
-                            node.right_max,
-                            node.right_index,
-                            node.right_count,
-                        ),
-                    ] {
-                        if lo[0] == EMPTY_CHILD_POSITION {
-                            continue;
-                        }
-                        if count == 0 {
-                            stack.push(index);
-                            continue;
-                        }
-                        for k in index..index + count {
-                            let t = blas.triangles[k as usize];
-                            for v in [t.a, t.b, t.c] {
-                                for a in 0..3 {
-                                    // Spatial splits clip boxes to the part of a triangle inside.
-                                    if !params.pre_split {
-                                        assert!(v[a] >= lo[a] && v[a] <= hi[a], "preset {p}");
+                    for slot in 0..8 {
+                        let (lo, hi) = cwbvh_child_box(&node, slot);
+                        match cwbvh_child(&node, slot) {
+                            CwbvhChild::Empty => {}
+                            CwbvhChild::Inner(c) => stack.push(c),
+                            CwbvhChild::Leaf { first, count } => {
+                                for k in first..first + count {
+                                    let t = blas.triangles[k as usize];
+                                    for v in [t.a, t.b, t.c] {
+                                        for a in 0..3 {
+                                            // Spatial splits clip boxes to the part of a triangle inside.
+                                            if !params.pre_split {
+                                                let x = v[a] as f64;
+                                                assert!(x >= lo[a] && x <= hi[a], "preset {p}");
+                                            }
+                                        }
                                     }
+                                    seen[blas.source_triangles[k as usize] as usize] += 1;
                                 }
                             }
-                            seen[blas.source_triangles[k as usize] as usize] += 1;
                         }
                     }
                 }
@@ -398,9 +482,10 @@ mod tests {
         }
     }
 
-    /// Closest hits through the flattened BVH equal brute force over all triangles.
+    /// Closest hits through the CWBVH, with the shader's node test, equal brute force over all
+    /// triangles.
     #[test]
-    fn flattened_blas_traversal_matches_brute_force() {
+    fn blas_traversal_matches_brute_force() {
         let g = random_geometry(2000, 3);
         for params in all_presets() {
             let blas = build_blas(&g, params).unwrap();

@@ -9,10 +9,10 @@ use super::mesh::MeshGeometry;
 use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
-    GpuBvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights, GpuSceneInfo,
-    GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, MATERIAL_ALPHA_BLEND,
-    MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT, SPECULAR_ALBEDO_SIZE,
-    TEXTURE_PRESENT,
+    GpuBvhNode, GpuCwbvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights,
+    GpuSceneInfo, GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED,
+    MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT,
+    SPECULAR_ALBEDO_SIZE, TEXTURE_PRESENT,
 };
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -45,7 +45,7 @@ impl SceneBindGroupLayout {
                 ShaderStages::COMPUTE,
                 (
                     read_only_storage::<GpuBvhNode>(),
-                    read_only_storage::<GpuBvhNode>(),
+                    read_only_storage::<GpuCwbvhNode>(),
                     read_only_storage::<GpuTriangle>(),
                     read_only_storage::<GpuVertex>(),
                     read_only_storage::<GpuInstance>(),

@@ -1,7 +1,7 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::rng::pcg_hash
 
@@ -140,50 +140,122 @@ fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec
     return object_from_world[0].xyz * n.x + object_from_world[1].xyz * n.y + object_from_world[2].xyz * n.z;
 }
 
-/// Closest hit within one instance's BLAS. The ray is in object space with an unnormalised
-/// direction, so t is the same parameter as in world space and `hit.t` carries across instances.
+/// How far each quantised child box is widened, in grid cells (`scene::bvh::CWBVH_PAD`, which
+/// says why).
+const CWBVH_PAD: f32 = 0.0625;
+
+/// BLAS node `index` (of the packed buffer), from its five words.
+fn load_cwbvh_node(index: u32) -> CwbvhNode {
+    let base = 5u * index;
+    let w0 = blas_nodes[base];
+    let w1 = blas_nodes[base + 1u];
+    let w2 = blas_nodes[base + 2u];
+    let w3 = blas_nodes[base + 3u];
+    let w4 = blas_nodes[base + 4u];
+    return CwbvhNode(bitcast<vec3<f32>>(w0.xyz), w0.w, w1.x, w1.y, w1.zw, w2.xy, w2.zw, w3.xy, w3.zw, w4.xy, w4.zw);
+}
+
+/// The children of CWBVH node `n` that the ray enters within [0, t_max], as a hit mask in the
+/// layout of Ylitie, Karras and Laine (HPG 2017, section 3.2): bits 24–31 are the inner
+/// children, at 24 + (slot ^ octant) so that the highest set bit is the nearest child in the
+/// ray's octant (obvhs orders the slots for that); bits 0–23 are the triangles of the leaf
+/// children, at their offsets from `n.triangle_base`.
+fn intersect_cwbvh_node(n: CwbvhNode, o: vec3<f32>, inv_d: vec3<f32>, oct_inv4: u32, t_max: f32) -> u32 {
+    // The ray in the node's grid: t = q · cell/d + (p − o)/d, the padding folded into the
+    // offsets of the near and the far planes.
+    let cell = bitcast<vec3<f32>>(((vec3(n.e_imask) >> vec3(0u, 8u, 16u)) & vec3(0xffu)) << vec3(23u));
+    // unpack4x8unorm gives q/255.
+    let scale = cell * inv_d * 255.0;
+    let offset = (n.p - o) * inv_d;
+    let pad = (CWBVH_PAD / 255.0) * abs(scale);
+    let near_offset = offset - pad;
+    let far_offset = offset + pad;
+    let negative = inv_d < vec3(0.0);
+    var hits = 0u;
+    for (var half = 0u; half < 2u; half += 1u) {
+        let child_meta = n.child_meta[half];
+        // Small trees often fill only the first four slots.
+        if child_meta == 0u {
+            continue;
+        }
+        let near_x = unpack4x8unorm(select(n.min_x[half], n.max_x[half], negative.x));
+        let far_x = unpack4x8unorm(select(n.max_x[half], n.min_x[half], negative.x));
+        let near_y = unpack4x8unorm(select(n.min_y[half], n.max_y[half], negative.y));
+        let far_y = unpack4x8unorm(select(n.max_y[half], n.min_y[half], negative.y));
+        let near_z = unpack4x8unorm(select(n.min_z[half], n.max_z[half], negative.z));
+        let far_z = unpack4x8unorm(select(n.max_z[half], n.min_z[half], negative.z));
+        let t_near = max(
+            max(near_x * scale.x + near_offset.x, near_y * scale.y + near_offset.y),
+            max(near_z * scale.z + near_offset.z, vec4(0.0)),
+        );
+        let t_far = min(
+            min(min(far_x * scale.x + far_offset.x, far_y * scale.y + far_offset.y), far_z * scale.z + far_offset.z) * SLAB_EXIT_SCALE,
+            vec4(t_max),
+        );
+        let entered = t_near <= t_far;
+        // Per slot: how many bits it sets (1 for an inner child, the unary triangle count for a
+        // leaf, 0 when empty) and where (see above).
+        let inner = ((child_meta & (child_meta << 1u)) & 0x10101010u) >> 4u;
+        let bit_index = (child_meta ^ (oct_inv4 & (inner * 0xffu))) & 0x1f1f1f1fu;
+        let child_bits = (child_meta >> 5u) & 0x07070707u;
+        for (var j = 0u; j < 4u; j += 1u) {
+            if entered[j] {
+                hits |= ((child_bits >> (8u * j)) & 0xffu) << ((bit_index >> (8u * j)) & 0xffu);
+            }
+        }
+    }
+    return hits;
+}
+
+/// Closest hit within one instance's BLAS, a CWBVH traversed as in Ylitie, Karras and Laine
+/// (HPG 2017, algorithm 1): the stack holds groups of a node's children still to visit (x the
+/// first child's index, y the hit mask), so one entry stands for up to seven nodes. The ray is
+/// in object space with an unnormalised direction, so t is the same parameter as in world space
+/// and `hit.t` carries across instances.
 ///
 /// `stack` belongs to the ray, not to this call, so it is initialised once per ray rather than
 /// once per instance the ray visits; each call leaves it empty.
-fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<u32, BLAS_STACK_SIZE>>) {
+fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<vec2<u32>, BLAS_STACK_SIZE>>) {
     let any_hit = (flags & RAY_ANY_HIT) != 0u;
     let inv_d = safe_inverse(d);
     let wray = watertight_ray(o, d);
+    // 7 − the ray's octant in every byte, with x as bit 2 (obvhs's `ray_get_octant_inv4`).
+    let oct_inv4 = select(0x04040404u, 0u, d.x < 0.0) | select(0x02020202u, 0u, d.y < 0.0) | select(0x01010101u, 0u, d.z < 0.0);
     var sp = 0u;
-    var node = 0u;
+    // The root, as the only child of a virtual parent: bit 31 set, index 0.
+    var node_group = vec2(0u, 0x80000000u);
     loop {
-        let n = blas_nodes[inst.node_offset + node];
-        let tl = intersect_aabb(o, inv_d, (*hit).t, n.left_min, n.left_max);
-        let tr = intersect_aabb(o, inv_d, (*hit).t, n.right_min, n.right_max);
-        var enter_left = tl < INF;
-        var enter_right = tr < INF;
-        if enter_left && n.left_count > 0u {
-            intersect_leaf(inst, instance_index, wray, d, n.left_index, n.left_count, flags, seed, hit);
-            enter_left = false;
+        var triangle_group = vec2(0u);
+        if (node_group.y & 0xff000000u) != 0u {
+            let group = node_group.y;
+            let bit = firstLeadingBit(group & 0xff000000u);
+            node_group.y = group & ~(1u << bit);
+            if (node_group.y & 0xff000000u) != 0u {
+                (*stack)[sp] = node_group;
+                sp = min(sp + 1u, BLAS_STACK_SIZE - 1u);
+            }
+            // Inner children are stored in slot order: count the inner slots below this one
+            // (the group's low byte is the parent's inner mask).
+            let slot = (bit - 24u) ^ (oct_inv4 & 0xffu);
+            let index = node_group.x + countOneBits(group & ~(0xffffffffu << slot));
+            let n = load_cwbvh_node(inst.node_offset + index);
+            let hits = intersect_cwbvh_node(n, o, inv_d, oct_inv4, (*hit).t);
+            node_group = vec2(n.child_base, (hits & 0xff000000u) | (n.e_imask >> 24u));
+            triangle_group = vec2(n.triangle_base, hits & 0x00ffffffu);
         }
-        if enter_right && n.right_count > 0u {
-            intersect_leaf(inst, instance_index, wray, d, n.right_index, n.right_count, flags, seed, hit);
-            enter_right = false;
+        while triangle_group.y != 0u {
+            let bit = firstLeadingBit(triangle_group.y);
+            triangle_group.y &= ~(1u << bit);
+            if intersect_triangle_at(inst, instance_index, wray, d, triangle_group.x + bit, flags, seed, hit) && any_hit {
+                return;
+            }
         }
-        if any_hit && (*hit).instance != NO_HIT {
-            break;
-        }
-        if enter_left && enter_right {
-            // Visit the nearer child first; the other waits on the stack.
-            let left_first = tl <= tr;
-            (*stack)[sp] = select(n.left_index, n.right_index, left_first);
-            sp = min(sp + 1u, BLAS_STACK_SIZE - 1u);
-            node = select(n.right_index, n.left_index, left_first);
-        } else if enter_left {
-            node = n.left_index;
-        } else if enter_right {
-            node = n.right_index;
-        } else {
+        if (node_group.y & 0xff000000u) == 0u {
             if sp == 0u {
                 break;
             }
             sp -= 1u;
-            node = (*stack)[sp];
+            node_group = (*stack)[sp];
         }
     }
 }
@@ -224,29 +296,25 @@ fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>
     return true;
 }
 
-fn intersect_leaf(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) {
-    let any_hit = (flags & RAY_ANY_HIT) != 0u;
-    for (var i = 0u; i < count; i += 1u) {
-        let local = first + i;
-        let tri = triangles[inst.triangle_offset + local];
-        let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
-        var accepted = h.x < (*hit).t;
+/// Tests leaf-order triangle `local` of the instance and records an accepted hit closer than
+/// `hit.t`; returns whether it did.
+fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, local: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) -> bool {
+    let tri = triangles[inst.triangle_offset + local];
+    let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
+    var accepted = h.x < (*hit).t;
 #ifdef HIT_FILTER
-        accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
+    accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
 #endif
-        if accepted {
-            (*hit).t = h.x;
-            (*hit).instance = instance_index;
-            (*hit).triangle = local;
-            (*hit).barycentrics = h.yz;
-            if any_hit {
-                return;
-            }
-        }
+    if accepted {
+        (*hit).t = h.x;
+        (*hit).instance = instance_index;
+        (*hit).triangle = local;
+        (*hit).barycentrics = h.yz;
     }
+    return accepted;
 }
 
-fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<u32, BLAS_STACK_SIZE>>) {
+fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<vec2<u32>, BLAS_STACK_SIZE>>) {
     let any_hit = (flags & RAY_ANY_HIT) != 0u;
     for (var i = 0u; i < count; i += 1u) {
         let index = first + i;
@@ -285,7 +353,7 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
     hit.instance = NO_HIT;
     let inv_d = safe_inverse(d);
     var stack: array<u32, TLAS_STACK_SIZE>;
-    var blas_stack: array<u32, BLAS_STACK_SIZE>;
+    var blas_stack: array<vec2<u32>, BLAS_STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {

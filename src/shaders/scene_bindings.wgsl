@@ -3,7 +3,7 @@
 // The scene's structs live beside the bindings that hold them, so that every module importing a
 // binding also sees its type.
 
-/// A BVH2 node that stores the bounds of both children, so that one fetch decides which
+/// A TLAS node (BVH2) that stores the bounds of both children, so that one fetch decides which
 /// children a ray enters. A child with `count == 0` is an inner node at `index`; otherwise it is
 /// a leaf of `count` primitives starting at `index`. 64 bytes.
 struct BvhNode {
@@ -15,6 +15,24 @@ struct BvhNode {
     right_index: u32,
     right_max: vec3<f32>,
     right_count: u32,
+}
+
+/// A compressed 8-wide BLAS node (`GpuCwbvhNode`; Ylitie, Karras and Laine, HPG 2017): eight
+/// child boxes quantised to 8 bits on a grid at `p` with power-of-two cells. 80 bytes.
+struct CwbvhNode {
+    p: vec3<f32>,
+    /// Bytes 0–2: the cells' biased exponents; byte 3: the inner-child mask.
+    e_imask: u32,
+    child_base: u32,
+    triangle_base: u32,
+    /// One byte per child slot, children 0–3 in `.x`, 4–7 in `.y`.
+    child_meta: vec2<u32>,
+    min_x: vec2<u32>,
+    max_x: vec2<u32>,
+    min_y: vec2<u32>,
+    max_y: vec2<u32>,
+    min_z: vec2<u32>,
+    max_z: vec2<u32>,
 }
 
 /// A triangle in BVH leaf order: object-space positions and the mesh-local indices of its
@@ -168,7 +186,9 @@ struct PunctualLights {
 }
 
 @group(0) @binding(0) var<storage, read> tlas_nodes: array<BvhNode>;
-@group(0) @binding(1) var<storage, read> blas_nodes: array<BvhNode>;
+/// `CwbvhNode`s as five 16-byte words each, so that a node is read with five 128-bit loads
+/// (`bvh::load_cwbvh_node`) rather than member by member.
+@group(0) @binding(1) var<storage, read> blas_nodes: array<vec4<u32>>;
 @group(0) @binding(2) var<storage, read> triangles: array<Triangle>;
 @group(0) @binding(3) var<storage, read> vertices: array<Vertex>;
 @group(0) @binding(4) var<storage, read> instances: array<Instance>;
