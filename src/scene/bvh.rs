@@ -11,11 +11,14 @@ use bevy::prelude::*;
 use obvhs::{
     BvhBuildParams,
     aabb::Aabb,
-    bvh2::{Bvh2, builder::build_bvh2},
-    cwbvh::builder::build_cwbvh_from_tris,
+    bvh2::{Bvh2, builder::build_bvh2, node::Bvh2Node, reinsertion::ReinsertionOptimizer},
+    cwbvh::{CwBvh, builder::build_cwbvh_from_tris, bvh2_to_cwbvh::bvh2_to_cwbvh, node::CwBvhNode},
+    ploc::PlocBuilder,
     triangle::Triangle,
 };
 use obvhs_glam::Vec3A;
+use rayon::prelude::*;
+use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
 /// The largest stacks of the WGSL traversal loops (`bvh.wgsl`; scenes get smaller ones sized to
@@ -84,6 +87,15 @@ fn vec3a(v: Vec3) -> Vec3A {
 
 /// Builds the BLAS of a converted mesh.
 pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Blas, BvhError> {
+    build_blas_converting(geometry, params, PARALLEL_CONVERSION_TRIANGLES)
+}
+
+/// [`build_blas`], converting to a CWBVH in parallel from `min_parallel` triangles.
+fn build_blas_converting(
+    geometry: &MeshGeometry,
+    params: BvhBuildParams,
+    min_parallel: usize,
+) -> Result<Blas, BvhError> {
     if geometry.triangles.len() >= (1 << 31) {
         return Err(BvhError::TooLarge {
             triangles: geometry.triangles.len(),
@@ -102,7 +114,7 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
             }
         })
         .collect();
-    let bvh = build_cwbvh_from_tris(&tris, params, &mut Duration::default());
+    let bvh = build_cwbvh(&tris, params, min_parallel);
     // An empty node (every slot's meta 0) stands for a mesh without triangles: no ray enters it.
     let nodes: Vec<GpuCwbvhNode> = if bvh.nodes.is_empty() {
         vec![GpuCwbvhNode::default()]
@@ -161,6 +173,183 @@ pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Bla
         depth,
         build_time: start.elapsed(),
     })
+}
+
+/// Meshes with at least this many triangles convert their BVH2 into a CWBVH in parallel.
+const PARALLEL_CONVERSION_TRIANGLES: usize = 1 << 16;
+/// How many subtrees a parallel conversion cuts the BVH2 into: enough for every core of a large
+/// machine, few enough that the tree above the cut stays a small serial step.
+const CONVERSION_SUBTREES: usize = 256;
+
+/// obvhs's CWBVH build (`build_cwbvh_from_tris`: PLOC, reinsertion, then the SAH-optimal
+/// BVH2 → CWBVH conversion of Ylitie et al. 2017, section 4.1), with the conversion, which obvhs
+/// runs on one thread, spread over subtrees for meshes of `min_parallel` triangles or more (see
+/// [`convert_in_subtrees`]). Spatial splits keep obvhs's own path.
+fn build_cwbvh(tris: &[Triangle], params: BvhBuildParams, min_parallel: usize) -> CwBvh {
+    if params.pre_split || tris.len() < min_parallel {
+        return build_cwbvh_from_tris(tris, params, &mut Duration::default());
+    }
+    let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
+        params.ploc_search_distance,
+        tris,
+        (0..tris.len() as u32).collect(),
+        params.sort_precision,
+        params.search_depth_threshold,
+    );
+    ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
+    convert_in_subtrees(
+        &bvh2,
+        params.max_prims_per_leaf.clamp(1, 3),
+        CONVERSION_SUBTREES,
+    )
+}
+
+/// Converts a BVH2 with one primitive per leaf into a CWBVH by cutting it into about `subtrees`
+/// subtrees (repeatedly splitting the one with the most leaves), converting each on its own
+/// thread, converting the tree above the cut with the subtrees as its primitives, and then
+/// grafting each subtree's root into the slot its leaf had. The conversion's cost model decides
+/// each node from its own subtree only, so the subtrees come out as the whole-tree conversion
+/// would make them; only the nodes just above the cut may group differently.
+fn convert_in_subtrees(bvh2: &Bvh2, max_prims: u32, subtrees: usize) -> CwBvh {
+    let nodes = &bvh2.nodes;
+    let whole = || bvh2_to_cwbvh(bvh2, max_prims, true, false);
+    if nodes.is_empty() || nodes[0].is_leaf() {
+        return whole();
+    }
+    // Leaves under each node, children before parents.
+    let mut leaves = vec![0u32; nodes.len()];
+    let mut stack = vec![(0u32, false)];
+    while let Some((i, children_done)) = stack.pop() {
+        let n = &nodes[i as usize];
+        if n.is_leaf() {
+            leaves[i as usize] = 1;
+        } else if children_done {
+            leaves[i as usize] =
+                leaves[n.first_index as usize] + leaves[n.first_index as usize + 1];
+        } else {
+            stack.extend([
+                (i, true),
+                (n.first_index, false),
+                (n.first_index + 1, false),
+            ]);
+        }
+    }
+    let mut frontier = BinaryHeap::from([(leaves[0], 0u32)]);
+    while frontier.len() < subtrees {
+        let Some(&(count, i)) = frontier.peek() else {
+            break;
+        };
+        if count <= 1 {
+            break;
+        }
+        frontier.pop();
+        let first = nodes[i as usize].first_index;
+        frontier.push((leaves[first as usize], first));
+        frontier.push((leaves[first as usize + 1], first + 1));
+    }
+    let roots: Vec<u32> = frontier.into_iter().map(|(_, i)| i).collect();
+    if roots.len() < 2 {
+        return whole();
+    }
+    let parts: Vec<CwBvh> = roots
+        .par_iter()
+        .map(|&root| bvh2_to_cwbvh(&subtree(bvh2, root, None), max_prims, true, false))
+        .collect();
+    let cut: std::collections::HashMap<u32, u32> = roots
+        .iter()
+        .enumerate()
+        .map(|(s, &r)| (r, s as u32))
+        .collect();
+    // One primitive per leaf above the cut, so that every leaf slot is one subtree.
+    let top = bvh2_to_cwbvh(&subtree(bvh2, 0, Some(&cut)), 1, true, false);
+
+    let mut primitive_base = Vec::with_capacity(parts.len());
+    let mut primitive_indices = Vec::new();
+    for part in &parts {
+        primitive_base.push(primitive_indices.len() as u32);
+        primitive_indices.extend_from_slice(&part.primitive_indices);
+    }
+    // Lay the top tree out again with each node's subtree slots turned into inner children,
+    // stored, as every inner child, contiguously in slot order.
+    let mut out = vec![CwBvhNode::default()];
+    let mut grafts = Vec::new();
+    let mut stack = vec![(0u32, 0u32)];
+    while let Some((t, at)) = stack.pop() {
+        let mut node = top.nodes[t as usize];
+        let block = out.len() as u32;
+        let mut inner = node.child_base_idx;
+        let mut k = 0;
+        for slot in 0..8 {
+            let meta = node.child_meta[slot];
+            if meta == 0 {
+                continue;
+            }
+            if node.imask & (1 << slot) != 0 {
+                stack.push((inner, block + k));
+                inner += 1;
+            } else {
+                let leaf = node.primitive_base_idx + (meta & 0x1f) as u32;
+                grafts.push((top.primitive_indices[leaf as usize], block + k));
+            }
+            out.push(CwBvhNode::default());
+            node.child_meta[slot] = (24 + slot as u8) | 0b0010_0000;
+            node.imask |= 1 << slot;
+            k += 1;
+        }
+        node.child_base_idx = block;
+        node.primitive_base_idx = 0;
+        out[at as usize] = node;
+    }
+    for (s, at) in grafts {
+        let part = &parts[s as usize];
+        // The part's node i ≥ 1 lands at region + i − 1; its root at `at`.
+        let region = out.len() as u32;
+        let place = |mut n: CwBvhNode| {
+            n.child_base_idx = region + n.child_base_idx.saturating_sub(1);
+            n.primitive_base_idx += primitive_base[s as usize];
+            n
+        };
+        out[at as usize] = place(part.nodes[0]);
+        out.extend(part.nodes[1..].iter().map(|&n| place(n)));
+    }
+    CwBvh {
+        nodes: out,
+        primitive_indices,
+        total_aabb: *nodes[0].aabb(),
+        exact_node_aabbs: None,
+        uses_spatial_splits: false,
+    }
+}
+
+/// The subtree of `bvh2` under `root` as a BVH2 of its own. With `cut`, the nodes it names
+/// become one-primitive leaves whose primitive is the value it maps them to.
+fn subtree(bvh2: &Bvh2, root: u32, cut: Option<&std::collections::HashMap<u32, u32>>) -> Bvh2 {
+    let mut nodes = vec![bvh2.nodes[root as usize]];
+    let mut primitive_indices = Vec::new();
+    let mut stack = vec![(root, 0usize)];
+    while let Some((source, at)) = stack.pop() {
+        let n = &bvh2.nodes[source as usize];
+        let aabb = *n.aabb();
+        if let Some(&s) = cut.and_then(|c| c.get(&source)) {
+            nodes[at] = Bvh2Node::new(aabb, 1, primitive_indices.len() as u32);
+            primitive_indices.push(s);
+        } else if n.is_leaf() {
+            nodes[at] = Bvh2Node::new(aabb, n.prim_count, primitive_indices.len() as u32);
+            let first = n.first_index as usize;
+            primitive_indices
+                .extend_from_slice(&bvh2.primitive_indices[first..first + n.prim_count as usize]);
+        } else {
+            let children = nodes.len();
+            nodes.extend([Bvh2Node::default(); 2]);
+            nodes[at] = Bvh2Node::new(aabb, 0, children as u32);
+            stack.extend([(n.first_index, children), (n.first_index + 1, children + 1)]);
+        }
+    }
+    Bvh2 {
+        nodes,
+        primitive_indices,
+        ..Default::default()
+    }
 }
 
 /// The top-level structure over instance bounds.
@@ -440,9 +629,12 @@ mod tests {
     #[test]
     fn blas_covers_every_triangle_under_every_preset() {
         for (p, params) in all_presets().into_iter().enumerate() {
-            for n in [1, 2, 3, 17, 1000] {
+            for (n, parallel) in [1, 2, 3, 17, 1000, 3000]
+                .into_iter()
+                .flat_map(|n| [(n, 0), (n, usize::MAX)])
+            {
                 let g = random_geometry(n, 7 + n as u64);
-                let blas = build_blas(&g, params).unwrap();
+                let blas = build_blas_converting(&g, params, parallel).unwrap();
                 let mut seen = vec![0u32; n];
                 let mut stack = vec![0u32];
                 while let Some(i) = stack.pop() {
@@ -487,8 +679,11 @@ mod tests {
     #[test]
     fn blas_traversal_matches_brute_force() {
         let g = random_geometry(2000, 3);
-        for params in all_presets() {
-            let blas = build_blas(&g, params).unwrap();
+        for (params, parallel) in all_presets()
+            .into_iter()
+            .flat_map(|p| [(p, 0), (p, usize::MAX)])
+        {
+            let blas = build_blas_converting(&g, params, parallel).unwrap();
             let mut state = 99u64;
             let mut next = move || {
                 state = state
@@ -520,6 +715,52 @@ mod tests {
                 assert_eq!(best, brute);
             }
         }
+    }
+
+    /// The surface-area cost of a CWBVH (child box areas weighted by what a ray entering them
+    /// pays: one node test, or one test per triangle), relative to its root's box.
+    fn sah_cost(nodes: &[GpuCwbvhNode]) -> f64 {
+        let area = |(lo, hi): ([f64; 3], [f64; 3])| {
+            let e = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+            e[0] * e[1] + e[1] * e[2] + e[2] * e[0]
+        };
+        let mut cost = 0.0;
+        let mut root = ([f64::MAX; 3], [f64::MIN; 3]);
+        for (i, n) in nodes.iter().enumerate() {
+            for slot in 0..8 {
+                let b = cwbvh_child_box(n, slot);
+                match cwbvh_child(n, slot) {
+                    CwbvhChild::Empty => continue,
+                    CwbvhChild::Inner(_) => cost += area(b),
+                    CwbvhChild::Leaf { count, .. } => cost += area(b) * count as f64,
+                }
+                if i == 0 {
+                    for a in 0..3 {
+                        root.0[a] = root.0[a].min(b.0[a]);
+                        root.1[a] = root.1[a].max(b.1[a]);
+                    }
+                }
+            }
+        }
+        cost / area(root)
+    }
+
+    /// Converting in subtrees in parallel gives a tree as good as the whole-tree conversion.
+    #[test]
+    fn parallel_conversion_matches_the_serial_one() {
+        let g = random_geometry(20_000, 11);
+        let params = BvhBuildParams::medium_build();
+        let serial = build_blas_converting(&g, params, usize::MAX).unwrap();
+        let parallel = build_blas_converting(&g, params, 0).unwrap();
+        let (a, b) = (sah_cost(&serial.nodes), sah_cost(&parallel.nodes));
+        assert!(
+            b <= a * 1.02,
+            "SAH cost {b} against the serial conversion's {a}"
+        );
+        assert!(parallel.depth <= serial.depth + 1);
+        let mut order = parallel.source_triangles.clone();
+        order.sort();
+        assert_eq!(order, (0..20_000).collect::<Vec<_>>());
     }
 
     #[test]
