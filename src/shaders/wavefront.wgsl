@@ -4,14 +4,15 @@
 
 // The wavefront schedule (`trace::dispatch::TraceSchedule::Wavefront`; Laine, Karras and Aila,
 // "Megakernels Considered Harmful: Wavefront Path Tracing on GPUs", HPG 2013). A wave of paths
-// lives in `paths`; each bounce runs three kernels over queues of path indices: `wave_extend`
-// traces every live path's ray, `wave_shade` scatters at the hits and queues shadow rays and
-// the next bounce's paths, `wave_shadow` traces the shadow rays. The traversal kernels hold no
-// shading state and the shading kernel holds no traversal state, and compaction keeps every
-// warp full of live paths, however long each path turns out to be.
+// lives in `paths`; each bounce alternates two kernels over queues of path indices:
+// `wave_trace` traces every live path's ray (and the previous bounce's shadow rays),
+// `wave_shade` scatters at the hits and queues shadow rays and the next bounce's paths. The
+// traversal kernel holds no shading state and the shading kernel holds no traversal state, and
+// compaction keeps every warp full of live paths, however long each path turns out to be.
 //
-// Per frame: for each wave, `wave_generate`, then for each bounce `wave_extend`, `wave_shade`,
-// `wave_advance` and `wave_shadow`, then `wave_gather` and `wave_next` (`trace::pass`).
+// Per frame: for each wave, `wave_generate` and `wave_trace` (the camera rays), then for each
+// bounce `wave_shade`, `wave_advance` and `wave_trace` (that bounce's shadow rays and the next
+// bounce's rays, in one dispatch), then `wave_gather` and `wave_next` (`trace::pass`).
 
 /// The schedule's counters and queues. The CPU writes the header for the frame's first wave;
 /// `wave_advance` and `wave_next` keep it from then on.
@@ -41,10 +42,10 @@ struct WaveControl {
 /// Indirect dispatch arguments (x, y, z and an unused word). A group of its own, bound only by
 /// `wave_advance` and `wave_next`: a dispatch cannot read its own arguments as storage.
 struct WaveArgs {
-    /// Workgroups of `wave_extend` and `wave_shade`.
-    extend: array<u32, 4>,
-    /// Workgroups of `wave_shadow`.
-    shadow: array<u32, 4>,
+    /// Workgroups of `wave_shade`: one thread per path in the current queue.
+    shade: array<u32, 4>,
+    /// Workgroups of `wave_trace`: one thread per shadow-queue entry and per current path.
+    trace: array<u32, 4>,
 }
 
 @group(2) @binding(0) var<storage, read_write> wave_args: WaveArgs;
@@ -80,6 +81,16 @@ fn workgroups_for(n: u32) -> array<u32, 4> {
     return array((n + WAVE_WORKGROUP_SIZE - 1u) / WAVE_WORKGROUP_SIZE, 1u, 1u, 0u);
 }
 
+/// Workgroups for `n` threads of `wave_trace`, which may need more than a dispatch's 65 535 in
+/// x (up to two threads per path): rows of 65 535.
+fn trace_workgroups_for(n: u32) -> array<u32, 4> {
+    let groups = (n + WAVE_WORKGROUP_SIZE - 1u) / WAVE_WORKGROUP_SIZE;
+    if groups <= 65535u {
+        return array(groups, 1u, 1u, 0u);
+    }
+    return array(65535u, (groups + 65534u) / 65535u, 1u, 0u);
+}
+
 /// Paths of the frame: every block's `view.sample_count` samples.
 fn frame_paths() -> u32 {
     let blocks = wave_blocks();
@@ -108,13 +119,31 @@ fn wave_generate(@builtin(global_invocation_id) id: vec3<u32>) {
     control.entries[i] = i;
 }
 
-/// Traces the ray of every path in the current queue to its closest hit.
+/// Traces, in one dispatch, the shadow rays that the last `wave_shade` queued (threads
+/// [0, shadows), adding what arrives to each path in the order `shade_hit` queued it) and the
+/// next bounce of every path it kept (the threads after them, to their closest hits). One
+/// dispatch instead of two halves the launches and the latency-bound tails of nearly empty
+/// queues at late bounces. The two touch different fields of a path (`radiance`; `o`, `d`,
+/// `bounce` and `hits`), so they need no ordering between them, and the next `wave_shade`
+/// sees the shadow rays' light added before its own.
 @compute @workgroup_size(64, 1, 1)
-fn wave_extend(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+fn wave_trace(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     begin_ray_count(local);
-    let i = id.x;
-    if i < control.active_paths {
-        let path = control.entries[control.parity * view.wave_paths + i];
+    let i = id.y * groups.x * WAVE_WORKGROUP_SIZE + id.x;
+    if i < control.shadows {
+        let path = control.entries[2u * view.wave_paths + i];
+        let n = paths[path].shadow_count;
+        var radiance = paths[path].radiance;
+        for (var j = 0u; j < n; j += 1u) {
+            let r = shadow_rays[path * view.shadow_slots + j];
+            rays_traced += 1u;
+            if !trace_occluded(r.origin, r.direction, r.distance) {
+                radiance += r.contribution;
+            }
+        }
+        paths[path].radiance = radiance;
+    } else if i - control.shadows < control.active_paths {
+        let path = control.entries[control.parity * view.wave_paths + i - control.shadows];
         let o = paths[path].o;
         let d = paths[path].d;
         let bounce = paths[path].bounce;
@@ -172,41 +201,19 @@ fn wave_shade(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invoc
     }
 }
 
-/// Between `wave_shade` and `wave_shadow`: the queued paths become the current queue and the
+/// Between `wave_shade` and `wave_trace`: the queued paths become the current queue and the
 /// queued shadow rays the shadow queue, with their dispatch sizes.
 @compute @workgroup_size(1, 1, 1)
 fn wave_advance() {
     let next = atomicLoad(&control.next_count);
     atomicStore(&control.next_count, 0u);
     control.active_paths = next;
-    wave_args.extend = workgroups_for(next);
+    wave_args.shade = workgroups_for(next);
     let shadows = atomicLoad(&control.shadow_next);
     atomicStore(&control.shadow_next, 0u);
     control.shadows = shadows;
-    wave_args.shadow = workgroups_for(shadows);
+    wave_args.trace = trace_workgroups_for(shadows + next);
     control.parity = 1u - control.parity;
-}
-
-/// Traces the shadow rays of every path in the shadow queue and adds what reaches the path,
-/// in the order `shade_hit` queued them.
-@compute @workgroup_size(64, 1, 1)
-fn wave_shadow(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invocation_index) local: u32) {
-    begin_ray_count(local);
-    let i = id.x;
-    if i < control.shadows {
-        let path = control.entries[2u * view.wave_paths + i];
-        let n = paths[path].shadow_count;
-        var radiance = paths[path].radiance;
-        for (var j = 0u; j < n; j += 1u) {
-            let r = shadow_rays[path * view.shadow_slots + j];
-            rays_traced += 1u;
-            if !trace_occluded(r.origin, r.direction, r.distance) {
-                radiance += r.contribution;
-            }
-        }
-        paths[path].radiance = radiance;
-    }
-    end_ray_count(local);
 }
 
 /// Adds each block's samples in this wave to its pixels, in sample order. One thread per block,
@@ -252,5 +259,7 @@ fn wave_next() {
     let total = frame_paths();
     let paths_left = select(0u, min(view.wave_paths, total - start), total > start);
     control.active_paths = paths_left;
-    wave_args.extend = workgroups_for(paths_left);
+    control.shadows = 0u;
+    wave_args.shade = workgroups_for(paths_left);
+    wave_args.trace = trace_workgroups_for(paths_left);
 }

@@ -288,7 +288,8 @@ fn wave_first_header(paths: u32) -> ([u32; 8], [u32; 8]) {
     let mut control = [0u32; 8];
     control[0] = paths;
     let groups = paths.div_ceil(super::dispatch::TRACE_WORKGROUP_SIZE);
-    (control, [groups, 1, 1, 0, 0, 1, 1, 0])
+    // No shadow rays yet: the first `wave_trace` traces the camera rays alone.
+    (control, [groups, 1, 1, 0, groups, 1, 1, 0])
 }
 
 /// A view's accumulated samples and the GPU objects that hold them.

@@ -17,9 +17,9 @@
 //!
 //! That is the megakernel schedule. The wavefront schedule ([`TraceSchedule::Wavefront`])
 //! instead keeps a wave of paths in GPU memory and runs each bounce as separate kernels: trace
-//! every live path's ray, shade the hits (queueing shadow rays and the surviving paths), trace
-//! the shadow rays. Traversal then runs without the shading state live beside it, and queue
-//! compaction keeps every warp busy with live paths. [`WaveLayout`] sizes the waves.
+//! every live path's ray, together with the previous bounce's shadow rays, then shade the hits
+//! (queueing shadow rays and the surviving paths). Traversal then runs without the shading state
+//! live beside it, and queue compaction keeps every warp busy with live paths. [`WaveLayout`] sizes the waves.
 
 use bevy::prelude::*;
 use bevy::render::extract_resource::ExtractResource;
@@ -62,8 +62,8 @@ pub enum TraceSchedule {
     /// One kernel traces each path from the camera to its end, shading and shadow rays
     /// included (`path_trace.wgsl`).
     Megakernel,
-    /// Each bounce runs apart: a kernel traces every live path's ray, one shades the hits and
-    /// queues shadow rays, one traces those (`wavefront.wgsl`). Paths wait in GPU memory between
+    /// Each bounce runs apart: a kernel traces every live path's ray and the shadow rays the
+    /// last bounce queued, one shades the hits and queues shadow rays (`wavefront.wgsl`). Paths wait in GPU memory between
     /// kernels, in waves of at most [`PathTracerDispatch::wave_memory`] bytes. Falls back to
     /// the megakernel on adapters with fewer than [`WAVEFRONT_STORAGE_BUFFERS`] storage buffers
     /// per shader stage.
@@ -88,7 +88,8 @@ pub const WAVE_HIT_BYTES: u64 = 24;
 pub const WAVE_QUEUE_BYTES: u64 = 12;
 /// Bytes of one queued shadow ray (`ShadowRay`).
 pub const WAVE_SHADOW_RAY_BYTES: u64 = 48;
-/// The most paths one wave holds: its extend dispatch must stay within 65 535 workgroups.
+/// The most paths one wave holds: its shade dispatch must stay within 65 535 workgroups (the
+/// trace dispatch, with up to twice as many threads, spreads over y).
 pub const MAX_WAVE_PATHS: u32 = 65_535 * TRACE_WORKGROUP_SIZE;
 
 /// How one frame of the wavefront schedule splits its paths into waves.

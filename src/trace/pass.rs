@@ -42,15 +42,14 @@ pub struct ScenePipelines {
     pub cast: CachedComputePipelineId,
 }
 
-/// The wavefront schedule's seven kernels (`wavefront.wgsl`): their pipeline ids for one set of
+/// The wavefront schedule's six kernels (`wavefront.wgsl`): their pipeline ids for one set of
 /// scene features ([`WavePipelines`]), or the compiled pipelines a frame dispatches.
 #[derive(Clone, Copy, Debug)]
 pub struct WaveKernels<T> {
     pub generate: T,
-    pub extend: T,
+    pub trace: T,
     pub shade: T,
     pub advance: T,
-    pub shadow: T,
     pub gather: T,
     pub next: T,
 }
@@ -59,13 +58,12 @@ pub struct WaveKernels<T> {
 pub type WavePipelines = WaveKernels<CachedComputePipelineId>;
 
 impl<T: Copy> WaveKernels<T> {
-    fn all(&self) -> [T; 7] {
+    fn all(&self) -> [T; 6] {
         [
             self.generate,
-            self.extend,
+            self.trace,
             self.shade,
             self.advance,
-            self.shadow,
             self.gather,
             self.next,
         ]
@@ -75,10 +73,9 @@ impl<T: Copy> WaveKernels<T> {
     fn try_map<U>(&self, mut f: impl FnMut(T) -> Option<U>) -> Option<WaveKernels<U>> {
         Some(WaveKernels {
             generate: f(self.generate)?,
-            extend: f(self.extend)?,
+            trace: f(self.trace)?,
             shade: f(self.shade)?,
             advance: f(self.advance)?,
-            shadow: f(self.shadow)?,
             gather: f(self.gather)?,
             next: f(self.next)?,
         })
@@ -178,10 +175,9 @@ impl PathTracePipelines {
         };
         let p = WavePipelines {
             generate: queue("wave_generate"),
-            extend: queue("wave_extend"),
+            trace: queue("wave_trace"),
             shade: queue("wave_shade"),
             advance: queue("wave_advance"),
-            shadow: queue("wave_shadow"),
             gather: queue("wave_gather"),
             next: queue("wave_next"),
         };
@@ -500,15 +496,19 @@ pub fn path_trace(
                 for _ in 0..layout.waves {
                     pass.set_pipeline(k.generate);
                     pass.dispatch_workgroups(layout.path_workgroups(), 1, 1);
-                    for _ in 0..=accumulation.max_bounces {
-                        pass.set_pipeline(k.extend);
-                        pass.dispatch_workgroups_indirect(&wave.args, 0);
+                    pass.set_pipeline(k.trace);
+                    pass.dispatch_workgroups_indirect(&wave.args, 16);
+                    for bounce in 0..=accumulation.max_bounces {
                         pass.set_pipeline(k.shade);
                         pass.dispatch_workgroups_indirect(&wave.args, 0);
                         pass.set_pipeline(k.advance);
                         pass.dispatch_workgroups(1, 1, 1);
-                        pass.set_pipeline(k.shadow);
-                        pass.dispatch_workgroups_indirect(&wave.args, 16);
+                        // The last bounce ends every path before light sampling
+                        // (`shade_hit`), so nothing is left to trace after it.
+                        if bounce < accumulation.max_bounces {
+                            pass.set_pipeline(k.trace);
+                            pass.dispatch_workgroups_indirect(&wave.args, 16);
+                        }
                     }
                     pass.set_pipeline(k.gather);
                     pass.dispatch_workgroups(gather.x, gather.y, 1);
