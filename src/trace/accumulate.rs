@@ -238,7 +238,7 @@ impl WaveBuffers {
     }
 
     fn fits(&self, layout: &WaveLayout) -> bool {
-        self.capacity >= layout.wave_paths && self.shadow_slots == layout.shadow_slots
+        wave_buffers_fit(self.capacity, self.shadow_slots, layout)
     }
 
     fn rebind(
@@ -256,6 +256,16 @@ impl WaveBuffers {
             [&self.control, &self.paths, &self.hits, &self.shadow_rays],
         );
     }
+}
+
+/// Whether wave buffers of `capacity` paths with `shadow_slots` shadow rays each serve
+/// `layout`: large enough, and not more than four times larger, so that a view that once traced
+/// a big frame (an offline batch, a large window) gives the memory back, while small changes of
+/// the frame's size do not reallocate every frame.
+fn wave_buffers_fit(capacity: u32, shadow_slots: u32, layout: &WaveLayout) -> bool {
+    capacity >= layout.wave_paths
+        && capacity / 4 <= layout.wave_paths
+        && shadow_slots == layout.shadow_slots
 }
 
 fn wave_bind_group(
@@ -701,5 +711,24 @@ fn create_accumulation(
         environment,
         key,
         scene_generation,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wave_buffers_are_reused_only_while_within_four_times_the_need() {
+        let layout = |paths: u32, slots: u32| WaveLayout {
+            wave_paths: paths,
+            waves: 1,
+            shadow_slots: slots,
+        };
+        assert!(wave_buffers_fit(1000, 1, &layout(1000, 1)));
+        assert!(wave_buffers_fit(4000, 1, &layout(1000, 1)));
+        assert!(!wave_buffers_fit(999, 1, &layout(1000, 1)));
+        assert!(!wave_buffers_fit(4004, 1, &layout(1000, 1)));
+        assert!(!wave_buffers_fit(1000, 2, &layout(1000, 1)));
     }
 }
