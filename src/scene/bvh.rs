@@ -18,7 +18,7 @@ use obvhs::{
 };
 use obvhs_glam::Vec3A;
 use rayon::prelude::*;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, HashMap};
 use std::time::{Duration, Instant};
 
 /// The largest stacks of the WGSL traversal loops (`bvh.wgsl`; scenes get smaller ones sized to
@@ -255,7 +255,7 @@ fn convert_in_subtrees(bvh2: &Bvh2, max_prims: u32, subtrees: usize) -> CwBvh {
         .par_iter()
         .map(|&root| bvh2_to_cwbvh(&subtree(bvh2, root, None), max_prims, true, false))
         .collect();
-    let cut: std::collections::HashMap<u32, u32> = roots
+    let cut: HashMap<u32, u32> = roots
         .iter()
         .enumerate()
         .map(|(s, &r)| (r, s as u32))
@@ -323,7 +323,7 @@ fn convert_in_subtrees(bvh2: &Bvh2, max_prims: u32, subtrees: usize) -> CwBvh {
 
 /// The subtree of `bvh2` under `root` as a BVH2 of its own. With `cut`, the nodes it names
 /// become one-primitive leaves whose primitive is the value it maps them to.
-fn subtree(bvh2: &Bvh2, root: u32, cut: Option<&std::collections::HashMap<u32, u32>>) -> Bvh2 {
+fn subtree(bvh2: &Bvh2, root: u32, cut: Option<&HashMap<u32, u32>>) -> Bvh2 {
     let mut nodes = vec![bvh2.nodes[root as usize]];
     let mut primitive_indices = Vec::new();
     let mut stack = vec![(root, 0usize)];
@@ -534,8 +534,9 @@ pub fn cwbvh_child_box(n: &GpuCwbvhNode, slot: usize) -> ([f64; 3], [f64; 3]) {
     (lo, hi)
 }
 
-/// The shader's CWBVH child test (`intersect_cwbvh_node` in `bvh.wgsl`), in the same f32
-/// arithmetic and order: whether the ray enters child `slot` within [0, t_max].
+/// The shader's CWBVH child test (`intersect_cwbvh_node` in `bvh.wgsl`): the same slabs in the
+/// node's grid, padding and exit scale included, in f32 (the shader reads q/255 and scales by
+/// 255, so the last bit may differ): whether the ray enters child `slot` within [0, t_max].
 fn cwbvh_child_hit(n: &GpuCwbvhNode, slot: usize, o: Vec3, inv_d: Vec3, t_max: f32) -> bool {
     let words = [[n.min_x, n.max_x], [n.min_y, n.max_y], [n.min_z, n.max_z]];
     let mut near = 0.0f32;

@@ -174,10 +174,6 @@ fn intersect_cwbvh_node(n: CwbvhNode, o: vec3<f32>, inv_d: vec3<f32>, oct_inv4: 
     var hits = 0u;
     for (var half = 0u; half < 2u; half += 1u) {
         let child_meta = n.child_meta[half];
-        // Small trees often fill only the first four slots.
-        if child_meta == 0u {
-            continue;
-        }
         let near_x = unpack4x8unorm(select(n.min_x[half], n.max_x[half], negative.x));
         let far_x = unpack4x8unorm(select(n.max_x[half], n.min_x[half], negative.x));
         let near_y = unpack4x8unorm(select(n.min_y[half], n.max_y[half], negative.y));

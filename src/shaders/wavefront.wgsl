@@ -77,13 +77,9 @@ fn wave_block(b: u32, blocks: vec2<u32>) -> vec2<u32> {
     return vec2(tx * 8u + local % w, band_y + local / w);
 }
 
+/// Workgroups for `n` threads, in rows of 65 535 where one dispatch dimension cannot hold them
+/// (only `wave_trace`, with up to two threads per path, gets there: `MAX_WAVE_PATHS`).
 fn workgroups_for(n: u32) -> array<u32, 4> {
-    return array((n + WAVE_WORKGROUP_SIZE - 1u) / WAVE_WORKGROUP_SIZE, 1u, 1u, 0u);
-}
-
-/// Workgroups for `n` threads of `wave_trace`, which may need more than a dispatch's 65 535 in
-/// x (up to two threads per path): rows of 65 535.
-fn trace_workgroups_for(n: u32) -> array<u32, 4> {
     let groups = (n + WAVE_WORKGROUP_SIZE - 1u) / WAVE_WORKGROUP_SIZE;
     if groups <= 65535u {
         return array(groups, 1u, 1u, 0u);
@@ -212,7 +208,7 @@ fn wave_advance() {
     let shadows = atomicLoad(&control.shadow_next);
     atomicStore(&control.shadow_next, 0u);
     control.shadows = shadows;
-    wave_args.trace = trace_workgroups_for(shadows + next);
+    wave_args.trace = workgroups_for(shadows + next);
     control.parity = 1u - control.parity;
 }
 
@@ -261,5 +257,5 @@ fn wave_next() {
     control.active_paths = paths_left;
     control.shadows = 0u;
     wave_args.shade = workgroups_for(paths_left);
-    wave_args.trace = trace_workgroups_for(paths_left);
+    wave_args.trace = workgroups_for(paths_left);
 }
