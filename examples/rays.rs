@@ -4,14 +4,16 @@
 //! counted on the GPU.
 //!
 //! ```text
-//! cargo run --release --example rays -- [--scenes tray-cornell,terrain,cornell-box]
+//! cargo run --release --example rays -- [--scenes tray-cornell,tray-cornell-objects,terrain,cornell-box]
 //!     [--size 1920x1080] [--iterations 200] [--warmup 20] [--terrain-res 2048]
 //!     [--tray-cornell FILE.obj] [--json OUT.json]
 //! ```
 //!
 //! Scenes, each with the camera its source uses:
 //! - `tray-cornell`: tray_racing's Cornell box with a monkey head (`../shared/scenes/tray-cornell`,
-//!   3,968 triangles), eye (0, 1, 2.1) towards (0, 1, 0), vertical fov 90°.
+//!   3,968 triangles), eye (0, 1, 2.1) towards (0, 1, 0), vertical fov 90°, its five objects
+//!   merged into one mesh, as tray_racing flattens them into one BLAS unless run with `--tlas`.
+//! - `tray-cornell-objects`: the same, one mesh (and so one instance) per object.
 //! - `terrain`: tray_racing's generated scene (obvhs's `demoscene(2048, 0)`: a 2048² height field,
 //!   8.4 M triangles), eye (0, 0, 1.35) towards (0, 0.16, 0.35), fov 17°.
 //! - `cornell-box`: this crate's measured Cornell box (`scenes::CornellBox`) with its published
@@ -43,6 +45,7 @@ fn parse() -> Result<Options, String> {
     let mut o = Options {
         scenes: vec![
             "tray-cornell".into(),
+            "tray-cornell-objects".into(),
             "terrain".into(),
             "cornell-box".into(),
         ],
@@ -88,8 +91,8 @@ fn mesh(positions: Vec<[f32; 3]>, indices: Vec<u32>) -> Mesh {
     mesh
 }
 
-/// tray_racing's OBJ, one mesh per object as it loads them.
-fn tray_cornell(path: &PathBuf) -> Result<Vec<Mesh>, String> {
+/// tray_racing's OBJ, one mesh per object, or all in one when `merged`.
+fn tray_cornell(path: &PathBuf, merged: bool) -> Result<Vec<Mesh>, String> {
     let options = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
@@ -97,16 +100,24 @@ fn tray_cornell(path: &PathBuf) -> Result<Vec<Mesh>, String> {
     };
     let (models, _) =
         tobj::load_obj(path, &options).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(models
-        .into_iter()
-        .map(|m| {
-            let p = m.mesh.positions;
-            mesh(
-                p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-                m.mesh.indices,
-            )
-        })
-        .collect())
+    let mut parts: Vec<(Vec<[f32; 3]>, Vec<u32>)> = Vec::new();
+    for m in models {
+        let positions: Vec<[f32; 3]> = m
+            .mesh
+            .positions
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect();
+        match parts.last_mut() {
+            Some((p, i)) if merged => {
+                let base = p.len() as u32;
+                p.extend(positions);
+                i.extend(m.mesh.indices.iter().map(|&k| base + k));
+            }
+            _ => parts.push((positions, m.mesh.indices)),
+        }
+    }
+    Ok(parts.into_iter().map(|(p, i)| mesh(p, i)).collect())
 }
 
 /// obvhs's `demoscene`, indexed: its triangles come cell by cell, (v00, v01, v10) then
@@ -139,8 +150,8 @@ fn terrain(res: usize) -> Mesh {
 fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, u64, f32), String> {
     let started = Instant::now();
     let (meshes, camera): (Vec<Mesh>, ThroughputCamera) = match name {
-        "tray-cornell" => (
-            tray_cornell(&o.tray_cornell)?,
+        "tray-cornell" | "tray-cornell-objects" => (
+            tray_cornell(&o.tray_cornell, name == "tray-cornell")?,
             ThroughputCamera {
                 eye: Vec3::new(0.0, 1.0, 2.1),
                 look_at: Vec3::new(0.0, 1.0, 0.0),
