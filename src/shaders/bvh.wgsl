@@ -59,12 +59,20 @@ fn intersect_aabb(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32, bmin: vec3<f32>, b
 /// Intersection", JCGT 2013: the axis of largest |d| becomes z and a shear maps d onto +z, so that
 /// neighbouring triangles evaluate their shared edge with the same arithmetic and no ray slips
 /// between them.
+///
+/// The permutation and shear are folded into three row vectors, so that a vertex's sheared
+/// coordinates are dot products: `row_x` is 1 at kx and −d[kx]/d[kz] at kz, `row_y` likewise,
+/// `row_z` is 1/d[kz] at kz. The other entries are exact zeros, so each dot product evaluates
+/// the same terms as Woop et al.'s a[kx] − Sx·a[kz] and is the same function of the vertex in
+/// every triangle, which is what keeps shared edges watertight. Indexing the vertices by a
+/// run-time axis instead cost 5–13 % of the ray rate on an H200 (docs/BENCHMARKS.md); a
+/// Möller–Trumbore test would gain a little more but leaks through shared edges
+/// (`tests/traversal.rs` catches it).
 struct WatertightRay {
     origin: vec3<f32>,
-    kx: u32,
-    ky: u32,
-    kz: u32,
-    shear: vec3<f32>,
+    row_x: vec3<f32>,
+    row_y: vec3<f32>,
+    row_z: vec3<f32>,
 }
 
 fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
@@ -83,12 +91,15 @@ fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
         kx = ky;
         ky = tmp;
     }
+    let axis = vec3(0u, 1u, 2u);
+    let ex = select(vec3(0.0), vec3(1.0), axis == vec3(kx));
+    let ey = select(vec3(0.0), vec3(1.0), axis == vec3(ky));
+    let ez = select(vec3(0.0), vec3(1.0), axis == vec3(kz));
     var r: WatertightRay;
     r.origin = o;
-    r.kx = kx;
-    r.ky = ky;
-    r.kz = kz;
-    r.shear = vec3(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]);
+    r.row_x = ex - (d[kx] / d[kz]) * ez;
+    r.row_y = ey - (d[ky] / d[kz]) * ez;
+    r.row_z = (1.0 / d[kz]) * ez;
     return r;
 }
 
@@ -97,12 +108,12 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let a = pa - r.origin;
     let b = pb - r.origin;
     let c = pc - r.origin;
-    let ax = a[r.kx] - r.shear.x * a[r.kz];
-    let ay = a[r.ky] - r.shear.y * a[r.kz];
-    let bx = b[r.kx] - r.shear.x * b[r.kz];
-    let by = b[r.ky] - r.shear.y * b[r.kz];
-    let cx = c[r.kx] - r.shear.x * c[r.kz];
-    let cy = c[r.ky] - r.shear.y * c[r.kz];
+    let ax = dot(a, r.row_x);
+    let ay = dot(a, r.row_y);
+    let bx = dot(b, r.row_x);
+    let by = dot(b, r.row_y);
+    let cx = dot(c, r.row_x);
+    let cy = dot(c, r.row_y);
     let u = cx * by - cy * bx;
     let v = ax * cy - ay * cx;
     let w = bx * ay - by * ax;
@@ -113,9 +124,9 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     if det == 0.0 {
         return vec3(INF, 0.0, 0.0);
     }
-    let az = r.shear.z * a[r.kz];
-    let bz = r.shear.z * b[r.kz];
-    let cz = r.shear.z * c[r.kz];
+    let az = dot(a, r.row_z);
+    let bz = dot(b, r.row_z);
+    let cz = dot(c, r.row_z);
     let t_scaled = u * az + v * bz + w * cz;
     // Compare t against (0, t_max) before dividing, with det's sign folded in.
     let s = select(1.0, -1.0, det < 0.0);
