@@ -16,8 +16,8 @@
 2. Everything at once (textures with nearest and bilinear samplers, metallic-roughness map,
    emissive texture, alpha mask and blend, a single-sided quad seen from behind, thick
    absorbing glass, thin glass, a mirrored node, three light kinds, ambient, background): the
-   render finishes with finite, non-negative pixels and the tool names the unsupported
-   features it met (normal map, vertex colours).
+   render finishes with finite, non-negative pixels and the tool names what it cannot
+   reproduce exactly (a normal map without tangents, vertex colours).
 Exits non-zero on failure.
 """
 
@@ -332,7 +332,7 @@ def main():
     print(f"{'ok  ' if finite else 'FAIL'} everything scene: finite and non-negative, mean {img.mean(axis=(0, 1))}")
     if not finite:
         failures.append("everything finite")
-    for needle in ("normal map ignored", "vertex colours COLOR_0 ignored"):
+    for needle in ("no TANGENT; tangents from UV derivatives", "vertex colours COLOR_0 ignored"):
         ok = needle in log
         print(f"{'ok  ' if ok else 'FAIL'} warning names: {needle}")
         if not ok:
