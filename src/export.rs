@@ -7,11 +7,14 @@
 //! (reflectance), `KHR_materials_transmission`, `KHR_materials_ior` and `KHR_materials_volume`;
 //! its base colour, emissive, metallic-roughness and normal-map textures as PNG (8-bit RGBA
 //! images; `uv_transform` as `KHR_texture_transform`, the sampler's address modes and filters);
-//! point, spot and directional lights as `KHR_lights_punctual`, in the units Bevy's glTF loader
-//! converts back; and the first active perspective `Camera3d`. Everything else (occlusion
-//! textures, other texture formats, light radii and ranges, sun discs, environment maps,
-//! ambient light, clear colour) is left out, each with a warning that names it, so a round trip
-//! through Bevy's loader gives back the same materials and lights.
+//! point, spot and directional lights as `KHR_lights_punctual`, in the units and colour encoding
+//! Bevy's glTF loader converts back (intensity / 4π candela, colour sRGB-encoded, `range` where
+//! it is not Bevy's default of 20), the radius of sphere lights in the light's `extras` under
+//! [`EXTRAS_KEY`]; and the first active perspective `Camera3d`. Everything else (occlusion
+//! textures, other texture formats, infinite ranges, sun discs, environment maps, ambient
+//! light, clear colour) is left out, each with a warning that names it, so a round trip through
+//! Bevy's loader (with [`crate::scene_file::apply_gltf_light_extras`], which
+//! [`crate::PathTracerPlugin`] runs) gives back the same materials and lights.
 
 use bevy::camera::{Camera, Camera3d, Projection};
 use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerDescriptor};
@@ -24,6 +27,13 @@ use serde_json::{Value, json};
 use std::borrow::Cow;
 use std::fmt;
 use std::path::Path;
+
+/// The key of bevy_path_tracer's own data in a glTF object's `extras`. On a light of
+/// `KHR_lights_punctual`: `{"bevy_path_tracer": {"radius": r}}`, the radius in metres of a
+/// `PointLight` or `SpotLight` that is a sphere light (glTF lights are points). Bevy's loader
+/// keeps `extras` as `GltfExtras`, and [`crate::scene_file::apply_gltf_light_extras`] puts the
+/// radius back; `tools/reference` reads the same key.
+pub const EXTRAS_KEY: &str = "bevy_path_tracer";
 
 /// Why a scene could not be written.
 #[derive(Debug)]
@@ -121,6 +131,27 @@ impl Buffers {
             "bufferView": view, "componentType": 5125, "count": indices.len(), "type": "SCALAR"
         }));
         self.accessors.len() - 1
+    }
+}
+
+/// A light's colour as Bevy's glTF loader reads it back: `Color::srgb_from_array`, sRGB-encoded
+/// (the glTF spec says linear; the round trip through Bevy is what has to hold).
+fn srgb3(c: Color) -> [f32; 3] {
+    let c = c.to_srgba();
+    [c.red, c.green, c.blue]
+}
+
+/// The glTF `range` of a point or spot light. Bevy's loader reads an absent range as 20 m, its
+/// default; glTF has no way to say "no range" to it.
+fn light_range(light: &mut Value, range: f32, entity: Entity, skipped: &mut Vec<String>) {
+    if range > 0.0 && range.is_finite() {
+        if range != 20.0 {
+            light["range"] = json!(range);
+        }
+    } else {
+        skipped.push(format!(
+            "light {entity}: range {range} (Bevy's loader reads the missing range as 20)"
+        ));
     }
 }
 
@@ -640,22 +671,21 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
     found.sort_by_key(|(e, ..)| *e);
     for (entity, transform, point, spot, directional, disc) in found {
         let light = if let Some(p) = point {
+            let mut light = json!({ "type": "point", "color": srgb3(p.color), "intensity": p.intensity / four_pi });
+            light_range(&mut light, p.range, entity, &mut report.skipped);
             if p.radius > 0.0 {
-                report.skipped.push(format!(
-                    "point light {entity}: radius {} (glTF lights are points)",
-                    p.radius
-                ));
+                light["extras"] = json!({ EXTRAS_KEY: { "radius": p.radius } });
             }
-            json!({ "type": "point", "color": linear3(p.color), "intensity": p.intensity / four_pi })
+            light
         } else if let Some(s) = spot {
-            if s.radius > 0.0 {
-                report.skipped.push(format!(
-                    "spot light {entity}: radius {} (glTF lights are points)",
-                    s.radius
-                ));
+            let mut light = json!({ "type": "spot", "color": srgb3(s.color), "intensity": s.intensity / four_pi,
+                    "spot": { "innerConeAngle": s.inner_angle, "outerConeAngle": s.outer_angle } });
+            light_range(&mut light, s.range, entity, &mut report.skipped);
+            // Bevy's loader takes a spot light's radius from its range; the extras undo that.
+            if s.radius > 0.0 || light.get("range").is_some() {
+                light["extras"] = json!({ EXTRAS_KEY: { "radius": s.radius.max(0.0) } });
             }
-            json!({ "type": "spot", "color": linear3(s.color), "intensity": s.intensity / four_pi,
-                    "spot": { "innerConeAngle": s.inner_angle, "outerConeAngle": s.outer_angle } })
+            light
         } else {
             let d = directional.expect("filtered above");
             if let Some(disc) = disc.filter(|_| d.illuminance > 0.0) {
@@ -664,7 +694,7 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
                     disc.angular_diameter
                 ));
             }
-            json!({ "type": "directional", "color": linear3(d.color), "intensity": d.illuminance })
+            json!({ "type": "directional", "color": srgb3(d.color), "intensity": d.illuminance })
         };
         lights.push(light);
         nodes.push(json!({

@@ -135,7 +135,8 @@ impl Plugin for PathTracerPlugin {
             .insert_resource(shaders.clone());
         let (render_readbacks, main_readbacks) = readback::channels();
         app.insert_resource(main_readbacks)
-            .add_systems(First, readback::deliver_readbacks);
+            .add_systems(First, readback::deliver_readbacks)
+            .add_systems(PostUpdate, scene_file::apply_gltf_light_extras);
         if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
             render_app
                 .insert_resource(shaders)

@@ -1,8 +1,9 @@
 //! Opening glTF files from anywhere on disk, with errors a person can act on, and framing what
 //! they contain.
 
+use crate::export::EXTRAS_KEY;
 use bevy::asset::{LoadState, RecursiveDependencyLoadState};
-use bevy::gltf::Gltf;
+use bevy::gltf::{Gltf, GltfExtras};
 use bevy::prelude::*;
 use bevy::world_serialization::WorldAsset;
 use std::fmt;
@@ -103,6 +104,37 @@ fn first_line(message: &str) -> String {
         .find(|l| !l.is_empty())
         .unwrap_or("unknown error")
         .to_string()
+}
+
+/// Gives glTF lights back the sphere radius that [`crate::export`] keeps in their `extras`
+/// (under [`EXTRAS_KEY`]), which Bevy's loader cannot read: it makes every point light a point
+/// and gives a spot light its range as radius. Lights without that key keep what the loader
+/// gave them. Runs in `PostUpdate` (added by [`crate::PathTracerPlugin`]), after the scene
+/// spawner, so a spawned file is traced with its radii from its first frame.
+pub fn apply_gltf_light_extras(
+    mut lights: Query<
+        (&GltfExtras, Option<&mut PointLight>, Option<&mut SpotLight>),
+        Changed<GltfExtras>,
+    >,
+) {
+    for (extras, point, spot) in &mut lights {
+        let Some(radius) = extras_light_radius(&extras.value) else {
+            continue;
+        };
+        if let Some(mut light) = point {
+            light.radius = radius;
+        }
+        if let Some(mut light) = spot {
+            light.radius = radius;
+        }
+    }
+}
+
+/// The sphere radius in a light's glTF `extras`, if the file says one (finite, ≥ 0).
+pub fn extras_light_radius(extras: &str) -> Option<f32> {
+    let value: serde_json::Value = serde_json::from_str(extras).ok()?;
+    let radius = value.get(EXTRAS_KEY)?.get("radius")?.as_f64()? as f32;
+    (radius >= 0.0 && radius.is_finite()).then_some(radius)
 }
 
 /// The scene to spawn from a loaded glTF: its default scene, else its first.
@@ -234,4 +266,30 @@ pub fn scene_view(
         projection,
         CameraSource::File(k),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn light_radius_is_read_from_our_extras_only() {
+        assert_eq!(
+            extras_light_radius(r#"{"bevy_path_tracer": {"radius": 0.25}}"#),
+            Some(0.25)
+        );
+        assert_eq!(
+            extras_light_radius(r#"{"bevy_path_tracer": {"radius": 0}, "other": 1}"#),
+            Some(0.0)
+        );
+        for bad in [
+            r#"{"radius": 0.25}"#,
+            r#"{"bevy_path_tracer": {"radius": -1}}"#,
+            r#"{"bevy_path_tracer": {"radius": "big"}}"#,
+            r#"{"bevy_path_tracer": {}}"#,
+            "not json",
+        ] {
+            assert_eq!(extras_light_radius(bad), None, "{bad}");
+        }
+    }
 }

@@ -2,6 +2,7 @@
 //! Cornell box exports to a file that Bevy's glTF loader reads back as the same scene (same
 //! materials, same image), and the tracer's render of the scene built in code agrees with
 //! Mitsuba 3's render of the exported file (`tests/fixtures/reference/measured_cornell_box*`).
+//! Point and spot lights keep their sphere radius (in the lights' `extras`), range and colour.
 
 use crate::common::{GPU, test_app};
 use crate::reference::{means, reference, rel_mse};
@@ -9,6 +10,7 @@ use bevy::prelude::*;
 use bevy_path_tracer::export::export_glb;
 use bevy_path_tracer::offline::{gltf_camera, headless_app, luminance, render, spawn_gltf};
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scene::lights::{point_light, spot_light};
 use bevy_path_tracer::scene_file::CameraSource;
 use bevy_path_tracer::scenes::CornellBox;
 use std::path::Path;
@@ -384,4 +386,108 @@ fn textured_scene_exports_its_textures_and_tangents() {
         "squared difference {measured:.3e} against {predicted:.3e} ± {:.1e} from noise",
         spread.sqrt()
     );
+}
+
+/// Point and spot lights come back from the exported file as the tracer saw them: radius (from
+/// the `extras`, undoing the spot light's radius = range of Bevy's loader), range, colour,
+/// intensity, cone and direction, compared in the tracer's own GPU form.
+#[test]
+fn punctual_lights_keep_radius_range_and_colour_through_gltf() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(
+        UVec2::splat(16),
+        Vec3::new(0.0, 3.0, 4.0),
+        Vec3::ZERO,
+        PathTracer::default(),
+    );
+    let world = t.app.world_mut();
+    let floor = world
+        .resource_mut::<Assets<Mesh>>()
+        .add(Plane3d::new(Vec3::Y, Vec2::splat(2.0)).mesh().build());
+    let material = world
+        .resource_mut::<Assets<StandardMaterial>>()
+        .add(StandardMaterial::default());
+    world.spawn((Mesh3d(floor), MeshMaterial3d(material)));
+    let down =
+        |x: f32| Transform::from_xyz(x, 2.0, 0.0).looking_to(Vec3::new(0.2, -1.0, 0.1), Vec3::Z);
+    world.spawn((
+        PointLight {
+            color: Color::srgb(1.0, 0.5, 0.2),
+            intensity: 1000.0,
+            radius: 0.25,
+            range: 7.0,
+            ..default()
+        },
+        Transform::from_xyz(-1.0, 2.0, 0.0),
+    ));
+    world.spawn((PointLight::default(), Transform::from_xyz(1.0, 2.0, 0.0)));
+    world.spawn((
+        SpotLight {
+            color: Color::linear_rgb(0.3, 0.6, 0.9),
+            intensity: 500.0,
+            radius: 0.1,
+            inner_angle: 0.2,
+            outer_angle: 0.5,
+            ..default()
+        },
+        down(-0.5),
+    ));
+    // Bevy's loader would make this one a sphere of radius 5 (its range).
+    world.spawn((
+        SpotLight {
+            range: 5.0,
+            radius: 0.0,
+            ..default()
+        },
+        down(0.5),
+    ));
+    t.app.update();
+    t.app.update();
+    let path = std::env::temp_dir().join(format!("bpt_export_lights_{}.glb", std::process::id()));
+    let report = export_glb(t.app.world_mut(), &path).unwrap();
+    assert_eq!(report.lights, 4, "{report:?}");
+    assert!(report.skipped.is_empty(), "{:?}", report.skipped);
+    let glb = std::fs::read(&path).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_slice(&gltf::binary::Glb::from_slice(&glb).unwrap().json).unwrap();
+    let radii: Vec<_> = json["extensions"]["KHR_lights_punctual"]["lights"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["extras"][bevy_path_tracer::export::EXTRAS_KEY]["radius"].as_f64())
+        .collect();
+    assert_eq!(
+        radii.iter().filter(|r| r.is_some()).count(),
+        3,
+        "radius extras on the sphere lights and the ranged spot light only: {radii:?}"
+    );
+
+    let mut app = headless_app();
+    spawn_gltf(&mut app, &path).unwrap();
+    std::fs::remove_file(&path).ok();
+    let gpu_lights = |world: &mut World| {
+        let mut lights: Vec<_> = world
+            .query::<(&PointLight, &GlobalTransform)>()
+            .iter(world)
+            .map(|(l, t)| point_light(l, t))
+            .collect();
+        let mut spots = world.query::<(&SpotLight, &GlobalTransform)>();
+        lights.extend(spots.iter(world).map(|(l, t)| spot_light(l, t)));
+        lights.sort_by(|a, b| a.position[0].total_cmp(&b.position[0]));
+        lights
+    };
+    let (ours, loaded) = (gpu_lights(t.app.world_mut()), gpu_lights(app.world_mut()));
+    assert_eq!(ours.len(), loaded.len());
+    for (a, b) in ours.iter().zip(&loaded) {
+        let (a, b): (&[f32], &[f32]) = (
+            bytemuck::cast_slice(std::slice::from_ref(a)),
+            bytemuck::cast_slice(std::slice::from_ref(b)),
+        );
+        for (x, y) in a.iter().zip(b) {
+            assert!(
+                (x - y).abs() <= 1e-5 * x.abs().max(1.0),
+                "the tracer sees {b:?} after the round trip, {a:?} before"
+            );
+        }
+    }
 }
