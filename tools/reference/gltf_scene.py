@@ -43,6 +43,10 @@ HANDLED_EXTENSIONS = {
     "KHR_mesh_quantization",
 }
 
+# Where bevy_path_tracer's exporter keeps what glTF has no field for (src/export.rs EXTRAS_KEY):
+# a light's {"extras": {"bevy_path_tracer": {"radius": r}}} makes it a sphere light.
+EXTRAS_KEY = "bevy_path_tracer"
+
 # Extensions Bevy's loader reads into StandardMaterial fields that the tracer ignores (it warns).
 TRACER_IGNORES = {
     "KHR_materials_clearcoat": "clearcoat",
@@ -543,9 +547,18 @@ def load(path, exposure=1.0):
                 out.spot_scale = scale
                 out.spot_offset = -cos_outer * scale
                 # Bevy 0.19's loader sets SpotLight::radius = range.unwrap_or(0). Past the range
-                # the window is 0, so a sphere of that radius never lights anything: the light
-                # acts as a point inside its range, as here.
+                # the window is 0, so a sphere of that radius never lights anything, and inside it
+                # the tracer treats the light as its centre: a point light in effect.
                 out.radius = float(rng) if rng is not None else 0.0
+            # The crate's exporter keeps a sphere light's radius in the light's extras, and its
+            # glTF loading puts it back (src/scene_file.rs apply_gltf_light_extras).
+            extras = light.get("extras")
+            mine = extras.get(EXTRAS_KEY) if isinstance(extras, dict) else None
+            radius = mine.get("radius") if isinstance(mine, dict) else None
+            if isinstance(radius, (int, float)) and math.isfinite(radius) and radius >= 0:
+                out.radius = float(np.float32(radius))
+            elif mine is not None:
+                scene.warn(f"light {out.name!r}: extras {EXTRAS_KEY!r} without a valid radius ignored")
         return out
 
     def add_primitive(mesh, pi, prim, world, inverted):

@@ -19,6 +19,7 @@ import os
 import shlex
 import sys
 import time
+import zlib
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -317,6 +318,9 @@ def main(argv=None):
     meta = {
         "command": command,
         "scene": os.path.relpath(os.path.abspath(args.scene), os.getcwd()),
+        # Which bytes were rendered, should the file change later.
+        "scene_bytes": os.path.getsize(args.scene),
+        "scene_crc32": f"{zlib.crc32(open(args.scene, 'rb').read()):08x}",
         "variant": args.variant,
         "mitsuba_version": mi.__version__,
         "drjit_version": dr.__version__,

@@ -8,6 +8,12 @@ transport conventions of bevy_path_tracer (src/shaders/path_trace.wgsl, lights.w
   exposure, are not light-sampled and scatter nothing;
 - punctual lights (point, spot, directional) are delta lights with Bevy's range window and
   spot cone falloff, found by light sampling only (the camera does not see them);
+- a point or spot light with a radius r > 0 is a sphere light (lights.wgsl): seen from a point p
+  outside it, the sphere has uniform radiance I * falloff(p) / (pi r^2), with the range window and
+  cone factor of its centre seen from p; light sampling picks a direction uniformly in the cone
+  it subtends, and BSDF rays after the first bounce that pass through it collect its radiance
+  (it neither occludes nor is seen by the camera), the two weighed by the power heuristic. From
+  inside the sphere it is a point light at its centre;
 - rays that escape see the background radiance; after the first bounce Bevy's ambient light
   adds to it;
 - alpha mask and blend let rays pass (blend with probability 1 - alpha; shadow rays take the
@@ -19,6 +25,8 @@ It is not Mitsuba's `path` integrator, because `path` has one-sided area emitter
 own point/spot falloffs, no camera-only culling and no ambient term; `reference.py --integrator
 path` runs Mitsuba's `path` on the same scene as a cross-check where those do not matter.
 """
+
+import math
 
 import drjit as dr
 import mitsuba as mi
@@ -197,6 +205,68 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
         w = power_heuristic(pdf, bsdf_pdf)
         return dr.select(ok, f * le * (vis * w / dr.select(ok, pdf, 1.0)), 0.0)
 
+    def sample_sphere(self, scene, sampler, si, bsdf, ctx, light, active):
+        """Next-event estimation of a sphere light from outside it (lights.wgsl
+        sample_punctual_light): a direction uniform in the subtended cone, weighed against BSDF
+        sampling by the power heuristic."""
+        u = sampler.next_2d(active)
+        pos = mi.Point3f(*[float(x) for x in light.position])
+        r2 = float(light.radius) ** 2
+        to_centre = pos - si.p
+        d2 = dr.squared_norm(to_centre)
+        ok = active & (d2 > r2)
+        d = dr.sqrt(dr.select(ok, d2, 1.0))
+        axis = to_centre / d
+        falloff = self.falloff(light, d2, -axis)
+        x = r2 / dr.select(ok, d2, 1.0)
+        omc = x / (1.0 + dr.sqrt(dr.maximum(1.0 - x, 0.0)))  # 1 - cos(theta_max), no cancellation
+        one_minus_cos = u.x * omc
+        cos_t = 1.0 - one_minus_cos
+        sin_t = dr.sqrt(dr.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
+        phi = 2.0 * dr.pi * u.y
+        direction = mi.Frame3f(axis).to_world(mi.Vector3f(sin_t * dr.cos(phi), sin_t * dr.sin(phi), cos_t))
+        cos_a = dr.dot(direction, axis)
+        dist = d * cos_a - dr.sqrt(dr.maximum(r2 - d2 * (1.0 - cos_a * cos_a), 0.0))
+        radiance = mi.Color3f(*[float(x) for x in light.intensity]) * (falloff / (math.pi * r2))
+        pdf = 1.0 / (2.0 * math.pi * dr.select(ok, omc, 1.0))
+        ok &= (dr.max(radiance) > 0.0) & (omc > 0.0)
+        f, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(direction), ok)
+        ok &= dr.max(f) > 0.0
+        vis = self.visibility(scene, si.spawn_ray_to(si.p + direction * dist), ok)
+        w = power_heuristic(pdf, bsdf_pdf)
+        return dr.select(ok, f * radiance * (vis * w / pdf), 0.0)
+
+    def hit_sphere(self, light, ray, t_max, prev_pdf, prev_delta, active):
+        """The radiance a ray collects where it enters sphere light `light` before t_max,
+        weighed against `sample_sphere` (lights.wgsl hit_sphere_light); 0 from inside."""
+        pos = mi.Point3f(*[float(x) for x in light.position])
+        r2 = float(light.radius) ** 2
+        oc = ray.o - pos
+        d2 = dr.squared_norm(oc)
+        b = dr.dot(oc, ray.d)
+        f = oc - b * ray.d
+        disc = r2 - dr.squared_norm(f)
+        t = -b - dr.sqrt(dr.maximum(disc, 0.0))
+        ok = active & (d2 > r2) & (b < 0.0) & (disc >= 0.0) & (t > 0.0) & (t < t_max)
+        falloff = self.falloff(light, d2, oc / dr.sqrt(dr.select(ok, d2, 1.0)))
+        radiance = mi.Color3f(*[float(x) for x in light.intensity]) * (falloff / (math.pi * r2))
+        x = r2 / dr.select(ok, d2, 1.0)
+        omc = x / (1.0 + dr.sqrt(dr.maximum(1.0 - x, 0.0)))
+        light_pdf = 1.0 / (2.0 * math.pi * dr.select(omc > 0.0, omc, 1.0))
+        w = dr.select(prev_delta, 1.0, power_heuristic(prev_pdf, light_pdf))
+        return dr.select(ok, radiance * w, 0.0)
+
+    @staticmethod
+    def falloff(light, d2, from_light):
+        """Bevy's range window at squared distance d2 from the light's centre, times the spot
+        cone factor towards the unit direction `from_light` (from the centre outwards)."""
+        falloff = range_falloff(d2, light.inverse_range_squared)
+        if light.kind == "spot":
+            fwd = mi.Vector3f(*[float(x) for x in light.direction])
+            a = dr.clip(dr.dot(fwd, from_light) * light.spot_scale + light.spot_offset, 0.0, 1.0)
+            falloff = falloff * a * a
+        return falloff
+
     def sample_punctual(self, scene, si, bsdf, ctx, light, active):
         if light.kind == "directional":
             d = -np.asarray(light.direction, dtype=np.float64)
@@ -211,12 +281,7 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
             ok = active & (d2 > 0.0)
             d = dr.sqrt(dr.select(ok, d2, 1.0))
             direction = to_centre / d
-            falloff = range_falloff(d2, light.inverse_range_squared)
-            if light.kind == "spot":
-                fwd = mi.Vector3f(*[float(x) for x in light.direction])
-                cd = dr.dot(fwd, -direction)
-                a = dr.clip(cd * light.spot_scale + light.spot_offset, 0.0, 1.0)
-                falloff = falloff * a * a
+            falloff = self.falloff(light, d2, -direction)
             radiance = mi.Color3f(*[float(x) for x in light.intensity]) * (falloff / dr.select(ok, d2, 1.0))
             ray = si.spawn_ray_to(pos)
         ok &= dr.max(radiance) > 0.0
@@ -241,10 +306,16 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
         max_bounces = self.max_depth - 1
         background = mi.Spectrum(*self.background)
         ambient = mi.Spectrum(*self.ambient)
+        spheres = [l for l in self.lights if l.kind != "directional" and l.radius > 0.0]
 
         while dr.hint(active, max_iterations=-1, label="bevy_path_tracer reference"):
             si, t = self.intersect(scene, sampler, ray, depth == 0, active)
             miss = active & NOT(si.is_valid())
+            if dr.hint(len(spheres) > 0, mode="scalar"):
+                # Before absorption, as the tracer adds them (path.wgsl shade_hit).
+                t_max = dr.select(miss, dr.inf, t)
+                for light in spheres:
+                    L = L + beta * self.hit_sphere(light, ray, t_max, prev_pdf, prev_delta, active & (depth > 0))
             env = background + dr.select(depth > 0, ambient, mi.Spectrum(0.0))
             L = dr.select(miss, L + beta * env, L)
             active &= si.is_valid()
@@ -276,7 +347,14 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
             if dr.hint(self.n_emissive > 0, mode="scalar"):
                 L = L + beta * self.sample_emissive(scene, sampler, si, bsdf, ctx, nee)
             for light in self.lights:
-                L = L + beta * self.sample_punctual(scene, si, bsdf, ctx, light, nee)
+                if dr.hint(light.kind != "directional" and light.radius > 0.0, mode="scalar"):
+                    # A sphere seen from outside, else (from inside) a point at its centre.
+                    pos = mi.Point3f(*[float(x) for x in light.position])
+                    outside = dr.squared_norm(pos - si.p) > float(light.radius) ** 2
+                    L = L + beta * self.sample_sphere(scene, sampler, si, bsdf, ctx, light, nee & outside)
+                    L = L + beta * self.sample_punctual(scene, si, bsdf, ctx, light, nee & NOT(outside))
+                else:
+                    L = L + beta * self.sample_punctual(scene, si, bsdf, ctx, light, nee)
 
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
             active &= (bs.pdf > 0.0) & (dr.max(weight) > 0.0)

@@ -13,6 +13,10 @@
    - unlit quad: L = base / exposure (EV100 9.7: 2^-9.7 / 1.2).
    - light colour (0.5, 1, 1) is decoded as sRGB (Bevy's Color::srgb_from_array): red is
      0.214 of the others.
+   - sphere lights (radius in the light's extras): a point or spot light of radius 1 at height
+     2 gives the floor below exactly the point light's value (the spot tilted so that the centre
+     sees it between its inner and outer cone); a floor inside a sphere light of radius 3 sees a
+     point light at its centre.
 2. Everything at once (textures with nearest and bilinear samplers, metallic-roughness map,
    emissive texture, alpha mask and blend, a single-sided quad seen from behind, thick
    absorbing glass, thin glass, a mirrored node, three light kinds, ambient, background): the
@@ -252,6 +256,44 @@ def main():
     img, _ = render(path, os.path.join(tmp, "spot.exr"), args.variant, common)
     window = max(0.0, min(1.0, 1 - (4.0 / 16.0) ** 2)) ** 2
     check("spot light centre", centre(img)[1], rho / math.pi * 3.0 / 4.0 * window)
+
+    # Sphere lights (a radius in the light's extras, as the crate's exporter writes it): a
+    # sphere of uniform radiance I / (pi r^2) lights a point that sees all of it exactly as a point
+    # light of I candela at its centre does, E = I cos / d^2; the range window and the spot cone
+    # are those of the centre. Half of it arrives through BSDF rays that hit the sphere, half
+    # through light sampling (MIS), so a fault in either shows. The camera rays pass through the
+    # spheres without seeing them.
+    def sphere_light(name, radius, height, **light):
+        b = Builder()
+        lambert_floor(b, rho)
+        b.camera_looking_down(6.0, yfov=0.02)
+        node = {"translation": [0.0, 0.0, height]}
+        if "rotation" in light:
+            node["rotation"] = light.pop("rotation")
+        b.light(node, extras={"bevy_path_tracer": {"radius": radius}}, **light)
+        path = os.path.join(tmp, f"{name}.gltf")
+        b.write(path)
+        img, _ = render(path, os.path.join(tmp, f"{name}.exr"), args.variant,
+                        ["--spp", "1024", "--size", "16x16", "--max-bounces", "1"])
+        return centre(img)[1]
+
+    window = max(0.0, min(1.0, 1 - (4.0 / 16.0) ** 2)) ** 2
+    check("sphere point light (r 1 at 2 m) as a point light",
+          sphere_light("sphere_point", 1.0, 2.0, type="point", intensity=3.0, range=4.0),
+          rho / math.pi * 3.0 / 4.0 * window)
+    tilt = 0.45  # between the inner (0.3) and outer (0.6) cone: the factor is the centre's
+    cos_outer = math.cos(0.6)
+    scale = 1.0 / (math.cos(0.3) - cos_outer)
+    cone = min(1.0, max(0.0, math.cos(tilt) * scale - cos_outer * scale)) ** 2
+    check("sphere spot light, cone factor of the centre",
+          sphere_light("sphere_spot", 1.0, 2.0, type="spot", intensity=3.0, range=4.0,
+                       spot={"innerConeAngle": 0.3, "outerConeAngle": 0.6},
+                       rotation=[0.0, math.sin(tilt / 2), 0.0, math.cos(tilt / 2)]),
+          rho / math.pi * 3.0 / 4.0 * window * cone)
+    window = max(0.0, min(1.0, 1 - (4.0 / 100.0) ** 2)) ** 2
+    check("inside a sphere light: a point light at its centre",
+          sphere_light("sphere_inside", 3.0, 2.0, type="point", intensity=3.0, range=10.0),
+          rho / math.pi * 3.0 / 4.0 * window)
 
     # unlit quad
     b = Builder()
