@@ -3,8 +3,10 @@
 //!
 //! `cargo run --release --example export -- --scene cornell-box --out cornell_box.glb`
 //!
-//! Scenes: cornell-box, materials, veach-mis, glass, outdoor. What glTF cannot carry (area
-//! lights' radii, the sky, exposure) is listed as it is left out.
+//! Scenes: cornell-box, materials, veach-mis, glass, outdoor, and veach-mis-sphere-lights (Veach's
+//! scene with Bevy sphere lights in place of its emissive spheres). The file holds what the path
+//! tracer sees: the raster stand-ins of area lights are left out. What glTF cannot carry (sun
+//! discs, the sky, exposure) is listed as it is left out.
 
 // Only the scenes are used here; the windowed demo's app is not.
 #[allow(dead_code)]
@@ -15,6 +17,8 @@ use bevy::prelude::*;
 use bevy_path_tracer::export::export_glb;
 use bevy_path_tracer::offline::{headless_app, image_target};
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scenes::VeachMis;
+use support::RasterStandIn;
 use support::scenes::{DemoScene, spawn_scene};
 
 fn main() {
@@ -31,7 +35,14 @@ fn main() {
             }
         }
     }
-    let names = ["cornell-box", "materials", "veach-mis", "glass", "outdoor"];
+    let names = [
+        "cornell-box",
+        "materials",
+        "veach-mis",
+        "glass",
+        "outdoor",
+        "veach-mis-sphere-lights",
+    ];
     let Some(index) = scene
         .as_deref()
         .and_then(|s| names.iter().position(|n| *n == s))
@@ -43,7 +54,12 @@ fn main() {
         eprintln!("export: --out FILE.glb is required");
         std::process::exit(2);
     };
-    let scene = DemoScene::ALL[index];
+    // The last name is the variant of Veach's scene; the others are the demo scenes in order.
+    let sphere_lights = index == DemoScene::ALL.len();
+    let scene = DemoScene::ALL
+        .get(index)
+        .copied()
+        .unwrap_or(DemoScene::VeachMis);
 
     let mut app = headless_app();
     let target = image_target(&mut app, scene.resolution());
@@ -53,26 +69,43 @@ fn main() {
             world.resource_scope(|world, mut images: Mut<Assets<Image>>| {
                 let mut queue = bevy::ecs::world::CommandQueue::default();
                 let mut commands = Commands::new(&mut queue, world);
-                let view = spawn_scene(
-                    scene,
-                    &mut commands,
-                    &mut meshes,
-                    &mut materials,
-                    &mut images,
-                );
+                let view = if sphere_lights {
+                    VeachMis::spawn_with_sphere_lights(&mut commands, &mut meshes, &mut materials);
+                    (VeachMis::camera_transform(), VeachMis::projection(), false)
+                } else {
+                    let view = spawn_scene(
+                        scene,
+                        &mut commands,
+                        &mut meshes,
+                        &mut materials,
+                        &mut images,
+                    );
+                    (view.transform, view.projection, view.environment.is_some())
+                };
                 queue.apply(world);
                 view
             })
         })
     });
-    if view.environment.is_some() {
+    let (transform, projection, sky) = view;
+    if sky {
         eprintln!("export: left out the sky (glTF has no environment light)");
+    }
+    // The path-traced view hides the stand-ins; so does the file.
+    let mut stand_ins = app
+        .world_mut()
+        .query_filtered::<Entity, With<RasterStandIn>>();
+    let stand_ins: Vec<Entity> = stand_ins.iter(app.world()).collect();
+    for entity in stand_ins {
+        app.world_mut()
+            .entity_mut(entity)
+            .insert(Visibility::Hidden);
     }
     app.world_mut().spawn((
         Camera3d::default(),
         RenderTarget::Image(target.into()),
-        view.transform,
-        view.projection,
+        transform,
+        projection,
         PathTracer::default(),
     ));
     // Transforms propagate and the camera learns its target's size.

@@ -204,9 +204,68 @@ impl VeachMis {
         ((Self::CAMERA - c).normalize() + (Vec3::ZERO - c).normalize()).normalize()
     }
 
+    /// The four lights as Bevy sphere lights (`PointLight` with a radius) that look like the
+    /// emissive spheres of [`VeachMis::spawn`]: the tracer gives a sphere of intensity I candela
+    /// the radiance I / (π r²) (`lights.wgsl`), and Bevy's I is lumens / 4π, so L nits over a
+    /// sphere of radius r take 4π² r² L lumens. Unlike the meshes they do not occlude, and camera
+    /// rays do not see them, as in raster.
+    pub fn sphere_lights() -> [(PointLight, Transform); 4] {
+        Self::LIGHTS.map(|(x, radius, radiance)| {
+            (
+                PointLight {
+                    intensity: 4.0 * std::f32::consts::PI.powi(2) * radius * radius * radiance,
+                    radius,
+                    shadow_maps_enabled: false,
+                    ..default()
+                },
+                Transform::from_xyz(x, 0.0, 0.0),
+            )
+        })
+    }
+
     /// Spawns the plates (blue-grey metal, as Mitsuba's), the lights (black diffuse spheres that
     /// emit) and a diffuse floor. Returns the plates, nearest first, then the lights.
     pub fn spawn(
+        commands: &mut Commands,
+        meshes: &mut Assets<Mesh>,
+        materials: &mut Assets<StandardMaterial>,
+    ) -> Vec<Entity> {
+        let mut entities = Self::spawn_plates(commands, meshes, materials);
+        for (x, radius, radiance) in Self::LIGHTS {
+            let material = materials.add(StandardMaterial {
+                base_color: Color::BLACK,
+                emissive: LinearRgba::rgb(radiance, radiance, radiance),
+                reflectance: 0.0,
+                ..default()
+            });
+            entities.push(
+                commands
+                    .spawn((
+                        Mesh3d(meshes.add(Sphere::new(radius).mesh().ico(4).unwrap())),
+                        MeshMaterial3d(material),
+                        Transform::from_xyz(x, 0.0, 0.0),
+                    ))
+                    .id(),
+            );
+        }
+        Self::spawn_floor(commands, meshes, materials);
+        entities
+    }
+
+    /// [`VeachMis::spawn`] with [`VeachMis::sphere_lights`] in place of the emissive spheres.
+    /// Returns the plates, nearest first, then the lights.
+    pub fn spawn_with_sphere_lights(
+        commands: &mut Commands,
+        meshes: &mut Assets<Mesh>,
+        materials: &mut Assets<StandardMaterial>,
+    ) -> Vec<Entity> {
+        let mut entities = Self::spawn_plates(commands, meshes, materials);
+        Self::spawn_floor(commands, meshes, materials);
+        entities.extend(Self::sphere_lights().map(|light| commands.spawn(light).id()));
+        entities
+    }
+
+    fn spawn_plates(
         commands: &mut Commands,
         meshes: &mut Assets<Mesh>,
         materials: &mut Assets<StandardMaterial>,
@@ -232,23 +291,14 @@ impl VeachMis {
                     .id(),
             );
         }
-        for (x, radius, radiance) in Self::LIGHTS {
-            let material = materials.add(StandardMaterial {
-                base_color: Color::BLACK,
-                emissive: LinearRgba::rgb(radiance, radiance, radiance),
-                reflectance: 0.0,
-                ..default()
-            });
-            entities.push(
-                commands
-                    .spawn((
-                        Mesh3d(meshes.add(Sphere::new(radius).mesh().ico(4).unwrap())),
-                        MeshMaterial3d(material),
-                        Transform::from_xyz(x, 0.0, 0.0),
-                    ))
-                    .id(),
-            );
-        }
+        entities
+    }
+
+    fn spawn_floor(
+        commands: &mut Commands,
+        meshes: &mut Assets<Mesh>,
+        materials: &mut Assets<StandardMaterial>,
+    ) {
         commands.spawn((
             Mesh3d(meshes.add(Plane3d::new(Vec3::Y, Vec2::new(20.0, 20.0)).mesh().build())),
             MeshMaterial3d(materials.add(StandardMaterial {
@@ -259,7 +309,6 @@ impl VeachMis {
             })),
             Transform::from_xyz(0.0, -4.2, 4.0),
         ));
-        entities
     }
 }
 

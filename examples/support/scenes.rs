@@ -123,20 +123,9 @@ pub fn spawn_scene(
         }
         DemoScene::VeachMis => {
             VeachMis::spawn(commands, meshes, materials);
-            // Raster has no area lights: a point light at each sphere stands in for it.
-            for (x, radius, radiance) in VeachMis::LIGHTS {
-                // A sphere of radiance L emits 4π² r² L lumens-equivalent (π L per unit area).
-                let power = 4.0 * std::f32::consts::PI.powi(2) * radius * radius * radiance;
-                commands.spawn((
-                    PointLight {
-                        intensity: power,
-                        radius,
-                        shadow_maps_enabled: false,
-                        ..default()
-                    },
-                    Transform::from_xyz(x, 0.0, 0.0),
-                    RasterStandIn,
-                ));
+            // Raster has no area lights: a sphere light at each sphere stands in for it.
+            for light in VeachMis::sphere_lights() {
+                commands.spawn((light, RasterStandIn));
             }
             SceneView {
                 transform: VeachMis::camera_transform(),
