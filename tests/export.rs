@@ -1,8 +1,9 @@
 //! The in-code scenes reach the reference renderer through `export::export_glb`: the measured
 //! Cornell box exports to a file that Bevy's glTF loader reads back as the same scene (same
 //! materials, same image), and the tracer's render of the scene built in code agrees with
-//! Mitsuba 3's render of the exported file (`tests/fixtures/reference/measured_cornell_box*`).
-//! Point and spot lights keep their sphere radius (in the lights' `extras`), range and colour.
+//! Mitsuba 3's render of the exported file (`tests/fixtures/reference/measured_cornell_box*`);
+//! so does Veach's MIS scene, with emissive spheres (`veach_mis*`) and with Bevy sphere lights
+//! in their place (`veach_mis_sphere_lights*`), whose radii travel in the lights' `extras`.
 
 use crate::common::{GPU, test_app};
 use crate::reference::{means, reference, rel_mse};
@@ -12,7 +13,7 @@ use bevy_path_tracer::offline::{gltf_camera, headless_app, luminance, render, sp
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scene::lights::{point_light, spot_light};
 use bevy_path_tracer::scene_file::CameraSource;
-use bevy_path_tracer::scenes::CornellBox;
+use bevy_path_tracer::scenes::{CornellBox, VeachMis};
 use std::path::Path;
 
 const FIXTURE: &str = "tests/fixtures/reference/measured_cornell_box.glb";
@@ -386,6 +387,99 @@ fn textured_scene_exports_its_textures_and_tangents() {
         "squared difference {measured:.3e} against {predicted:.3e} ± {:.1e} from noise",
         spread.sqrt()
     );
+}
+
+/// Veach's scene through its own camera at `size`, black background, direct light only
+/// (`max_bounces` 1, as in Veach's figure and `examples/veach_mis.rs`): with its emissive
+/// spheres, or with `sphere_lights`, [`VeachMis::sphere_lights`] in their place.
+fn in_code_veach(size: UVec2, sphere_lights: bool) -> crate::common::TestApp {
+    let tracer = PathTracer {
+        max_bounces: 1,
+        max_samples: 0,
+        ..default()
+    };
+    let mut t = test_app(size, VeachMis::CAMERA, VeachMis::TARGET, tracer);
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    t.app
+        .world_mut()
+        .entity_mut(t.camera)
+        .insert((VeachMis::camera_transform(), VeachMis::projection()));
+    let world = t.app.world_mut();
+    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
+        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
+            let mut queue = bevy::ecs::world::CommandQueue::default();
+            let mut commands = Commands::new(&mut queue, world);
+            if sphere_lights {
+                VeachMis::spawn_with_sphere_lights(&mut commands, &mut meshes, &mut materials);
+            } else {
+                VeachMis::spawn(&mut commands, &mut meshes, &mut materials);
+            }
+            queue.apply(world);
+        })
+    });
+    t.app.update();
+    t.app.update();
+    t
+}
+
+/// Renders Veach's scene built in code and holds it to Mitsuba's render of its exported file
+/// `name`.glb (committed, and checked to be what the exporter writes today): the relMSE within
+/// what both images' per-pixel variances predict (plus 4σ), the mean luminance within 4σ.
+///
+/// The small bright lights seen in the glossy plates would make that bound dishonest if their
+/// highlights were rare events, which 256 samples could miss (underestimating mean and variance
+/// at once). They are not: BSDF sampling finds them, weighed by MIS. The heavy-tailed pixels of
+/// these images are dark slivers on silhouette edges (the reference's worst relative error,
+/// 23 %, is at luminance 4·10⁻⁴), which the relMSE's +0.01 mutes. Over seven seeds the relMSE stayed within 2σ of its
+/// prediction; broken roughness, radiance or MIS weights fail it (tools/reference/README.md).
+fn veach_agrees_with_mitsuba(name: &str, sphere_lights: bool, samples: u32) {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (size, reference, reference_var) = reference(&format!("{name}_96x64"));
+    let mut t = in_code_veach(size, sphere_lights);
+    let fixture = format!("tests/fixtures/reference/{name}.glb");
+    let path = std::env::temp_dir().join(format!("bpt_export_{name}_{}.glb", std::process::id()));
+    let report = export_glb(t.app.world_mut(), &path).unwrap();
+    assert!(report.skipped.is_empty(), "{:?}", report.skipped);
+    let scene = if sphere_lights {
+        "veach-mis-sphere-lights"
+    } else {
+        "veach-mis"
+    };
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        std::fs::read(&fixture).unwrap(),
+        "{fixture} is stale: regenerate it with `cargo run --release --example export -- --scene {scene} --out {fixture}` and its reference (tools/reference/README.md)"
+    );
+    std::fs::remove_file(&path).ok();
+
+    let started = std::time::Instant::now();
+    let image = render(&mut t.app, t.camera, samples).unwrap();
+    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+    let bound = predicted + 4.0 * spread;
+    eprintln!(
+        "{name}: {} spp in {:.1} s, relMSE {measured:.3e}, expected {predicted:.3e} ± {spread:.1e}",
+        image.samples,
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        measured <= bound,
+        "relMSE {measured:.3e} exceeds the {bound:.3e} the variances allow (expected {predicted:.3e})"
+    );
+    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
+    assert!(
+        (ours - theirs).abs() <= 4.0 * sigma,
+        "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+    );
+}
+
+#[test]
+fn in_code_veach_mis_agrees_with_mitsuba_on_its_exported_file() {
+    veach_agrees_with_mitsuba("veach_mis", false, 256);
+}
+
+#[test]
+fn veach_mis_with_sphere_lights_agrees_with_mitsuba_on_its_exported_file() {
+    veach_agrees_with_mitsuba("veach_mis_sphere_lights", true, 256);
 }
 
 /// Point and spot lights come back from the exported file as the tracer saw them: radius (from
