@@ -9,7 +9,9 @@ use crate::common::{GPU, test_app};
 use crate::reference::{means, reference, rel_mse};
 use bevy::prelude::*;
 use bevy_path_tracer::export::export_glb;
-use bevy_path_tracer::offline::{gltf_camera, headless_app, luminance, render, spawn_gltf};
+use bevy_path_tracer::offline::{
+    RenderedImage, gltf_camera, headless_app, luminance, render, spawn_gltf,
+};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scene::lights::{point_light, spot_light};
 use bevy_path_tracer::scene_file::CameraSource;
@@ -136,16 +138,26 @@ fn in_code_cornell_box_agrees_with_mitsuba_on_its_exported_file() {
     let (size, reference, reference_var) = reference("measured_cornell_box_64");
     let mut t = in_code_box(size);
     let image = render(&mut t.app, t.camera, 256).unwrap();
-    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+    assert_agrees(&image, &reference, &reference_var, "in-code Cornell box");
+}
+
+/// The relMSE within what both images' per-pixel variances predict (plus 4σ), and the mean
+/// luminance within 4σ of the reference's.
+fn assert_agrees(image: &RenderedImage, reference: &[f32], reference_var: &[f32], name: &str) {
+    let (measured, predicted, spread) = rel_mse(image, reference, reference_var);
     let bound = predicted + 4.0 * spread;
+    eprintln!(
+        "{name}: {} spp, relMSE {measured:.3e}, expected {predicted:.3e} ± {spread:.1e}",
+        image.samples
+    );
     assert!(
         measured <= bound,
-        "relMSE {measured:.3e} exceeds the {bound:.3e} the variances allow (expected {predicted:.3e})"
+        "{name}: relMSE {measured:.3e} exceeds the {bound:.3e} the variances allow (expected {predicted:.3e})"
     );
-    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
+    let (ours, theirs, sigma) = means(image, reference, reference_var);
     assert!(
         (ours - theirs).abs() <= 4.0 * sigma,
-        "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+        "{name}: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
     );
 }
 
@@ -452,24 +464,8 @@ fn veach_agrees_with_mitsuba(name: &str, sphere_lights: bool, samples: u32) {
     );
     std::fs::remove_file(&path).ok();
 
-    let started = std::time::Instant::now();
     let image = render(&mut t.app, t.camera, samples).unwrap();
-    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
-    let bound = predicted + 4.0 * spread;
-    eprintln!(
-        "{name}: {} spp in {:.1} s, relMSE {measured:.3e}, expected {predicted:.3e} ± {spread:.1e}",
-        image.samples,
-        started.elapsed().as_secs_f64()
-    );
-    assert!(
-        measured <= bound,
-        "relMSE {measured:.3e} exceeds the {bound:.3e} the variances allow (expected {predicted:.3e})"
-    );
-    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
-    assert!(
-        (ours - theirs).abs() <= 4.0 * sigma,
-        "mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
-    );
+    assert_agrees(&image, &reference, &reference_var, name);
 }
 
 #[test]
