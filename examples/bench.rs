@@ -32,7 +32,7 @@ use bevy_path_tracer::offline::{
     headless_app_with, image_target, read_accumulation, trace_gpu_times,
 };
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scenes::CornellBox;
+use bevy_path_tracer::scenes::{CornellBox, spawn_in};
 use std::time::Instant;
 
 fn wait_for_gpu(app: &App) {
@@ -109,27 +109,21 @@ fn main() {
         .world_mut()
         .resource_mut::<Assets<Image>>()
         .add(Image::default());
-    let world = app.world_mut();
-    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
-        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
-            let mut queue = bevy::ecs::world::CommandQueue::default();
-            let mut commands = Commands::new(&mut queue, world);
-            CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
-            if all_features {
-                commands.spawn((
-                    Mesh3d(meshes.add(Sphere::new(1e-3).mesh().uv(8, 4))),
-                    MeshMaterial3d(materials.add(StandardMaterial {
-                        base_color_texture: Some(texture.clone()),
-                        normal_map_texture: Some(texture),
-                        alpha_mode: AlphaMode::Mask(0.5),
-                        specular_transmission: 0.5,
-                        ..default()
-                    })),
-                    Transform::from_xyz(0.0, -1000.0, 0.0),
-                ));
-            }
-            queue.apply(world);
-        });
+    spawn_in(app.world_mut(), |commands, meshes, materials| {
+        CornellBox::spawn(commands, meshes, materials);
+        if all_features {
+            commands.spawn((
+                Mesh3d(meshes.add(Sphere::new(1e-3).mesh().uv(8, 4))),
+                MeshMaterial3d(materials.add(StandardMaterial {
+                    base_color_texture: Some(texture.clone()),
+                    normal_map_texture: Some(texture),
+                    alpha_mode: AlphaMode::Mask(0.5),
+                    specular_transmission: 0.5,
+                    ..default()
+                })),
+                Transform::from_xyz(0.0, -1000.0, 0.0),
+            ));
+        }
     });
     let camera = app
         .world_mut()

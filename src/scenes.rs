@@ -3,6 +3,23 @@
 use bevy::asset::RenderAssetUsages;
 use bevy::mesh::{Indices, PrimitiveTopology};
 use bevy::prelude::*;
+/// Runs a spawner of this module's shape (`Commands` and the mesh and material stores, as
+/// [`CornellBox::spawn`] and [`VeachMis::spawn`] take) straight on a world and applies its
+/// commands, for headless apps set up outside systems. Returns what the spawner returns.
+pub fn spawn_in<R>(
+    world: &mut World,
+    spawn: impl FnOnce(&mut Commands, &mut Assets<Mesh>, &mut Assets<StandardMaterial>) -> R,
+) -> R {
+    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
+        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
+            let mut queue = bevy::ecs::world::CommandQueue::default();
+            let mut commands = Commands::new(&mut queue, world);
+            let result = spawn(&mut commands, &mut meshes, &mut materials);
+            queue.apply(world);
+            result
+        })
+    })
+}
 
 /// The Cornell box as measured by the Cornell Program of Computer Graphics ("Cornell Box Data",
 /// graphics.cornell.edu/online/box/data.html), in metres: five walls, the ceiling light and two
@@ -85,15 +102,7 @@ impl CornellBox {
 
     /// [`CornellBox::spawn`] straight into a world, for headless apps set up outside systems.
     pub fn spawn_in(world: &mut World) -> Vec<Entity> {
-        world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
-            world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
-                let mut queue = bevy::ecs::world::CommandQueue::default();
-                let mut commands = Commands::new(&mut queue, world);
-                let entities = CornellBox::spawn(&mut commands, &mut meshes, &mut materials);
-                queue.apply(world);
-                entities
-            })
-        })
+        spawn_in(world, CornellBox::spawn)
     }
 
     /// Spawns the box's meshes (and nothing else: no camera, no raster light). Returns the

@@ -15,7 +15,7 @@ use bevy_path_tracer::offline::{
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scene::lights::{point_light, spot_light};
 use bevy_path_tracer::scene_file::CameraSource;
-use bevy_path_tracer::scenes::{CornellBox, VeachMis};
+use bevy_path_tracer::scenes::{CornellBox, VeachMis, spawn_in};
 use std::path::Path;
 
 const FIXTURE: &str = "tests/fixtures/reference/measured_cornell_box.glb";
@@ -416,19 +416,12 @@ fn in_code_veach(size: UVec2, sphere_lights: bool) -> crate::common::TestApp {
         .world_mut()
         .entity_mut(t.camera)
         .insert((VeachMis::camera_transform(), VeachMis::projection()));
-    let world = t.app.world_mut();
-    world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
-        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
-            let mut queue = bevy::ecs::world::CommandQueue::default();
-            let mut commands = Commands::new(&mut queue, world);
-            if sphere_lights {
-                VeachMis::spawn_with_sphere_lights(&mut commands, &mut meshes, &mut materials);
-            } else {
-                VeachMis::spawn(&mut commands, &mut meshes, &mut materials);
-            }
-            queue.apply(world);
-        })
-    });
+    let spawn = if sphere_lights {
+        VeachMis::spawn_with_sphere_lights
+    } else {
+        VeachMis::spawn
+    };
+    spawn_in(t.app.world_mut(), spawn);
     t.app.update();
     t.app.update();
     t

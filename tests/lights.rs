@@ -7,7 +7,7 @@ use crate::common::{
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{cast_rays, luminance, render};
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scenes::VeachMis;
+use bevy_path_tracer::scenes::{VeachMis, spawn_in};
 
 /// A unit square emitter (Le = 1) at height 1 over a Lambert plane of albedo ρ: the point
 /// below its centre sees it with view factor 0.239456 (the rectangle formula over four
@@ -550,16 +550,7 @@ fn mis_variance_is_at_most_the_better_strategy_in_every_region() {
         .world_mut()
         .entity_mut(t.camera)
         .insert(VeachMis::projection());
-    let world = t.app.world_mut();
-    let plates = world.resource_scope(|world, mut meshes: Mut<Assets<Mesh>>| {
-        world.resource_scope(|world, mut materials: Mut<Assets<StandardMaterial>>| {
-            let mut queue = bevy::ecs::world::CommandQueue::default();
-            let mut commands = Commands::new(&mut queue, world);
-            let entities = VeachMis::spawn(&mut commands, &mut meshes, &mut materials);
-            queue.apply(world);
-            entities[..4].to_vec()
-        })
-    });
+    let plates = spawn_in(t.app.world_mut(), VeachMis::spawn)[..4].to_vec();
     t.app.update();
 
     // Which plate each pixel's centre sees.
