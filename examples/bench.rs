@@ -4,13 +4,14 @@
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
-//! [--schedule megakernel|wavefront] [--all-features]`
+//! [--schedule megakernel|wavefront] [--merge on|off] [--all-features]`
 //!
 //! `GPU ms per spp` is the trace pass's median time per frame from GPU timestamps (Bevy's render
 //! diagnostics), where the adapter has them: the GPU's share of a frame without Bevy's CPU side.
 //!
 //! `--target-threads` and `--schedule` set [`PathTracerDispatch`]: how many threads the
-//! megakernel aims for, and which schedule traces the paths.
+//! megakernel aims for, and which schedule traces the paths. `--merge off` traces each of the
+//! box's instances through its own BVH instead of one merged BVH ([`PathTracerSceneOptions`]).
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
@@ -51,6 +52,7 @@ fn main() {
     let mut roulette = PathTracer::default().russian_roulette_depth;
     let mut light_sampling = LightSampling::Mis;
     let mut dispatch = PathTracerDispatch::default();
+    let mut options = PathTracerSceneOptions::default();
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
@@ -89,6 +91,13 @@ fn main() {
                     other => panic!("--schedule megakernel|wavefront, not {other:?}"),
                 }
             }
+            "--merge" => {
+                options.merge_static_instances = match value.as_str() {
+                    "on" => true,
+                    "off" => false,
+                    other => panic!("--merge on|off, not {other:?}"),
+                }
+            }
             other => {
                 eprintln!("unknown argument {other}");
                 std::process::exit(2);
@@ -99,6 +108,7 @@ fn main() {
     // Render diagnostics time the trace pass with GPU timestamps where the adapter has them.
     let mut app = headless_app_with(RenderDiagnosticsPlugin);
     app.insert_resource(dispatch);
+    app.insert_resource(options.clone());
     app.insert_resource(bevy::light::GlobalAmbientLight {
         brightness: 0.0,
         ..default()
@@ -152,6 +162,16 @@ fn main() {
             "the path tracer never started"
         );
     }
+    // The merged BVH of the static instances lands a few frames after the first samples.
+    while app
+        .world()
+        .get::<PathTracerStats>(camera)
+        .unwrap()
+        .building_bvh
+    {
+        app.update();
+    }
+    let stats = app.world().get::<PathTracerStats>(camera).unwrap().clone();
     let adapter = app
         .sub_app(RenderApp)
         .world()
@@ -163,9 +183,11 @@ fn main() {
         adapter.name, adapter.backend, adapter.driver_info
     );
     println!(
-        "scene: Cornell box, {}x{}, max {bounces} bounces, light sampling {light_sampling:?}, Russian roulette from bounce {}{}",
+        "scene: Cornell box, {}x{}, {} instances ({} merged), max {bounces} bounces, light sampling {light_sampling:?}, Russian roulette from bounce {}{}",
         size.x,
         size.y,
+        stats.instances,
+        stats.merged_instances,
         roulette,
         if all_features {
             ", every shader feature compiled in"

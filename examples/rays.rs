@@ -6,8 +6,11 @@
 //! ```text
 //! cargo run --release --example rays -- [--scenes tray-cornell,tray-cornell-objects,terrain,cornell-box]
 //!     [--size 1920x1080] [--iterations 200] [--warmup 20] [--terrain-res 2048]
-//!     [--tray-cornell FILE.obj] [--json OUT.json]
+//!     [--tray-cornell FILE.obj] [--merge on|off] [--json OUT.json]
 //! ```
+//!
+//! `--merge off` traces every instance through its own BVH under the instance tree, instead of
+//! merging static single-use instances into one (`PathTracerSceneOptions`, on by default).
 //!
 //! Scenes, each with the camera its source uses:
 //! - `tray-cornell`: tray_racing's Cornell box with a monkey head (`../shared/scenes/tray-cornell`,
@@ -39,6 +42,7 @@ struct Options {
     terrain_res: usize,
     tray_cornell: PathBuf,
     json: Option<PathBuf>,
+    merge: bool,
 }
 
 fn parse() -> Result<Options, String> {
@@ -55,6 +59,7 @@ fn parse() -> Result<Options, String> {
         terrain_res: 2048,
         tray_cornell: PathBuf::from("../shared/scenes/tray-cornell/cornell_box.obj"),
         json: None,
+        merge: true,
     };
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
@@ -74,6 +79,13 @@ fn parse() -> Result<Options, String> {
             "--terrain-res" => o.terrain_res = number(&value)? as usize,
             "--tray-cornell" => o.tray_cornell = value.into(),
             "--json" => o.json = Some(value.into()),
+            "--merge" => {
+                o.merge = match value.as_str() {
+                    "on" => true,
+                    "off" => false,
+                    other => return Err(format!("--merge takes on or off, not {other:?}")),
+                }
+            }
             other => return Err(format!("unknown option {other}")),
         }
     }
@@ -147,7 +159,7 @@ fn terrain(res: usize) -> Mesh {
     mesh(positions, indices)
 }
 
-fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, u64, f32), String> {
+fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, PathTracerStats), String> {
     let started = Instant::now();
     let (meshes, camera): (Vec<Mesh>, ThroughputCamera) = match name {
         "tray-cornell" | "tray-cornell-objects" => (
@@ -188,6 +200,9 @@ fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, u64, f32), Strin
     );
 
     let mut app = headless_app();
+    app.insert_resource(PathTracerSceneOptions {
+        merge_static_instances: o.merge,
+    });
     let world = app.world_mut();
     if name == "cornell-box" {
         CornellBox::spawn_in(world);
@@ -217,7 +232,7 @@ fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, u64, f32), Strin
     let stats = app.world().get::<PathTracerStats>(view).unwrap().clone();
     let r =
         measure(&mut app, &camera, o.size, o.warmup, o.iterations).map_err(|e| e.to_string())?;
-    Ok((r, stats.triangles, stats.blas_build_seconds))
+    Ok((r, stats))
 }
 
 fn main() {
@@ -229,7 +244,7 @@ fn main() {
     let mut json = String::from("[\n");
     let mut adapter = String::new();
     for name in &o.scenes {
-        let (r, triangles, build) = run_scene(name, &o).unwrap_or_else(|e| {
+        let (r, stats) = run_scene(name, &o).unwrap_or_else(|e| {
             eprintln!("rays: {name}: {e}");
             std::process::exit(1)
         });
@@ -237,7 +252,11 @@ fn main() {
         let g = |d: &bevy_path_tracer::throughput::DispatchTiming| d.rays_per_second() * 1e-9;
         writeln!(
             table,
-            "| {name} | {triangles} | {build:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            "| {name} | {} | {} ({}) | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            stats.triangles,
+            stats.instances,
+            stats.merged_instances,
+            stats.blas_build_seconds,
             r.primary.rays as f64 * 1e-6,
             r.secondary.rays as f64 * 1e-6,
             g(&r.primary),
@@ -255,7 +274,8 @@ fn main() {
         };
         writeln!(
             json,
-            "  {{\"scene\": {name:?}, \"triangles\": {triangles}, \"blas_build_s\": {build}, \"size\": [{}, {}], \"iterations\": {}, \"timestamps\": {}, \"adapter\": {:?},\n   \"primary\": {}, \"secondary\": {}, \"combined\": {}}},",
+            "  {{\"scene\": {name:?}, \"triangles\": {}, \"instances\": {}, \"merged\": {}, \"blas_build_s\": {}, \"size\": [{}, {}], \"iterations\": {}, \"timestamps\": {}, \"adapter\": {:?},\n   \"primary\": {}, \"secondary\": {}, \"combined\": {}}},",
+            stats.triangles, stats.instances, stats.merged_instances, stats.blas_build_seconds,
             r.size.x, r.size.y, o.iterations, r.timestamps, r.adapter, d(&r.primary), d(&r.secondary), d(&r.combined)
         )
         .unwrap();
@@ -272,8 +292,8 @@ fn main() {
         o.size.x, o.size.y, o.iterations, o.warmup
     );
     println!(
-        "| scene | triangles | BLAS build s | primary M rays | secondary M rays | primary G rays/s | secondary G rays/s | combined ms | min ms | combined G rays/s |"
+        "| scene | triangles | instances (merged) | BLAS build s | primary M rays | secondary M rays | primary G rays/s | secondary G rays/s | combined ms | min ms | combined G rays/s |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     print!("{table}");
 }

@@ -146,6 +146,11 @@ pub const INSTANCE_CULL: u32 = 0x2000_0000;
 /// winding raster calls front-facing is the object-space back face (Bevy's raster culls in
 /// screen space; its glTF loader gives mirrored nodes `cull_mode: Front` for that reason).
 pub const INSTANCE_MIRRORED: u32 = 0x4000_0000;
+/// `Instance::material` flag: the instance is a merged BLAS of other instances in world space
+/// (`scene::bvh::build_merged_blas`). Its triangles name their source instance, at
+/// `vertex_offset + index_a`, and the source's leaf-order triangle, `index_b`; hits report the
+/// source, so shading and light sampling never see the merged instance.
+pub const INSTANCE_MERGED: u32 = 0x8000_0000;
 
 /// `Material::flags`: emits its base colour and scatters nothing.
 pub const MATERIAL_UNLIT: u32 = 1;

@@ -36,7 +36,9 @@ pub mod trace;
 pub mod ui;
 
 pub use scene::lights::SunDisc;
-pub use settings::{LightSampling, MotionPreview, PathTracer, PathTracerStats};
+pub use settings::{
+    LightSampling, MotionPreview, PathTracer, PathTracerSceneOptions, PathTracerStats,
+};
 pub use trace::dispatch::{PathTracerDispatch, TraceSchedule};
 pub use trace::environment::PathTracedEnvironment;
 
@@ -46,7 +48,7 @@ pub mod prelude {
     pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
     pub use crate::{
         LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerDispatch,
-        PathTracerPlugin, PathTracerStats, SunDisc, TraceSchedule,
+        PathTracerPlugin, PathTracerSceneOptions, PathTracerStats, SunDisc, TraceSchedule,
     };
 }
 
@@ -132,6 +134,9 @@ impl Plugin for PathTracerPlugin {
             .register_type::<PathTracerDispatch>()
             .init_resource::<PathTracerDispatch>()
             .add_plugins(ExtractResourcePlugin::<PathTracerDispatch>::default())
+            .register_type::<PathTracerSceneOptions>()
+            .init_resource::<PathTracerSceneOptions>()
+            .add_plugins(ExtractResourcePlugin::<PathTracerSceneOptions>::default())
             .insert_resource(shaders.clone());
         let (render_readbacks, main_readbacks) = readback::channels();
         app.insert_resource(main_readbacks)
@@ -382,7 +387,8 @@ fn sync_main_world(
                 samples: a.samples,
                 resets: a.resets,
                 triangles: gpu_scene.triangle_count,
-                instances: gpu_scene.instances.len() as u32,
+                instances: gpu_scene.instance_count(),
+                merged_instances: gpu_scene.merged_instances,
                 emissive_triangles: gpu_scene.light_count,
                 blas_build_seconds: gpu_scene.blas_build_time.as_secs_f32(),
                 building_bvh: gpu_scene.building(),

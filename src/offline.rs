@@ -660,7 +660,7 @@ pub fn cast_rays(
             if h.instance == NO_HIT {
                 return None;
             }
-            let (entity, blas) = scene.instances.get(h.instance as usize)?;
+            let (entity, blas) = scene.instances.get(h.instance as usize)?.as_ref()?;
             Some(RayHit {
                 entity: *entity,
                 triangle: *blas.source_triangles.get(h.triangle as usize)?,

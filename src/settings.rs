@@ -2,6 +2,7 @@
 
 use bevy::camera::Hdr;
 use bevy::prelude::*;
+use bevy::render::extract_resource::ExtractResource;
 
 /// Path traces the view of the 3D camera it sits on, instead of showing the raster image.
 ///
@@ -126,15 +127,40 @@ pub struct PathTracerStats {
     pub triangles: u64,
     /// Mesh instances in the traced scene.
     pub instances: u32,
+    /// Of those, the static instances traced through one merged BLAS
+    /// ([`PathTracerSceneOptions::merge_static_instances`]).
+    pub merged_instances: u32,
     /// Emissive triangles in the light list, counting each instance.
     pub emissive_triangles: u32,
     /// Seconds spent building bottom-level BVHs the last time meshes changed.
     pub blas_build_seconds: f32,
     /// `true` while BVHs of changed meshes build in the background; the image shown still
-    /// traces their previous BVHs, and accumulation restarts when the new ones swap in.
+    /// traces their previous BVHs, and accumulation restarts when the new ones swap in. Also
+    /// `true` while the merged BVH of static instances builds, which restarts nothing.
     pub building_bvh: bool,
     /// `true` once `samples` has reached [`PathTracer::max_samples`].
     pub converged: bool,
     /// `true` while the image shown is a motion preview (see [`MotionPreview`]).
     pub previewing: bool,
+}
+
+/// Options of the traced scene as a whole (a resource, which [`crate::PathTracerPlugin`]
+/// inserts with the defaults).
+#[derive(Resource, ExtractResource, Reflect, Clone, Debug, PartialEq)]
+#[reflect(Resource, Default, Clone)]
+pub struct PathTracerSceneOptions {
+    /// Trace static instances (opaque, their transform unchanged for a few frames) through one
+    /// BVH built over all of them in world space, up to a million triangles, smallest meshes
+    /// first, instead of one BVH each under the instance tree. Rays through scenes made of many separate entities, whose boxes overlap,
+    /// get faster (a quarter faster on a five-object Cornell box); images do not change beyond
+    /// rounding, and a moved instance leaves the merged BVH in the same frame. Default `true`.
+    pub merge_static_instances: bool,
+}
+
+impl Default for PathTracerSceneOptions {
+    fn default() -> Self {
+        Self {
+            merge_static_instances: true,
+        }
+    }
 }

@@ -592,7 +592,11 @@ fn panel(
                             row(ui, &format!("rays / s ({basis} time)"), human(rate, ""));
                         }
                         row(ui, "triangles", human(stats.triangles as f64, ""));
-                        row(ui, "instances", stats.instances.to_string());
+                        row(
+                            ui,
+                            "instances (merged)",
+                            format!("{} ({})", stats.instances, stats.merged_instances),
+                        );
                         row(
                             ui,
                             "emissive triangles",

@@ -77,6 +77,30 @@ pub fn spawn_mesh(
     (entity, material)
 }
 
+/// Sets whether static instances merge into one BVH ([`PathTracerSceneOptions`]) and runs
+/// frames until the render world traces `merged` instances through it, with no build left.
+pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
+    app.world_mut()
+        .resource_mut::<PathTracerSceneOptions>()
+        .merge_static_instances = enabled;
+    let mut last = 0;
+    // By time, not frames: the build queues on the async compute pool behind shader
+    // compilation, which may take many fast frames on a CPU driver.
+    let start = std::time::Instant::now();
+    while start.elapsed().as_secs() < 120 {
+        app.update();
+        let scene = app
+            .sub_app(bevy::render::RenderApp)
+            .world()
+            .resource::<bevy_path_tracer::scene::gpu::GpuScene>();
+        last = scene.merged_instances;
+        if last == merged && !scene.building() {
+            return;
+        }
+    }
+    panic!("{last} instances merged after 120 s, not {merged}");
+}
+
 /// Sets the camera's light-sampling strategy and renders `samples` samples per pixel.
 pub fn render_with(
     t: &mut TestApp,

@@ -2,7 +2,9 @@
 //! slabs (Fresnel series, Beer–Lambert, thin sheets), texels and address modes, normal maps,
 //! alpha modes, culling, unlit surfaces, and hard materials that must stay finite.
 
-use crate::common::{GPU, TestApp, assert_finite, lambert, settled_raster, spawn_mesh, test_app};
+use crate::common::{
+    GPU, TestApp, assert_finite, lambert, merge_static, settled_raster, spawn_mesh, test_app,
+};
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::ScalingMode;
 use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerDescriptor};
@@ -546,21 +548,29 @@ fn alpha_and_culling_let_the_camera_see_through() {
         m.alpha_mode = AlphaMode::Opaque;
         m.cull_mode = Some(Face::Front);
     }
-    let image = render(&mut t.app, t.camera, 4).unwrap();
-    assert!(
-        image.radiance.iter().all(|l| l.x == 1.0),
-        "a culled front face still blocks the camera"
+    // Culls `face` of the quad and checks that every pixel shows `want` (1: the light behind
+    // it, 0: the black quad).
+    let culls = |t: &mut TestApp, face: Face, want: f32, what: &str| {
+        t.app
+            .world_mut()
+            .resource_mut::<Assets<StandardMaterial>>()
+            .get_mut(&material)
+            .unwrap()
+            .cull_mode = Some(face);
+        let image = render(&mut t.app, t.camera, 4).unwrap();
+        assert!(image.radiance.iter().all(|l| l.x == want), "{what}");
+    };
+    culls(
+        &mut t,
+        Face::Front,
+        1.0,
+        "a culled front face still blocks the camera",
     );
-    t.app
-        .world_mut()
-        .resource_mut::<Assets<StandardMaterial>>()
-        .get_mut(&material)
-        .unwrap()
-        .cull_mode = Some(Face::Back);
-    let image = render(&mut t.app, t.camera, 4).unwrap();
-    assert!(
-        image.radiance.iter().all(|l| l.x == 0.0),
-        "the front face of a back-culled quad is not opaque"
+    culls(
+        &mut t,
+        Face::Back,
+        0.0,
+        "the front face of a back-culled quad is not opaque",
     );
 
     // A mirroring transform flips the winding raster sees on screen, and with it the face it
@@ -571,21 +581,43 @@ fn alpha_and_culling_let_the_camera_see_through() {
         .unwrap()
         .scale
         .x = -1.0;
-    let image = render(&mut t.app, t.camera, 4).unwrap();
-    assert!(
-        image.radiance.iter().all(|l| l.x == 1.0),
-        "a mirrored back-culled quad still blocks the camera"
+    culls(
+        &mut t,
+        Face::Back,
+        1.0,
+        "a mirrored back-culled quad still blocks the camera",
     );
-    t.app
-        .world_mut()
-        .resource_mut::<Assets<StandardMaterial>>()
-        .get_mut(&material)
-        .unwrap()
-        .cull_mode = Some(Face::Front);
-    let image = render(&mut t.app, t.camera, 4).unwrap();
-    assert!(
-        image.radiance.iter().all(|l| l.x == 0.0),
-        "a mirrored front-culled quad is not opaque"
+    culls(
+        &mut t,
+        Face::Front,
+        0.0,
+        "a mirrored front-culled quad is not opaque",
+    );
+
+    // The same once the quad, standing still, has merged with the background into one BVH in
+    // world space (`scene::merge`), where the mirroring is in the triangles' winding and the
+    // faces to cull come from each source's material.
+    merge_static(&mut t.app, true, 2);
+    culls(
+        &mut t,
+        Face::Front,
+        0.0,
+        "a merged mirrored front-culled quad is not opaque",
+    );
+    culls(
+        &mut t,
+        Face::Back,
+        1.0,
+        "a merged mirrored back-culled quad still blocks the camera",
+    );
+    assert_eq!(
+        t.app
+            .world()
+            .get::<PathTracerStats>(t.camera)
+            .unwrap()
+            .merged_instances,
+        2,
+        "the quad left the merged BVH"
     );
 }
 

@@ -1,10 +1,10 @@
 //! Accumulation restarts on every change that alters the image, and only then; toggling the
 //! component returns the raster image exactly.
 
-use crate::common::{GPU, assert_finite, lambert, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, lambert, merge_static, spawn_mesh, test_app};
 use bevy::prelude::*;
 use bevy::render::render_resource::Extent3d;
-use bevy_path_tracer::offline::{read_accumulation, read_image_target};
+use bevy_path_tracer::offline::{cast_rays, read_accumulation, read_image_target};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::trace::dispatch::WaveLayout;
 
@@ -95,6 +95,104 @@ fn cube_on_plane(
         Transform::default(),
     );
     (t, cube, material)
+}
+
+/// Relative difference of two images of the same scene: the largest per pixel, and the
+/// share of pixels that differ by more than rounding.
+fn image_difference(a: &[Vec3], b: &[Vec3]) -> (f32, f32) {
+    let mut worst = 0.0f32;
+    let mut differing = 0;
+    for (x, y) in a.iter().zip(b) {
+        let d = (*x - *y).abs().max_element() / (x.max_element() + y.max_element() + 1e-3);
+        worst = worst.max(d);
+        differing += (d > 1e-4) as u32;
+    }
+    (worst, differing as f32 / a.len() as f32)
+}
+
+/// Static instances trace through one merged BVH with the same image as one by one (the same
+/// random numbers pick the same lights; hits differ by rounding only), swapping it in restarts
+/// nothing, and a merged instance that moves is seen where it is in the very next image.
+#[test]
+fn merged_static_instances_change_no_image_and_a_moved_one_leaves_at_once() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let tracer = PathTracer {
+        max_bounces: 3,
+        ..default()
+    };
+    let (mut t, cube, _) = cube_on_plane(UVec2::new(24, 16), tracer);
+    let render = |t: &mut crate::common::TestApp| {
+        bevy_path_tracer::offline::render(&mut t.app, t.camera, 16)
+            .unwrap()
+            .radiance
+    };
+    merge_static(&mut t.app, true, 2);
+    let merged = render(&mut t);
+    merge_static(&mut t.app, false, 0);
+    let separate = render(&mut t);
+    let (worst, share) = image_difference(&merged, &separate);
+    assert!(
+        share < 0.02 && worst < 0.5,
+        "merging changed the image: {:.1} % of pixels differ, by up to {worst}",
+        share * 100.0
+    );
+
+    merge_static(&mut t.app, true, 2);
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .max_samples = 0;
+    let before = run_to(&mut t.app, t.camera, 2);
+    // The unit cube moves from x ∈ [−0.5, 0.5] to [0.5, 1.5].
+    *t.app.world_mut().get_mut::<Transform>(cube).unwrap() = Transform::from_xyz(1.0, 0.5, 0.0);
+    let mut after_move = stats(&t.app, t.camera);
+    for _ in 0..100 {
+        t.app.update();
+        after_move = stats(&t.app, t.camera);
+        if after_move.resets > before.resets && after_move.samples >= 1 {
+            break;
+        }
+    }
+    assert!(
+        after_move.resets > before.resets,
+        "{before:?} → {after_move:?}"
+    );
+    assert_eq!(after_move.merged_instances, 0, "{after_move:?}");
+    // Straight down onto the cube's new top face, and onto the floor where the cube stood.
+    let rays = [
+        (Vec3::new(1.0, 3.0, 0.0), Vec3::NEG_Y, 1e30),
+        (Vec3::new(-0.3, 3.0, 0.0), Vec3::NEG_Y, 1e30),
+    ];
+    let assert_moved = |t: &mut crate::common::TestApp, when: &str| {
+        let hits = cast_rays(&mut t.app, &rays).unwrap();
+        let (top, floor) = (hits[0].unwrap(), hits[1].unwrap());
+        assert!(
+            top.entity == cube && (top.t - 2.0).abs() < 1e-4,
+            "{when}: {top:?}"
+        );
+        assert!(
+            floor.entity != cube && (floor.t - 3.0).abs() < 1e-4,
+            "{when}: {floor:?}"
+        );
+    };
+    assert_moved(&mut t, "just moved");
+    // The cube stands still again: it merges back, without a restart.
+    let mut s = stats(&t.app, t.camera);
+    let start = std::time::Instant::now();
+    loop {
+        assert!(start.elapsed().as_secs() < 120, "never merged again: {s:?}");
+        t.app.update();
+        s = stats(&t.app, t.camera);
+        if s.merged_instances == 2 {
+            break;
+        }
+    }
+    assert_eq!(
+        s.resets, after_move.resets,
+        "merging restarted accumulation"
+    );
+    assert_moved(&mut t, "merged again");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! two-level scene of rotated, scaled instances, including rays through shared edges and
 //! vertices, which a watertight test must never let through.
 
-use crate::common::{GPU, Rng, spawn_mesh, test_app};
+use crate::common::{GPU, Rng, merge_static, spawn_mesh, test_app};
 use bevy::math::DVec3;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{RayHit, cast_rays};
@@ -260,18 +260,36 @@ fn two_level_scene_matches_brute_force() {
         );
         rays.push((o, rng.unit_vector(), 1e30));
     }
-    let hits = cast_rays(&mut t.app, &rays).unwrap();
-    check(&scene, &rays, &hits, false);
-    let hit_count = hits.iter().filter(|h| h.is_some()).count();
-    assert!(
-        hit_count > 1500,
-        "only {hit_count} hits: the scene is not exercised"
-    );
-    let stats_entities: std::collections::HashSet<_> =
-        hits.iter().flatten().map(|h| h.entity).collect();
-    assert!(
-        stats_entities.len() >= 10,
-        "rays reached only {} instances",
-        stats_entities.len()
-    );
+    // Every instance through one merged BVH; every instance through its own under the instance
+    // tree; then both at once, one sphere having moved out of the merged BVH (it would merge
+    // back after standing still for a while).
+    for (merging, merged) in [(true, 15), (false, 0), (true, 14)] {
+        if merged == 14 {
+            let moved = Transform::from_xyz(-4.0, 0.5, -2.5).with_scale(Vec3::new(1.0, 2.0, 0.5));
+            let entity = scene[12].entity;
+            *t.app.world_mut().get_mut::<Transform>(entity).unwrap() = moved;
+            scene[12] = world_mesh(entity, &sphere, &moved);
+        }
+        merge_static(&mut t.app, merging, merged);
+        let hits = cast_rays(&mut t.app, &rays).unwrap();
+        check(&scene, &rays, &hits, false);
+        let hit_count = hits.iter().filter(|h| h.is_some()).count();
+        assert!(
+            hit_count > 1500,
+            "only {hit_count} hits: the scene is not exercised"
+        );
+        let stats_entities: std::collections::HashSet<_> =
+            hits.iter().flatten().map(|h| h.entity).collect();
+        assert!(
+            stats_entities.len() >= 10,
+            "rays reached only {} instances (merging {merging})",
+            stats_entities.len()
+        );
+        assert!(
+            scene[12..]
+                .iter()
+                .all(|m| stats_entities.contains(&m.entity)),
+            "a sphere was never hit (merging {merging})"
+        );
+    }
 }

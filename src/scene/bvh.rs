@@ -19,6 +19,7 @@ use obvhs::{
 use obvhs_glam::Vec3A;
 use rayon::prelude::*;
 use std::collections::{BinaryHeap, HashMap};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The largest stacks of the WGSL traversal loops (`bvh.wgsl`; scenes get smaller ones sized to
@@ -115,19 +116,7 @@ fn build_blas_converting(
         })
         .collect();
     let bvh = build_cwbvh(&tris, params, min_parallel);
-    // An empty node (every slot's meta 0) stands for a mesh without triangles: no ray enters it.
-    let nodes: Vec<GpuCwbvhNode> = if bvh.nodes.is_empty() {
-        vec![GpuCwbvhNode::default()]
-    } else {
-        bytemuck::cast_slice(&bvh.nodes).to_vec()
-    };
-    let depth = cwbvh_depth(&nodes);
-    if depth >= BLAS_STACK_SIZE {
-        return Err(BvhError::TooDeep {
-            depth,
-            limit: BLAS_STACK_SIZE - 1,
-        });
-    }
+    let (nodes, depth) = gpu_nodes(&bvh)?;
     // Spatial splits may reference a triangle from several leaves; each reference gets a copy.
     let source_triangles = bvh.primitive_indices.clone();
     let triangles = source_triangles
@@ -170,6 +159,93 @@ fn build_blas_converting(
         source_triangles,
         bounds_min,
         bounds_max,
+        depth,
+        build_time: start.elapsed(),
+    })
+}
+
+/// A CWBVH's nodes as uploaded, and its depth, which the traversal stack must hold.
+fn gpu_nodes(bvh: &CwBvh) -> Result<(Vec<GpuCwbvhNode>, usize), BvhError> {
+    // An empty node (every slot's meta 0) stands for a mesh without triangles: no ray enters it.
+    let nodes: Vec<GpuCwbvhNode> = if bvh.nodes.is_empty() {
+        vec![GpuCwbvhNode::default()]
+    } else {
+        bytemuck::cast_slice(&bvh.nodes).to_vec()
+    };
+    let depth = cwbvh_depth(&nodes);
+    if depth >= BLAS_STACK_SIZE {
+        return Err(BvhError::TooDeep {
+            depth,
+            limit: BLAS_STACK_SIZE - 1,
+        });
+    }
+    Ok((nodes, depth))
+}
+
+/// One BLAS over several placed meshes, in world space: what a ray finds in it is the same as
+/// what it would find in the instances, without the instance tree's overlapping boxes (for a
+/// room whose walls, floor and furniture are separate entities, every ray enters most of them).
+///
+/// Each triangle is a world-space copy of a source triangle. Its vertex-index fields name the
+/// source instead, since hits are shaded from the source's own data: `index_a` is the source's
+/// position in `sources`, `index_b` its leaf-order triangle in the source's BLAS, `index_c` 0.
+/// `vertices` is empty and `source_triangles` maps leaf order to the input order (sources one
+/// after another, each in its BLAS's leaf order).
+pub fn build_merged_blas(
+    sources: &[(Arc<Blas>, Mat4)],
+    params: BvhBuildParams,
+) -> Result<Blas, BvhError> {
+    let total: usize = sources.iter().map(|(b, _)| b.triangles.len()).sum();
+    if total >= (1 << 31) {
+        return Err(BvhError::TooLarge { triangles: total });
+    }
+    let start = Instant::now();
+    let mut tris = Vec::with_capacity(total);
+    // (source, leaf-order triangle within it) of each input triangle.
+    let mut origin = Vec::with_capacity(total);
+    let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+    for (s, (blas, world_from_object)) in sources.iter().enumerate() {
+        for (j, t) in blas.triangles.iter().enumerate() {
+            let [a, b, c] =
+                [t.a, t.b, t.c].map(|p| world_from_object.transform_point3(Vec3::from_array(p)));
+            lo = lo.min(a.min(b).min(c));
+            hi = hi.max(a.max(b).max(c));
+            tris.push(Triangle {
+                v0: vec3a(a),
+                v1: vec3a(b),
+                v2: vec3a(c),
+            });
+            origin.push((s as u32, j as u32));
+        }
+    }
+    let bvh = build_cwbvh(&tris, params, PARALLEL_CONVERSION_TRIANGLES);
+    let (nodes, depth) = gpu_nodes(&bvh)?;
+    let triangles = bvh
+        .primitive_indices
+        .iter()
+        .map(|&i| {
+            let t = &tris[i as usize];
+            let (source, local) = origin[i as usize];
+            GpuTriangle {
+                a: t.v0.to_array(),
+                index_a: source,
+                b: t.v1.to_array(),
+                index_b: local,
+                c: t.v2.to_array(),
+                index_c: 0,
+            }
+        })
+        .collect();
+    if total == 0 {
+        (lo, hi) = (Vec3::ZERO, Vec3::ZERO);
+    }
+    Ok(Blas {
+        nodes,
+        triangles,
+        vertices: Vec::new(),
+        source_triangles: bvh.primitive_indices.clone(),
+        bounds_min: lo,
+        bounds_max: hi,
         depth,
         build_time: start.elapsed(),
     })
@@ -762,6 +838,60 @@ mod tests {
         let mut order = parallel.source_triangles.clone();
         order.sort();
         assert_eq!(order, (0..20_000).collect::<Vec<_>>());
+    }
+
+    /// Every source triangle lands in the merged BLAS once, in world space, naming its source
+    /// and its leaf-order index there, inside the merged bounds and reachable from the root.
+    #[test]
+    fn merged_blas_holds_each_source_triangle_once_in_world_space() {
+        let a =
+            Arc::new(build_blas(&random_geometry(300, 3), BvhBuildParams::medium_build()).unwrap());
+        let b =
+            Arc::new(build_blas(&random_geometry(40, 4), BvhBuildParams::medium_build()).unwrap());
+        let sources = [
+            (
+                a.clone(),
+                Mat4::from_scale_rotation_translation(
+                    Vec3::new(1.0, -2.0, 0.5),
+                    Quat::from_rotation_y(0.7),
+                    Vec3::new(5.0, 0.0, 0.0),
+                ),
+            ),
+            (b.clone(), Mat4::from_translation(Vec3::new(0.0, 3.0, -1.0))),
+        ];
+        let merged = build_merged_blas(&sources, BvhBuildParams::medium_build()).unwrap();
+        assert_eq!(
+            merged.triangles.len(),
+            a.triangles.len() + b.triangles.len()
+        );
+        let mut seen = [vec![0u32; a.triangles.len()], vec![0u32; b.triangles.len()]];
+        for t in &merged.triangles {
+            let (blas, m) = &sources[t.index_a as usize];
+            let s = blas.triangles[t.index_b as usize];
+            seen[t.index_a as usize][t.index_b as usize] += 1;
+            for (got, want) in [(t.a, s.a), (t.b, s.b), (t.c, s.c)] {
+                let want = m.transform_point3(Vec3::from_array(want));
+                assert!(
+                    Vec3::from_array(got).distance(want) < 1e-5,
+                    "{got:?} vs {want}"
+                );
+                assert!(want.cmpge(merged.bounds_min).all() && want.cmple(merged.bounds_max).all());
+            }
+        }
+        assert!(seen.iter().flatten().all(|&n| n == 1));
+        let mut reached = 0;
+        let mut stack = vec![0u32];
+        while let Some(i) = stack.pop() {
+            let n = &merged.nodes[i as usize];
+            for slot in 0..8 {
+                match cwbvh_child(n, slot) {
+                    CwbvhChild::Inner(c) => stack.push(c),
+                    CwbvhChild::Leaf { count, .. } => reached += count,
+                    CwbvhChild::Empty => {}
+                }
+            }
+        }
+        assert_eq!(reached as usize, merged.triangles.len());
     }
 
     #[test]

@@ -5,15 +5,17 @@ use super::bvh::{BLAS_STACK_SIZE, Blas, BvhError, TLAS_STACK_SIZE, build_blas, b
 use super::energy::specular_albedo_table;
 use super::extract::{ExtractedScene, MeshState};
 use super::lights::{ExtractedLights, alias_table, emissive_triangles};
+use super::merge::{InstanceMerging, MergeCandidate};
 use super::mesh::MeshGeometry;
 use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
     GpuBvhNode, GpuCwbvhNode, GpuInstance, GpuLightTriangle, GpuMaterial, GpuPunctualLights,
-    GpuSceneInfo, GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED,
-    MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT,
-    SPECULAR_ALBEDO_SIZE, TEXTURE_PRESENT,
+    GpuSceneInfo, GpuTriangle, GpuVertex, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MERGED,
+    INSTANCE_MIRRORED, MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK,
+    MATERIAL_CULL_FRONT, SPECULAR_ALBEDO_SIZE, TEXTURE_PRESENT,
 };
+use crate::settings::PathTracerSceneOptions;
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
@@ -207,8 +209,11 @@ pub struct GpuScene {
     /// Grows whenever what the buffers hold changes, and only then: a mesh edit whose BLAS is
     /// still building changes nothing here until the BLAS swaps in.
     pub generation: u64,
-    /// For each GPU instance (TLAS leaf order): its entity and its mesh's BLAS.
-    pub instances: Vec<(Entity, Arc<Blas>)>,
+    /// For each GPU instance (TLAS leaf order, then the merged BLAS's sources): its entity and
+    /// its mesh's BLAS; `None` for the merged BLAS itself, which no hit reports.
+    pub instances: Vec<Option<(Entity, Arc<Blas>)>>,
+    /// Instances traced through the merged BLAS of static instances (`scene::merge`).
+    pub merged_instances: u32,
     /// Triangles over all instances.
     pub triangle_count: u64,
     /// Time spent building BLASes the last time any were built.
@@ -233,6 +238,10 @@ pub struct GpuScene {
     punctual_lights: Option<Buffer>,
     punctual_generation: Option<u64>,
     offsets: HashMap<AssetId<Mesh>, MeshOffsets>,
+    /// Where the merged BLAS sits in the buffers, after every mesh, and which one it is.
+    merged_offsets: Option<(MeshOffsets, usize)>,
+    merging: InstanceMerging,
+    merge_enabled: bool,
     /// BLAS builds in flight, with the geometry each was started from.
     builds: HashMap<AssetId<Mesh>, (Arc<MeshGeometry>, Task<Result<Blas, BvhError>>)>,
     /// The BLAS of each mesh in the buffers (by address), to tell a real change from a repack
@@ -246,7 +255,12 @@ pub struct GpuScene {
 impl GpuScene {
     /// Whether any BLAS is still building.
     pub fn building(&self) -> bool {
-        !self.builds.is_empty()
+        !self.builds.is_empty() || self.merging.building()
+    }
+
+    /// Real instances in the traced scene (the merged BLAS not counted).
+    pub fn instance_count(&self) -> u32 {
+        self.instances.iter().flatten().count() as u32
     }
 
     /// Whether nothing traced exists yet while the first BLASes build: views keep their raster
@@ -278,6 +292,8 @@ fn rows(m: Mat4) -> [[f32; 4]; 3] {
 }
 
 /// Builds pending BLASes, then repacks whatever changed and recreates the bind group.
+// A system's parameters are the resources it touches; bundling them would only hide that.
+#[allow(clippy::too_many_arguments)]
 pub fn prepare_scene(
     mut scene: ResMut<ExtractedScene>,
     punctual: Res<ExtractedLights>,
@@ -286,8 +302,12 @@ pub fn prepare_scene(
     queue: Res<RenderQueue>,
     layout: Res<SceneBindGroupLayout>,
     pipeline_cache: Res<PipelineCache>,
+    options: Option<Res<PathTracerSceneOptions>>,
 ) {
     let scene = &mut *scene;
+    let merge = options.is_none_or(|o| o.merge_static_instances);
+    let merge_toggled = merge != gpu.merge_enabled;
+    gpu.merge_enabled = merge;
     // `rebuilt`: the bind group must be recreated; `changed`: what the buffers hold changed,
     // so views restart accumulation.
     let mut rebuilt = false;
@@ -378,7 +398,10 @@ pub fn prepare_scene(
         gpu.builds.insert(*id, (geometry.clone(), task));
     }
 
-    if scene.geometry_dirty || landed || gpu.blas_nodes.is_none() {
+    let recheck = gpu.merging.tick();
+    let merge_landed = gpu.merging.poll();
+
+    if scene.geometry_dirty || landed || merge_landed || gpu.blas_nodes.is_none() {
         let traced: Vec<(AssetId<Mesh>, &Arc<Blas>)> = scene
             .meshes
             .iter()
@@ -391,7 +414,13 @@ pub fn prepare_scene(
             .iter()
             .map(|(id, blas)| (*id, Arc::as_ptr(blas) as usize))
             .collect();
-        if packed != gpu.packed || gpu.blas_nodes.is_none() {
+        let merged = gpu.merging.ready().map(|m| m.blas.clone());
+        let merged_key = merged.as_ref().map(|b| Arc::as_ptr(b) as usize);
+        let meshes_changed = packed != gpu.packed;
+        if meshes_changed
+            || merged_key != gpu.merged_offsets.map(|(_, key)| key)
+            || gpu.blas_nodes.is_none()
+        {
             let mut nodes = Vec::new();
             let mut triangles = Vec::new();
             let mut vertices = Vec::new();
@@ -409,6 +438,17 @@ pub fn prepare_scene(
                 triangles.extend_from_slice(&blas.triangles);
                 vertices.extend_from_slice(&blas.vertices);
             }
+            // Last, so that swapping it in or out moves no mesh's offsets.
+            gpu.merged_offsets = merged.as_ref().zip(merged_key).map(|(blas, key)| {
+                let offsets = MeshOffsets {
+                    node: nodes.len() as u32,
+                    triangle: triangles.len() as u32,
+                    vertex: vertices.len() as u32,
+                };
+                nodes.extend_from_slice(&blas.nodes);
+                triangles.extend_from_slice(&blas.triangles);
+                (offsets, key)
+            });
             gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
             gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
             gpu.vertices = Some(storage_buffer(&device, "path_tracer_vertices", &vertices));
@@ -417,13 +457,19 @@ pub fn prepare_scene(
             }
             gpu.packed = packed;
             scene.instances_dirty = true;
-            changed = true;
+            // The merged BLAS holds what the instances hold: swapping it changes no image.
+            changed |= meshes_changed;
             rebuilt = true;
         }
         scene.geometry_dirty = false;
     }
 
-    if scene.instances_dirty || gpu.instance_buffer.is_none() {
+    if scene.instances_dirty
+        || recheck
+        || merge_landed
+        || merge_toggled
+        || gpu.instance_buffer.is_none()
+    {
         let mut material_slots: HashMap<AssetId<StandardMaterial>, u32> = HashMap::default();
         let mut materials = Vec::new();
         let mut placed = Vec::new();
@@ -463,26 +509,95 @@ pub fn prepare_scene(
                             world_from_object.determinant() < 0.0,
                         ),
                 },
+                world_from_object,
             ));
         }
-        let tlas = match build_tlas(&bounds) {
+        let candidates: Vec<MergeCandidate> = placed
+            .iter()
+            .map(|(entity, blas, inst, m)| MergeCandidate {
+                entity: *entity,
+                blas: blas.clone(),
+                world_from_object: *m,
+                mergeable: inst.material & INSTANCE_ALPHA == 0,
+            })
+            .collect();
+        // Only the merged BLAS packed above can be used: the ready one, since a landing build
+        // repacks the buffers in the same frame.
+        let sources = gpu
+            .merging
+            .plan(&candidates, merge)
+            .zip(gpu.merged_offsets)
+            .filter(|(_, (_, key))| {
+                gpu.merging
+                    .ready()
+                    .is_some_and(|m| Arc::as_ptr(&m.blas) as usize == *key)
+            });
+        let mut in_merge = vec![false; placed.len()];
+        // The TLAS's leaves: placed instances that are not merged, then the merged BLAS.
+        let mut leaves: Vec<(Option<usize>, GpuInstance)> = Vec::new();
+        let mut leaf_bounds = Vec::new();
+        for (i, p) in placed.iter().enumerate() {
+            if let Some((s, _)) = &sources
+                && s.contains(&i)
+            {
+                in_merge[i] = true;
+                continue;
+            }
+            leaves.push((Some(i), p.2));
+            leaf_bounds.push(bounds[i]);
+        }
+        let mut merged_blas = None;
+        if let Some((s, (offsets, _))) = &sources {
+            let blas = gpu.merging.ready().expect("filtered above").blas.clone();
+            let cull = s.iter().any(|&i| placed[i].2.material & INSTANCE_CULL != 0);
+            leaves.push((
+                None,
+                GpuInstance {
+                    world_from_object: rows(Mat4::IDENTITY),
+                    object_from_world: rows(Mat4::IDENTITY),
+                    node_offset: offsets.node,
+                    triangle_offset: offsets.triangle,
+                    // The sources follow the TLAS's leaves in the instance buffer.
+                    vertex_offset: 0,
+                    material: INSTANCE_MERGED | if cull { INSTANCE_CULL } else { 0 },
+                },
+            ));
+            leaf_bounds.push((blas.bounds_min, blas.bounds_max));
+            merged_blas = Some(blas);
+        }
+        let tlas = match build_tlas(&leaf_bounds) {
             Ok(tlas) => tlas,
             Err(error) => {
                 warn!("path tracer: the scene's instance tree cannot be traced: {error}");
                 build_tlas(&[]).expect("an empty TLAS always builds")
             }
         };
-        let ordered: Vec<GpuInstance> = tlas.order.iter().map(|&i| placed[i as usize].2).collect();
-        gpu.instances = tlas
-            .order
+        let mut ordered: Vec<GpuInstance> = Vec::with_capacity(placed.len() + 1);
+        let mut real: Vec<Option<usize>> = Vec::with_capacity(placed.len() + 1);
+        for &l in &tlas.order {
+            let (source, inst) = leaves[l as usize];
+            ordered.push(inst);
+            real.push(source);
+        }
+        if let Some((s, _)) = &sources {
+            let first_source = ordered.len() as u32;
+            for inst in ordered
+                .iter_mut()
+                .filter(|i| i.material & INSTANCE_MERGED != 0)
+            {
+                inst.vertex_offset = first_source;
+            }
+            for &i in s {
+                ordered.push(placed[i].2);
+                real.push(Some(i));
+            }
+        }
+        gpu.merged_instances = in_merge.iter().filter(|&&m| m).count() as u32;
+        gpu.instances = real
             .iter()
-            .map(|&i| (placed[i as usize].0, placed[i as usize].1.clone()))
+            .map(|r| r.map(|i| (placed[i].0, placed[i].1.clone())))
             .collect();
-        gpu.triangle_count = gpu
-            .instances
-            .iter()
-            .map(|(_, b)| b.triangles.len() as u64)
-            .sum();
+        gpu.triangle_count = placed.iter().map(|p| p.1.triangles.len() as u64).sum();
         gpu.tlas_nodes = Some(storage_buffer(
             &device,
             "path_tracer_tlas_nodes",
@@ -490,19 +605,27 @@ pub fn prepare_scene(
         ));
         gpu.instance_buffer = Some(storage_buffer(&device, "path_tracer_instances", &ordered));
         gpu.materials = Some(storage_buffer(&device, "path_tracer_materials", &materials));
-        let blas_depth = gpu
-            .instances
+        let blas_depth = placed
             .iter()
-            .map(|(_, b)| b.depth)
+            .map(|p| p.1.depth)
+            .chain(merged_blas.map(|b| b.depth))
             .max()
             .unwrap_or(1);
         gpu.features = SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth);
 
+        // In the extracted order, so that the light list (and with it which light a random
+        // number picks) does not depend on how the instances are laid out.
+        let mut gpu_index = vec![0u32; placed.len()];
+        for (index, r) in real.iter().enumerate() {
+            if let Some(i) = r {
+                gpu_index[*i] = index as u32;
+            }
+        }
         let (emitters, weights) = emissive_triangles(
-            ordered
+            placed
                 .iter()
-                .zip(&gpu.instances)
-                .map(|(i, (_, blas))| (i, &blas.triangles[..])),
+                .zip(&gpu_index)
+                .map(|(p, &index)| (index, &ordered[index as usize], &p.1.triangles[..])),
             &materials,
         );
         let lights = alias_table(&emitters, &weights);
@@ -518,7 +641,8 @@ pub fn prepare_scene(
             contents: bytemuck::bytes_of(&info),
             usage: BufferUsages::UNIFORM,
         }));
-        let packed_instances = (ordered, materials);
+        // What the instances are, not how they are laid out: merging changes no image.
+        let packed_instances = (placed.iter().map(|p| p.2).collect::<Vec<_>>(), materials);
         if packed_instances != gpu.packed_instances {
             gpu.packed_instances = packed_instances;
             changed = true;

@@ -18,14 +18,16 @@ pub fn luminance(rgb: Vec3) -> f32 {
 ///
 /// A triangle's weight is luminance(Le) · area: its emitted power up to the constant π, which the
 /// normalisation removes. Zero-area and black triangles are left out, since they emit nothing.
-/// `instances` pairs each GPU instance (in GPU order) with its mesh's leaf-order triangles.
+/// `instances` gives each GPU instance that shading sees (not a merged BLAS, whose sources are
+/// instances of their own) with its index in the instance buffer and its mesh's leaf-order
+/// triangles.
 pub fn emissive_triangles<'a>(
-    instances: impl IntoIterator<Item = (&'a GpuInstance, &'a [GpuTriangle])>,
+    instances: impl IntoIterator<Item = (u32, &'a GpuInstance, &'a [GpuTriangle])>,
     materials: &[GpuMaterial],
 ) -> (Vec<(u32, u32)>, Vec<f64>) {
     let mut lights = Vec::new();
     let mut weights = Vec::new();
-    for (index, (instance, triangles)) in instances.into_iter().enumerate() {
+    for (index, instance, triangles) in instances {
         let material = &materials[(instance.material & INSTANCE_MATERIAL_MASK) as usize];
         let y = luminance(Vec3::from(material.emissive));
         // Unlit surfaces show their base colour instead of emitting (`path_trace.wgsl`).
@@ -45,7 +47,7 @@ pub fn emissive_triangles<'a>(
             let (a, b, c) = (to_world(t.a), to_world(t.b), to_world(t.c));
             let area = 0.5 * (b - a).cross(c - a).length() as f64;
             if area > 0.0 && area.is_finite() {
-                lights.push((index as u32, local as u32));
+                lights.push((index, local as u32));
                 weights.push(y as f64 * area);
             }
         }
@@ -380,8 +382,13 @@ mod tests {
             instance(scaled, 0),
             instance(identity, 1),
         ];
-        let (lights, weights) =
-            emissive_triangles(instances.iter().map(|i| (i, &triangles[..])), &materials);
+        let (lights, weights) = emissive_triangles(
+            instances
+                .iter()
+                .enumerate()
+                .map(|(n, i)| (n as u32, i, &triangles[..])),
+            &materials,
+        );
         // The collinear triangle and the black instance emit nothing.
         assert_eq!(lights, vec![(0, 0), (1, 0)]);
         assert_eq!(weights.len(), 2);

@@ -7,5 +7,6 @@ pub mod extract;
 pub mod gpu;
 pub mod lights;
 pub mod material;
+pub mod merge;
 pub mod mesh;
 pub mod textures;

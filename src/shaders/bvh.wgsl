@@ -1,7 +1,7 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, INSTANCE_MERGED, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::rng::pcg_hash
 
@@ -275,7 +275,14 @@ fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>
     if !cull && (inst.material & INSTANCE_ALPHA) == 0u {
         return true;
     }
-    let m = materials[inst.material & INSTANCE_MATERIAL_MASK];
+    // A merged instance holds only opaque sources (no alpha), so what it may cull is its source's
+    // material. Its triangles are in world space, where a mirroring source's winding is already
+    // flipped, and it never has the mirrored flag itself.
+    var source = inst;
+    if (inst.material & INSTANCE_MERGED) != 0u {
+        source = instances[inst.vertex_offset + tri.index_a];
+    }
+    let m = materials[source.material & INSTANCE_MATERIAL_MASK];
 #ifdef CULLING
     if cull {
         // Raster decides facing by screen-space winding, which a mirroring transform flips.
@@ -313,9 +320,11 @@ fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRa
     accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
 #endif
     if accepted {
+        // A merged instance's hit is its source's, which is what shading reads.
+        let merged = (inst.material & INSTANCE_MERGED) != 0u;
         (*hit).t = h.x;
-        (*hit).instance = instance_index;
-        (*hit).triangle = local;
+        (*hit).instance = select(instance_index, inst.vertex_offset + tri.index_a, merged);
+        (*hit).triangle = select(local, tri.index_b, merged);
         (*hit).barycentrics = h.yz;
     }
     return accepted;

@@ -126,6 +126,10 @@ const INSTANCE_ALPHA: u32 = 0x10000000u;
 const INSTANCE_CULL: u32 = 0x20000000u;
 /// The instance's transform mirrors: raster's front face is the object-space back face.
 const INSTANCE_MIRRORED: u32 = 0x40000000u;
+/// The instance is a merged BLAS of other instances, in world space (`scene::bvh::
+/// build_merged_blas`): its triangles name their source instance, at `vertex_offset` +
+/// `index_a`, and the source's leaf-order triangle, `index_b`. Its transform is the identity.
+const INSTANCE_MERGED: u32 = 0x80000000u;
 
 const MATERIAL_UNLIT: u32 = 1u;
 const MATERIAL_ALPHA_MASK: u32 = 2u;
