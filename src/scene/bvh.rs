@@ -103,9 +103,11 @@ fn build_blas_converting(
         });
     }
     let start = Instant::now();
+    // Every per-triangle and per-vertex pass runs in parallel: on a 16-core machine, serial
+    // passes over an 8.4 M-triangle mesh took 0.8 s of its 2.9 s build (docs/BENCHMARKS.md).
     let tris: Vec<Triangle> = geometry
         .triangles
-        .iter()
+        .par_iter()
         .map(|t| {
             let [a, b, c] = t.map(|i| vec3a(geometry.positions[i as usize]));
             Triangle {
@@ -120,7 +122,7 @@ fn build_blas_converting(
     // Spatial splits may reference a triangle from several leaves; each reference gets a copy.
     let source_triangles = bvh.primitive_indices.clone();
     let triangles = source_triangles
-        .iter()
+        .par_iter()
         .map(|&s| {
             let [i0, i1, i2] = geometry.triangles[s as usize];
             let p = |i: u32| geometry.positions[i as usize].to_array();
@@ -136,7 +138,7 @@ fn build_blas_converting(
         .collect();
     let vertices = geometry
         .normals
-        .iter()
+        .par_iter()
         .zip(&geometry.uvs)
         .enumerate()
         .map(|(i, (n, uv))| {
@@ -280,6 +282,52 @@ fn build_cwbvh(tris: &[Triangle], params: BvhBuildParams, min_parallel: usize) -
     )
 }
 
+/// Leaves under each BVH2 node. The top levels split over threads (a serial pass took 0.44 s
+/// of an 8.4 M-triangle build on 16 cores); below them, each subtree counts with an explicit
+/// stack, so no tree is too deep for it.
+fn leaf_counts(nodes: &[Bvh2Node]) -> Vec<u32> {
+    use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
+    const PARALLEL_LEVELS: u32 = 10;
+    fn serial(nodes: &[Bvh2Node], root: u32, out: &[AtomicU32]) -> u32 {
+        let mut stack = vec![(root, false)];
+        while let Some((i, children_done)) = stack.pop() {
+            let n = &nodes[i as usize];
+            let count = if n.is_leaf() {
+                1
+            } else if children_done {
+                out[n.first_index as usize].load(Relaxed)
+                    + out[n.first_index as usize + 1].load(Relaxed)
+            } else {
+                stack.extend([
+                    (i, true),
+                    (n.first_index, false),
+                    (n.first_index + 1, false),
+                ]);
+                continue;
+            };
+            out[i as usize].store(count, Relaxed);
+        }
+        out[root as usize].load(Relaxed)
+    }
+    fn split(nodes: &[Bvh2Node], i: u32, level: u32, out: &[AtomicU32]) -> u32 {
+        let n = &nodes[i as usize];
+        if n.is_leaf() || level >= PARALLEL_LEVELS {
+            return serial(nodes, i, out);
+        }
+        let (a, b) = rayon::join(
+            || split(nodes, n.first_index, level + 1, out),
+            || split(nodes, n.first_index + 1, level + 1, out),
+        );
+        out[i as usize].store(a + b, Relaxed);
+        a + b
+    }
+    let out: Vec<AtomicU32> = (0..nodes.len()).map(|_| AtomicU32::new(0)).collect();
+    if !nodes.is_empty() {
+        split(nodes, 0, 0, &out);
+    }
+    out.into_iter().map(AtomicU32::into_inner).collect()
+}
+
 /// Converts a BVH2 with one primitive per leaf into a CWBVH by cutting it into about `subtrees`
 /// subtrees (repeatedly splitting the one with the most leaves), converting each on its own
 /// thread, converting the tree above the cut with the subtrees as its primitives, and then
@@ -292,24 +340,7 @@ fn convert_in_subtrees(bvh2: &Bvh2, max_prims: u32, subtrees: usize) -> CwBvh {
     if nodes.is_empty() || nodes[0].is_leaf() {
         return whole();
     }
-    // Leaves under each node, children before parents.
-    let mut leaves = vec![0u32; nodes.len()];
-    let mut stack = vec![(0u32, false)];
-    while let Some((i, children_done)) = stack.pop() {
-        let n = &nodes[i as usize];
-        if n.is_leaf() {
-            leaves[i as usize] = 1;
-        } else if children_done {
-            leaves[i as usize] =
-                leaves[n.first_index as usize] + leaves[n.first_index as usize + 1];
-        } else {
-            stack.extend([
-                (i, true),
-                (n.first_index, false),
-                (n.first_index + 1, false),
-            ]);
-        }
-    }
+    let leaves = leaf_counts(nodes);
     let mut frontier = BinaryHeap::from([(leaves[0], 0u32)]);
     while frontier.len() < subtrees {
         let Some(&(count, i)) = frontier.peek() else {
@@ -838,6 +869,45 @@ mod tests {
         let mut order = parallel.source_triangles.clone();
         order.sort();
         assert_eq!(order, (0..20_000).collect::<Vec<_>>());
+    }
+
+    /// The parallel leaf count agrees with a plain recursion on every node of a tree deeper
+    /// than its parallel levels.
+    #[test]
+    fn leaf_counts_match_a_recursive_count() {
+        let g = random_geometry(20_000, 5);
+        let tris: Vec<Triangle> = g
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| vec3a(g.positions[i as usize]));
+                Triangle {
+                    v0: a,
+                    v1: b,
+                    v2: c,
+                }
+            })
+            .collect();
+        let bvh2 = PlocBuilder::with_capacity(tris.len()).build(
+            obvhs::ploc::PlocSearchDistance::Medium,
+            &tris,
+            (0..tris.len() as u32).collect(),
+            obvhs::ploc::SortPrecision::U64,
+            3,
+        );
+        fn count(nodes: &[Bvh2Node], i: u32) -> u32 {
+            let n = &nodes[i as usize];
+            if n.is_leaf() {
+                1
+            } else {
+                count(nodes, n.first_index) + count(nodes, n.first_index + 1)
+            }
+        }
+        let counts = leaf_counts(&bvh2.nodes);
+        assert_eq!(counts[0] as usize, tris.len());
+        for (i, &c) in counts.iter().enumerate() {
+            assert_eq!(c, count(&bvh2.nodes, i as u32), "node {i}");
+        }
     }
 
     /// Every source triangle lands in the merged BLAS once, in world space, naming its source

@@ -189,8 +189,16 @@ pub fn extract_scene(
                 // Still loading: the Added event brings it in later.
                 None => continue,
                 Some(mesh) => {
+                    let start = std::time::Instant::now();
                     let state = match MeshGeometry::from_mesh(mesh) {
-                        Ok(geometry) => MeshState::Converted(Arc::new(geometry)),
+                        Ok(geometry) => {
+                            debug!(
+                                "path tracer: mesh {mesh_id} ({} triangles) converted in {:?}",
+                                geometry.triangles.len(),
+                                start.elapsed()
+                            );
+                            MeshState::Converted(Arc::new(geometry))
+                        }
                         Err(error) => MeshState::Failed(error.to_string()),
                     };
                     scene.meshes.insert(mesh_id, state);

@@ -3,6 +3,7 @@
 
 use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues, VertexFormat};
 use bevy::prelude::*;
+use rayon::prelude::*;
 use std::fmt;
 
 /// A mesh ready for BVH building: positions, unit normals and UVs per vertex, tangents (xyz,
@@ -205,13 +206,18 @@ impl MeshGeometry {
 
     /// Axis-aligned bounds of the positions that triangles use.
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        self.triangles.iter().flatten().fold(
-            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
-            |(lo, hi), &i| {
-                let p = self.positions[i as usize];
-                (lo.min(p), hi.max(p))
-            },
-        )
+        let empty = || (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        // In parallel: for a mesh of millions of triangles, a serial pass is a noticeable part of
+        // its BVH build on a many-core machine.
+        self.triangles
+            .par_iter()
+            .fold(empty, |(lo, hi), t| {
+                t.iter().fold((lo, hi), |(lo, hi), &i| {
+                    let p = self.positions[i as usize];
+                    (lo.min(p), hi.max(p))
+                })
+            })
+            .reduce(empty, |a, b| (a.0.min(b.0), a.1.max(b.1)))
     }
 }
 
