@@ -34,8 +34,11 @@ pub const MAX_MERGED_TRIANGLES: usize = 1 << 20;
 /// An instance as the merge sees it.
 #[derive(Clone, Debug)]
 pub struct MergeCandidate {
+    /// The instance's entity, which names it from one plan to the next.
     pub entity: Entity,
+    /// The BLAS of its mesh as packed now; a different one (an edited mesh) is a change.
     pub blas: Arc<Blas>,
+    /// Its transform as packed now; any change counts as a move.
     pub world_from_object: Mat4,
     /// Its material is opaque.
     pub mergeable: bool,
@@ -61,6 +64,7 @@ impl PartialEq for Source {
 #[derive(Clone, Debug)]
 pub struct MergedBlas {
     sources: Vec<Source>,
+    /// The merged BLAS (`build_merged_blas`), its triangles in world space.
     pub blas: Arc<Blas>,
 }
 
