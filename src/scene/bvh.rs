@@ -86,6 +86,22 @@ fn vec3a(v: Vec3) -> Vec3A {
     Vec3A::new(v.x, v.y, v.z)
 }
 
+/// The mesh's triangles as obvhs builds over them, in index order.
+fn obvhs_triangles(geometry: &MeshGeometry) -> Vec<Triangle> {
+    geometry
+        .triangles
+        .par_iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| vec3a(geometry.positions[i as usize]));
+            Triangle {
+                v0: a,
+                v1: b,
+                v2: c,
+            }
+        })
+        .collect()
+}
+
 /// Builds the BLAS of a converted mesh.
 pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Blas, BvhError> {
     build_blas_converting(geometry, params, PARALLEL_CONVERSION_TRIANGLES)
@@ -105,18 +121,7 @@ fn build_blas_converting(
     let start = Instant::now();
     // Every per-triangle and per-vertex pass runs in parallel: on a 16-core machine, serial
     // passes over an 8.4 M-triangle mesh took 0.8 s of its 2.9 s build (docs/BENCHMARKS.md).
-    let tris: Vec<Triangle> = geometry
-        .triangles
-        .par_iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|i| vec3a(geometry.positions[i as usize]));
-            Triangle {
-                v0: a,
-                v1: b,
-                v2: c,
-            }
-        })
-        .collect();
+    let tris = obvhs_triangles(geometry);
     let bvh = build_cwbvh(&tris, params, min_parallel);
     let (nodes, depth) = gpu_nodes(&bvh)?;
     // Spatial splits may reference a triangle from several leaves; each reference gets a copy.
@@ -876,18 +881,7 @@ mod tests {
     #[test]
     fn leaf_counts_match_a_recursive_count() {
         let g = random_geometry(20_000, 5);
-        let tris: Vec<Triangle> = g
-            .triangles
-            .iter()
-            .map(|t| {
-                let [a, b, c] = t.map(|i| vec3a(g.positions[i as usize]));
-                Triangle {
-                    v0: a,
-                    v1: b,
-                    v2: c,
-                }
-            })
-            .collect();
+        let tris = obvhs_triangles(&g);
         let bvh2 = PlocBuilder::with_capacity(tris.len()).build(
             obvhs::ploc::PlocSearchDistance::Medium,
             &tris,

@@ -533,16 +533,13 @@ pub fn prepare_scene(
                     .is_some_and(|m| Arc::as_ptr(&m.blas) as usize == *key)
             });
         let mut in_merge = vec![false; placed.len()];
+        for &i in sources.iter().flat_map(|(s, _)| s) {
+            in_merge[i] = true;
+        }
         // The TLAS's leaves: placed instances that are not merged, then the merged BLAS.
         let mut leaves: Vec<(Option<usize>, GpuInstance)> = Vec::new();
         let mut leaf_bounds = Vec::new();
-        for (i, p) in placed.iter().enumerate() {
-            if let Some((s, _)) = &sources
-                && s.contains(&i)
-            {
-                in_merge[i] = true;
-                continue;
-            }
+        for (i, p) in placed.iter().enumerate().filter(|(i, _)| !in_merge[*i]) {
             leaves.push((Some(i), p.2));
             leaf_bounds.push(bounds[i]);
         }
@@ -592,7 +589,7 @@ pub fn prepare_scene(
                 real.push(Some(i));
             }
         }
-        gpu.merged_instances = in_merge.iter().filter(|&&m| m).count() as u32;
+        gpu.merged_instances = sources.as_ref().map_or(0, |(s, _)| s.len() as u32);
         gpu.instances = real
             .iter()
             .map(|r| r.map(|i| (placed[i].0, placed[i].1.clone())))

@@ -185,17 +185,18 @@ impl InstanceMerging {
                 .collect()
         };
 
+        // Scenes may hold thousands of instances: look them up by entity, not by scanning.
+        let fixed_by_entity: HashMap<Entity, usize> =
+            fixed.iter().map(|&i| (candidates[i].entity, i)).collect();
         let usable = self.ready.as_ref().and_then(|ready| {
             ready
                 .sources
                 .iter()
                 .map(|s| {
-                    fixed.iter().copied().find(|&i| {
-                        let c = &candidates[i];
-                        c.entity == s.entity
-                            && Arc::ptr_eq(&c.blas, &s.blas)
-                            && c.world_from_object == s.world_from_object
-                    })
+                    let i = *fixed_by_entity.get(&s.entity)?;
+                    let c = &candidates[i];
+                    (Arc::ptr_eq(&c.blas, &s.blas) && c.world_from_object == s.world_from_object)
+                        .then_some(i)
                 })
                 .collect::<Option<Vec<usize>>>()
         });
