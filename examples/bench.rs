@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
-//! [--schedule megakernel|wavefront] [--merge on|off] [--all-features]`
+//! [--schedule megakernel|wavefront] [--merge on|off] [--kernel-times] [--all-features]`
 //!
 //! `GPU ms per spp` is the trace pass's median time per frame from GPU timestamps (Bevy's render
 //! diagnostics), where the adapter has them: the GPU's share of a frame without Bevy's CPU side.
@@ -12,6 +12,11 @@
 //! `--target-threads` and `--schedule` set [`PathTracerDispatch`]: how many threads the
 //! megakernel aims for, and which schedule traces the paths. `--merge off` traces each of the
 //! box's instances through its own BVH instead of one merged BVH ([`PathTracerSceneOptions`]).
+//!
+//! `--kernel-times` turns on [`PathTracerDispatch::kernel_timings`] and prints, per row, each
+//! trace kernel's median GPU time per frame and per sample (a timestamp after every dispatch,
+//! summed by kernel; the timestamps themselves cost a little, so compare `GPU ms per spp` only
+//! between runs with the same setting).
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
@@ -33,6 +38,7 @@ use bevy_path_tracer::offline::{
     headless_app_with, image_target, read_accumulation, trace_gpu_times,
 };
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
 use bevy_path_tracer::scenes::{CornellBox, spawn_in};
 use std::time::Instant;
 
@@ -56,6 +62,10 @@ fn main() {
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
+            continue;
+        }
+        if arg == "--kernel-times" {
+            dispatch.kernel_timings = true;
             continue;
         }
         let value = args.next().unwrap_or_default();
@@ -197,6 +207,7 @@ fn main() {
     );
 
     let mut rows = Vec::new();
+    let mut kernel_rows = Vec::new();
     for &spp in &spp_list {
         app.world_mut()
             .get_mut::<PathTracer>(camera)
@@ -235,6 +246,20 @@ fn main() {
         let rays_per_path =
             image.rays as f64 / (size.x as f64 * size.y as f64 * image.samples.max(1) as f64);
         rows.push((spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path));
+        if dispatch.kernel_timings {
+            let store = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
+            let kernels: Vec<(TraceKernel, f64)> = kernel_time_history(store)
+                .into_iter()
+                .map(|(kernel, values)| {
+                    // This row's frames: the newest values, the settling frames left out.
+                    let mut last: Vec<f64> =
+                        values.iter().rev().take(frames as usize).copied().collect();
+                    last.sort_by(f64::total_cmp);
+                    (kernel, last[last.len() / 2])
+                })
+                .collect();
+            kernel_rows.push((spp, kernels));
+        }
     }
     println!();
     println!(
@@ -247,6 +272,21 @@ fn main() {
         println!(
             "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {gpu} | {mpaths:.1} | {rays_per_path:.2} | {grays:.2} |"
         );
+    }
+    for (spp, kernels) in &kernel_rows {
+        let total: f64 = kernels.iter().map(|(_, ms)| ms).sum();
+        println!();
+        println!("| {spp} spp/frame: kernel | GPU ms per frame (median) | ms per spp | share |");
+        println!("| --- | --- | --- | --- |");
+        for (kernel, ms) in kernels {
+            println!(
+                "| {} | {ms:.3} | {:.3} | {:.1} % |",
+                kernel.name(),
+                ms / *spp as f64,
+                100.0 * ms / total.max(1e-12)
+            );
+        }
+        println!("| sum | {total:.3} | {:.3} | |", total / *spp as f64);
     }
 
     // CPU cost of a frame once the image has converged: nothing is dispatched, nothing changed,

@@ -331,6 +331,16 @@ pub struct GpuThroughputHit {
     pub normal: u32,
 }
 
+/// See `KernelTimeParams` in `types.wgsl`. 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuKernelTimeParams {
+    pub timed: u32,
+    pub tail: u32,
+    pub period_ms: f32,
+    pub _pad: u32,
+}
+
 /// See `ShadingMaterial` in `types.wgsl`. 80 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -416,6 +426,7 @@ const _: () = assert!(size_of::<GpuCastRay>() == 32);
 const _: () = assert!(size_of::<GpuCastHit>() == 24);
 const _: () = assert!(size_of::<GpuThroughputView>() == 64);
 const _: () = assert!(size_of::<GpuThroughputHit>() == 16);
+const _: () = assert!(size_of::<GpuKernelTimeParams>() == 16);
 
 /// Every shared struct's WGSL name and Rust size, for the layout test.
 pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
@@ -437,6 +448,7 @@ pub const SHARED_LAYOUTS: &[(&str, usize)] = &[
     ("CastHit", size_of::<GpuCastHit>()),
     ("ThroughputView", size_of::<GpuThroughputView>()),
     ("ThroughputHit", size_of::<GpuThroughputHit>()),
+    ("KernelTimeParams", size_of::<GpuKernelTimeParams>()),
     ("ShadingMaterial", size_of::<GpuShadingMaterial>()),
     ("ProbeQuery", size_of::<GpuProbeQuery>()),
     ("ProbeResult", size_of::<GpuProbeResult>()),

@@ -98,6 +98,7 @@ pub struct PathTracerShaders {
     pub ray_cast: Handle<Shader>,
     pub ray_bench: Handle<Shader>,
     pub bsdf_probe: Handle<Shader>,
+    pub kernel_times: Handle<Shader>,
 }
 
 impl Plugin for PathTracerPlugin {
@@ -119,6 +120,7 @@ impl Plugin for PathTracerPlugin {
         embedded_asset!(app, "shaders/ray_cast.wgsl");
         embedded_asset!(app, "shaders/ray_bench.wgsl");
         embedded_asset!(app, "shaders/bsdf_probe.wgsl");
+        embedded_asset!(app, "shaders/kernel_times.wgsl");
         let shaders = PathTracerShaders {
             path_trace: load_embedded_asset!(app, "shaders/path_trace.wgsl"),
             wavefront: load_embedded_asset!(app, "shaders/wavefront.wgsl"),
@@ -126,6 +128,7 @@ impl Plugin for PathTracerPlugin {
             ray_cast: load_embedded_asset!(app, "shaders/ray_cast.wgsl"),
             ray_bench: load_embedded_asset!(app, "shaders/ray_bench.wgsl"),
             bsdf_probe: load_embedded_asset!(app, "shaders/bsdf_probe.wgsl"),
+            kernel_times: load_embedded_asset!(app, "shaders/kernel_times.wgsl"),
         };
         app.register_type::<PathTracer>()
             .register_type::<PathTracerStats>()

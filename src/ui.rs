@@ -10,6 +10,7 @@ use crate::output::{write_exr, write_png};
 use crate::readback::{AccumulationRead, ReadAccumulation};
 use crate::settings::{LightSampling, PathTracer, PathTracerStats};
 use crate::trace::dispatch::{PathTracerDispatch, TraceSchedule};
+use crate::trace::kernel_times::TraceKernel;
 use bevy::camera::{Exposure, RenderTarget};
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
@@ -489,6 +490,7 @@ fn panel(
     let ctx = contexts.ctx_mut()?;
     let mut settings = tracer.clone();
     let mut schedule = dispatch.as_ref().map(|d| d.schedule);
+    let mut kernel_timings = dispatch.as_ref().map(|d| d.kernel_timings);
     egui::Window::new("Path tracer")
         .default_pos([12.0, 12.0])
         .default_width(280.0)
@@ -579,7 +581,23 @@ fn panel(
                         }
                         match gpu_ms {
                             Some(ms) if tracing => {
-                                row(ui, "GPU ms / sample", format!("{:.2}", ms / per_frame))
+                                row(ui, "GPU ms / sample", format!("{:.2}", ms / per_frame));
+                                // Each kernel's share, while kernel timings are on.
+                                let kernels = diagnostics
+                                    .as_deref()
+                                    .filter(|_| kernel_timings == Some(true));
+                                for kernel in TraceKernel::ALL {
+                                    let path = kernel.diagnostic_path();
+                                    if let Some(ms) =
+                                        kernels.and_then(|d| d.get(&path)?.value())
+                                    {
+                                        row(
+                                            ui,
+                                            &format!("  {}", kernel.name()),
+                                            format!("{:.3}", ms / per_frame),
+                                        );
+                                    }
+                                }
                             }
                             Some(_) => {}
                             None => row(ui, "GPU time", "n/a (no trusted timestamps)".into()),
@@ -655,6 +673,9 @@ fn panel(
                                 ui.selectable_value(schedule, v, name);
                             }
                         });
+                }
+                if let Some(on) = &mut kernel_timings {
+                    ui.checkbox(on, "time each kernel (GPU)");
                 }
                 ui.checkbox(&mut settings.preview.enabled, "preview while moving");
                 ui.add_enabled(
@@ -732,6 +753,11 @@ fn panel(
         && dispatch.schedule != schedule
     {
         dispatch.schedule = schedule;
+    }
+    if let (Some(dispatch), Some(on)) = (&mut dispatch, kernel_timings)
+        && dispatch.kernel_timings != on
+    {
+        dispatch.kernel_timings = on;
     }
     Ok(())
 }

@@ -7,6 +7,7 @@ mod camera;
 mod common;
 mod environment;
 mod export;
+mod kernel_times;
 mod layout;
 mod lights;
 mod materials;

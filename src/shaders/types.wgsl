@@ -100,6 +100,18 @@ struct ThroughputHit {
     normal: u32,
 }
 
+/// What `kernel_times.wgsl` sums: a trace pass's timestamps, one after each dispatch
+/// (`trace::kernel_times`). 16 bytes.
+struct KernelTimeParams {
+    /// Dispatches timed one by one: interval i runs from stamp i to stamp i + 1.
+    timed: u32,
+    /// 1 if one more stamp closes the dispatches after the timed ones (too many to time apart).
+    tail: u32,
+    /// Milliseconds per timestamp tick.
+    period_ms: f32,
+    spare: u32,
+}
+
 const NO_HIT: u32 = 0xffffffffu;
 
 /// A StandardMaterial resolved at one hit (textures applied), as the lobes of `bsdf.wgsl` need

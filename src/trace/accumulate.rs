@@ -7,6 +7,7 @@ use super::dispatch::{
     WAVEFRONT_STORAGE_BUFFERS, WaveLayout,
 };
 use super::environment::EnvironmentMap;
+use super::kernel_times::{self, KernelTimer};
 use super::pass::PathTracePipelines;
 use crate::gpu_types::{
     GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS,
@@ -330,6 +331,8 @@ pub struct ViewAccumulation {
     pub max_bounces: u32,
     /// The wavefront schedule's buffers, once a frame has used it.
     pub wave: Option<WaveBuffers>,
+    /// Timestamps and sums while [`PathTracerDispatch::kernel_timings`] is on.
+    pub kernel_timer: Option<KernelTimer>,
     pub trace_bind_group: BindGroup,
     pub resolve_bind_group: BindGroup,
     /// Format of the view target the resolve pass writes.
@@ -402,6 +405,16 @@ pub fn prepare_accumulation(
                 "path tracer: this GPU allows {} storage buffers per shader stage and the \
                  wavefront schedule needs {WAVEFRONT_STORAGE_BUFFERS}; tracing with the megakernel",
                 limits.max_storage_buffers_per_shader_stage
+            );
+            false
+        };
+    let timing_kernels = dispatch_settings.kernel_timings
+        && if kernel_times::supported(&device) {
+            true
+        } else {
+            warn_once!(
+                "path tracer: kernel timings are on, but this GPU has no timestamp queries \
+                 inside passes; no kernel is timed"
             );
             false
         };
@@ -621,6 +634,17 @@ pub fn prepare_accumulation(
             shadow_slots: wave_layout.map_or(0, |w| w.shadow_slots),
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
+        if timing_kernels && dispatch > 0 {
+            pipelines.queue_kernel_times(&pipeline_cache);
+            let timer = state.kernel_timer.get_or_insert_with(|| {
+                KernelTimer::new(&device, &pipeline_cache, &pipelines.kernel_times_layout)
+            });
+            timer.prepare(&queue, wave_layout, max_bounces);
+        } else if !timing_kernels {
+            state.kernel_timer = None;
+        } else if let Some(timer) = &mut state.kernel_timer {
+            timer.plan = None;
+        }
         state.dispatch_samples = dispatch;
         state.previewing = previewing;
         state.workgroups = layout.workgroups(blocks);
@@ -704,6 +728,7 @@ fn create_accumulation(
         max_bounces: 0,
         block_count: 0,
         wave: None,
+        kernel_timer: None,
         trace_bind_group,
         resolve_bind_group,
         target_format,

@@ -42,6 +42,12 @@ pub struct PathTracerDispatch {
     /// flight; a frame with more paths traces them in several waves. The default, 768 MiB, holds
     /// one sample of a 1080p view with three light slots in one wave.
     pub wave_memory: u64,
+    /// Time every trace dispatch on the GPU and report the sums per kernel as render
+    /// diagnostics (`render/path_tracer/kernels/<kernel>`, milliseconds per frame; see
+    /// [`kernel_times`](super::kernel_times)). Needs Bevy's `RenderDiagnosticsPlugin` and an
+    /// adapter with timestamp queries inside passes; off by default, since a timestamp after
+    /// every dispatch costs a little.
+    pub kernel_timings: bool,
 }
 
 impl Default for PathTracerDispatch {
@@ -50,6 +56,7 @@ impl Default for PathTracerDispatch {
             target_threads: 1 << 18,
             schedule: TraceSchedule::default(),
             wave_memory: 768 << 20,
+            kernel_timings: false,
         }
     }
 }

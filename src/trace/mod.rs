@@ -3,4 +3,5 @@
 pub mod accumulate;
 pub mod dispatch;
 pub mod environment;
+pub mod kernel_times;
 pub mod pass;

@@ -1,6 +1,7 @@
 //! Pipelines and the `Core3d` system that traces a view and writes it over the raster image.
 
 use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
+use super::kernel_times::{KernelTimer, TraceKernel, reported, wave_kernels};
 use super::dispatch::{
     WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_QUEUE_BYTES,
     WAVE_SHADOW_RAY_BYTES, WaveLayout,
@@ -8,8 +9,8 @@ use super::dispatch::{
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{
-    GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuProbeQuery, GpuProbeResult,
-    GpuThroughputHit, GpuThroughputView, GpuView,
+    GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuEnvironment, GpuKernelTimeParams,
+    GpuProbeQuery, GpuProbeResult, GpuThroughputHit, GpuThroughputView, GpuView,
 };
 use crate::readback::{ReadbackRequest, RenderReadbacks};
 use crate::scene::gpu::{GpuScene, SceneBindGroupLayout, SceneFeatures};
@@ -109,7 +110,9 @@ pub struct PathTracePipelines {
     pub cast_layout: BindGroupLayoutDescriptor,
     pub probe_layout: BindGroupLayoutDescriptor,
     pub throughput_layout: BindGroupLayoutDescriptor,
+    pub kernel_times_layout: BindGroupLayoutDescriptor,
     probe: Option<CachedComputePipelineId>,
+    kernel_times: Option<CachedComputePipelineId>,
     throughput: HashMap<SceneFeatures, ThroughputPipelines>,
     scene: HashMap<SceneFeatures, ScenePipelines>,
     wave: HashMap<SceneFeatures, WavePipelines>,
@@ -205,6 +208,25 @@ impl PathTracePipelines {
         })
     }
 
+    /// Queues the kernel-timing sum (`trace::kernel_times`) on first use: apps that never time
+    /// kernels never compile it.
+    pub fn queue_kernel_times(&mut self, cache: &PipelineCache) -> CachedComputePipelineId {
+        *self.kernel_times.get_or_insert_with(|| {
+            cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some("path_tracer_kernel_times_pipeline".into()),
+                layout: vec![self.kernel_times_layout.clone()],
+                shader: self.shaders.kernel_times.clone(),
+                entry_point: Some("sum_kernel_times".into()),
+                ..default()
+            })
+        })
+    }
+
+    /// The compiled kernel-timing sum, once queued and ready.
+    pub fn kernel_times_pipeline<'a>(&self, cache: &'a PipelineCache) -> Option<&'a ComputePipeline> {
+        cache.get_compute_pipeline(self.kernel_times?)
+    }
+
     /// Queues the ray-throughput benchmark's pipelines for `features` on first use
     /// (`throughput::measure`).
     pub fn queue_throughput(
@@ -246,6 +268,7 @@ impl PathTracePipelines {
             .flat_map(|p| [p.trace, p.cast])
             .chain(self.wave.values().flat_map(|p| p.all()))
             .chain(self.probe)
+            .chain(self.kernel_times)
             .chain(
                 self.throughput
                     .values()
@@ -382,6 +405,21 @@ pub fn init_path_trace_pipelines(
             ),
         ),
     );
+    let kernel_times_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_kernel_times_bind_group_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (
+                uniform::<GpuKernelTimeParams>(),
+                storage_buffer_read_only_sized(false, std::num::NonZeroU64::new(8)),
+                storage_buffer_read_only_sized(false, std::num::NonZeroU64::new(4)),
+                storage_buffer_sized(
+                    false,
+                    std::num::NonZeroU64::new(4 * TraceKernel::ALL.len() as u64),
+                ),
+            ),
+        ),
+    );
     let mut pipelines = PathTracePipelines {
         scene_layout: scene_layout.0.clone(),
         trace_layout,
@@ -391,7 +429,9 @@ pub fn init_path_trace_pipelines(
         cast_layout,
         probe_layout,
         throughput_layout,
+        kernel_times_layout,
         probe: None,
+        kernel_times: None,
         throughput: HashMap::default(),
         scene: HashMap::default(),
         wave: HashMap::default(),
@@ -402,6 +442,45 @@ pub fn init_path_trace_pipelines(
     // The plainest scene's pipelines compile while the first scene is still being extracted.
     pipelines.queue_scene(&pipeline_cache, SceneFeatures::default());
     commands.insert_resource(pipelines);
+}
+
+/// Writes a timestamp after each dispatch of a timed frame (`trace::kernel_times`).
+struct Stamps<'a> {
+    timer: Option<&'a KernelTimer>,
+    /// The next stamp's index; stamp 0 opens the pass.
+    next: u32,
+    timed: u32,
+}
+
+impl<'a> Stamps<'a> {
+    fn new(timer: Option<&'a KernelTimer>) -> Self {
+        let timed = timer.and_then(|t| t.plan).map_or(0, |p| p.timed);
+        Self {
+            timer: timer.filter(|t| t.plan.is_some()),
+            next: 0,
+            timed,
+        }
+    }
+
+    /// Stamps the end of the dispatch just recorded (or, first, the pass's start), while the
+    /// plan times dispatches one by one.
+    fn stamp(&mut self, pass: &mut bevy::render::render_resource::ComputePass) {
+        if let Some(timer) = self.timer {
+            if self.next <= self.timed {
+                pass.write_timestamp(&timer.query_set, self.next);
+            }
+            self.next += 1;
+        }
+    }
+
+    /// Closes the dispatches past the timed ones with one stamp.
+    fn finish(&mut self, pass: &mut bevy::render::render_resource::ComputePass) {
+        if let Some(timer) = self.timer
+            && timer.plan.is_some_and(|p| p.tail)
+        {
+            pass.write_timestamp(&timer.query_set, self.timed + 1);
+        }
+    }
 }
 
 /// The compiled kernels of one frame's trace.
@@ -466,6 +545,12 @@ pub fn path_trace(
     let device = read.then(|| ctx.render_device().clone());
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
+    // Kernel timings go to the render diagnostics: without them, nothing is timed.
+    let kernel_sum = pipelines.kernel_times_pipeline(&pipeline_cache);
+    let kernel_timer = accumulation
+        .kernel_timer
+        .as_ref()
+        .filter(|_| diagnostics.is_some() && kernel_sum.is_some());
     let encoder = ctx.command_encoder();
     if let Some(trace) = trace {
         if accumulation.samples == accumulation.dispatch_samples {
@@ -477,6 +562,8 @@ pub fn path_trace(
             timestamp_writes: None,
         });
         let span = diagnostics.pass_span(&mut pass, "path_tracer/trace");
+        let mut stamps = Stamps::new(kernel_timer);
+        stamps.stamp(&mut pass);
         pass.set_bind_group(0, scene_bind_group, &[]);
         match trace {
             TraceKernels::Megakernel(trace) => {
@@ -484,6 +571,7 @@ pub fn path_trace(
                 pass.set_bind_group(1, &accumulation.trace_bind_group, &[]);
                 let groups = accumulation.workgroups;
                 pass.dispatch_workgroups(groups.x, groups.y, 1);
+                stamps.stamp(&mut pass);
             }
             TraceKernels::Wavefront(layout, k) => {
                 let wave = accumulation
@@ -493,32 +581,62 @@ pub fn path_trace(
                 pass.set_bind_group(1, &wave.bind_group, &[]);
                 pass.set_bind_group(2, &wave.args_bind_group, &[]);
                 let gather = WaveLayout::gather_workgroups(accumulation.block_count);
+                // One list gives both the dispatch order and what each timestamp times.
                 for _ in 0..layout.waves {
-                    pass.set_pipeline(k.generate);
-                    pass.dispatch_workgroups(layout.path_workgroups(), 1, 1);
-                    pass.set_pipeline(k.trace);
-                    pass.dispatch_workgroups_indirect(&wave.args, 16);
-                    for bounce in 0..=accumulation.max_bounces {
-                        pass.set_pipeline(k.shade);
-                        pass.dispatch_workgroups_indirect(&wave.args, 0);
-                        pass.set_pipeline(k.advance);
-                        pass.dispatch_workgroups(1, 1, 1);
-                        // The last bounce ends every path before light sampling
-                        // (`shade_hit`), so nothing is left to trace after it.
-                        if bounce < accumulation.max_bounces {
-                            pass.set_pipeline(k.trace);
-                            pass.dispatch_workgroups_indirect(&wave.args, 16);
+                    for kernel in wave_kernels(accumulation.max_bounces) {
+                        match kernel {
+                            TraceKernel::Generate => {
+                                pass.set_pipeline(k.generate);
+                                pass.dispatch_workgroups(layout.path_workgroups(), 1, 1);
+                            }
+                            TraceKernel::CameraRays | TraceKernel::Trace => {
+                                pass.set_pipeline(k.trace);
+                                pass.dispatch_workgroups_indirect(&wave.args, 16);
+                            }
+                            TraceKernel::Shade => {
+                                pass.set_pipeline(k.shade);
+                                pass.dispatch_workgroups_indirect(&wave.args, 0);
+                            }
+                            TraceKernel::Advance => {
+                                pass.set_pipeline(k.advance);
+                                pass.dispatch_workgroups(1, 1, 1);
+                            }
+                            TraceKernel::Gather => {
+                                pass.set_pipeline(k.gather);
+                                pass.dispatch_workgroups(gather.x, gather.y, 1);
+                            }
+                            TraceKernel::Next => {
+                                pass.set_pipeline(k.next);
+                                pass.dispatch_workgroups(1, 1, 1);
+                            }
+                            TraceKernel::Megakernel | TraceKernel::Untimed => {
+                                unreachable!("not a wave's kernel")
+                            }
                         }
+                        stamps.stamp(&mut pass);
                     }
-                    pass.set_pipeline(k.gather);
-                    pass.dispatch_workgroups(gather.x, gather.y, 1);
-                    pass.set_pipeline(k.next);
-                    pass.dispatch_workgroups(1, 1, 1);
                 }
             }
         }
+        stamps.finish(&mut pass);
         span.end(&mut pass);
         drop(pass);
+        if let (Some(timer), Some(sum)) = (kernel_timer, kernel_sum)
+            && let Some(plan) = timer.plan
+        {
+            encoder.resolve_query_set(&timer.query_set, 0..plan.stamps(), timer.stamps(), 0);
+            let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+                label: Some("path_tracer_kernel_times"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(sum);
+            pass.set_bind_group(0, &timer.bind_group, &[]);
+            pass.dispatch_workgroups(1, 1, 1);
+            drop(pass);
+            for (name, offset) in reported(&plan) {
+                diagnostics.record_f32(encoder, &timer.times.slice(offset..offset + 4), name);
+            }
+        }
         // The running ray total, read back by Bevy's render diagnostics where they are on.
         for (word, name) in [(0, "path_tracer/rays_low"), (1, "path_tracer/rays_high")] {
             let offset = word * 4;

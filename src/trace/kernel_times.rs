@@ -1,0 +1,361 @@
+//! GPU time per trace kernel: with [`PathTracerDispatch::kernel_timings`] on, the trace pass
+//! writes a timestamp after each dispatch, and a one-thread kernel (`kernel_times.wgsl`) sums the
+//! intervals by kernel into Bevy's render diagnostics, `render/path_tracer/kernels/<kernel>`, in
+//! milliseconds per frame. The sums cover the whole pass, so they say where a frame's trace time
+//! goes without a GPU profiler.
+//!
+//! Each interval runs from the end of one dispatch to the end of the next, so it also holds the
+//! barrier and launch between them, which is a real cost of the schedule.
+//!
+//! [`PathTracerDispatch::kernel_timings`]: super::dispatch::PathTracerDispatch::kernel_timings
+
+use super::dispatch::WaveLayout;
+use crate::gpu_types::GpuKernelTimeParams;
+use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
+use bevy::render::{
+    render_resource::{
+        BindGroup, BindGroupEntries, Buffer, BufferDescriptor, BufferUsages, PipelineCache,
+        WgpuFeatures,
+    },
+    renderer::{RenderDevice, RenderQueue},
+};
+use wgpu::{QuerySet, QuerySetDescriptor, QueryType};
+
+/// A trace kernel whose GPU time [kernel timings](super::dispatch::PathTracerDispatch::kernel_timings)
+/// report. The order is `kernel_times.wgsl`'s.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TraceKernel {
+    /// The megakernel schedule's single dispatch: every path from camera to end.
+    Megakernel,
+    /// Wavefront: paths started at the camera (`wave_generate`).
+    Generate,
+    /// Wavefront: the camera rays' traversal (the first `wave_trace` of a wave).
+    CameraRays,
+    /// Wavefront: every later `wave_trace`, a bounce's shadow rays and the next bounce's rays.
+    Trace,
+    /// Wavefront: scattering at the hits, light sampling included (`wave_shade`).
+    Shade,
+    /// Wavefront: the single-thread queue swap between bounces (`wave_advance`).
+    Advance,
+    /// Wavefront: the wave's samples added to the image (`wave_gather`).
+    Gather,
+    /// Wavefront: the single-thread start of the next wave (`wave_next`).
+    Next,
+    /// Dispatches past the most a frame can time one by one ([`MAX_TIMESTAMPS`]), timed as one.
+    Untimed,
+}
+
+impl TraceKernel {
+    /// Every kernel, in `kernel_times.wgsl`'s order.
+    pub const ALL: [TraceKernel; 9] = [
+        TraceKernel::Megakernel,
+        TraceKernel::Generate,
+        TraceKernel::CameraRays,
+        TraceKernel::Trace,
+        TraceKernel::Shade,
+        TraceKernel::Advance,
+        TraceKernel::Gather,
+        TraceKernel::Next,
+        TraceKernel::Untimed,
+    ];
+
+    /// A short name: `shade`, `camera_rays`, …
+    pub fn name(self) -> &'static str {
+        match self {
+            TraceKernel::Megakernel => "megakernel",
+            TraceKernel::Generate => "generate",
+            TraceKernel::CameraRays => "camera_rays",
+            TraceKernel::Trace => "trace",
+            TraceKernel::Shade => "shade",
+            TraceKernel::Advance => "advance",
+            TraceKernel::Gather => "gather",
+            TraceKernel::Next => "next",
+            TraceKernel::Untimed => "untimed",
+        }
+    }
+
+    /// The render diagnostic (without Bevy's `render/` prefix) the trace pass records.
+    fn recorded_name(self) -> &'static str {
+        match self {
+            TraceKernel::Megakernel => "path_tracer/kernels/megakernel",
+            TraceKernel::Generate => "path_tracer/kernels/generate",
+            TraceKernel::CameraRays => "path_tracer/kernels/camera_rays",
+            TraceKernel::Trace => "path_tracer/kernels/trace",
+            TraceKernel::Shade => "path_tracer/kernels/shade",
+            TraceKernel::Advance => "path_tracer/kernels/advance",
+            TraceKernel::Gather => "path_tracer/kernels/gather",
+            TraceKernel::Next => "path_tracer/kernels/next",
+            TraceKernel::Untimed => "path_tracer/kernels/untimed",
+        }
+    }
+
+    /// Where the kernel's GPU milliseconds per frame land in the [`DiagnosticsStore`].
+    pub fn diagnostic_path(self) -> DiagnosticPath {
+        DiagnosticPath::from_components(["render", "path_tracer", "kernels", self.name()])
+    }
+}
+
+/// Every kernel's GPU milliseconds per frame that the store holds, oldest first, for the kernels
+/// measured at all.
+pub fn kernel_time_history(store: &DiagnosticsStore) -> Vec<(TraceKernel, Vec<f64>)> {
+    TraceKernel::ALL
+        .into_iter()
+        .filter_map(|k| {
+            let values: Vec<f64> = store
+                .get(&k.diagnostic_path())?
+                .measurements()
+                .map(|m| m.value)
+                .collect();
+            (!values.is_empty()).then_some((k, values))
+        })
+        .collect()
+}
+
+/// The most timestamps one frame writes (wgpu's limit per query set): a frame with more
+/// dispatches times the rest as one ([`TraceKernel::Untimed`]).
+pub const MAX_TIMESTAMPS: u32 = 4096;
+
+/// The kernels of one wave at `max_bounces`, in the order the trace pass dispatches them:
+/// generate and the camera rays; shade, advance and trace for each bounce but the last, which
+/// has no trace (`shade_hit` ends every path there); gather and next.
+pub fn wave_kernels(max_bounces: u32) -> impl Iterator<Item = TraceKernel> {
+    use TraceKernel::*;
+    [Generate, CameraRays]
+        .into_iter()
+        .chain((0..max_bounces).flat_map(|_| [Shade, Advance, Trace]))
+        .chain([Shade, Advance, Gather, Next])
+}
+
+/// How a frame's dispatches map onto timestamps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TimestampPlan {
+    /// Dispatches timed one by one.
+    pub timed: u32,
+    /// Whether one more stamp closes the dispatches after them.
+    pub tail: bool,
+    /// Waves (0 for the megakernel) and bounces: what the dispatches are.
+    pub waves: u32,
+    pub max_bounces: u32,
+}
+
+impl TimestampPlan {
+    /// The plan for a frame of `wave_layout`'s waves (or one megakernel dispatch).
+    pub fn new(wave_layout: Option<WaveLayout>, max_bounces: u32) -> Self {
+        let waves = wave_layout.map_or(0, |w| w.waves);
+        let total = match wave_layout {
+            Some(_) => waves as u64 * wave_kernels(max_bounces).count() as u64,
+            None => 1,
+        };
+        // Stamp 0 opens the pass; a tail needs one stamp more.
+        let most = MAX_TIMESTAMPS as u64 - 1;
+        let (timed, tail) = if total <= most {
+            (total as u32, false)
+        } else {
+            (most as u32 - 1, true)
+        };
+        Self {
+            timed,
+            tail,
+            waves,
+            max_bounces,
+        }
+    }
+
+    /// Timestamps the frame writes.
+    pub fn stamps(&self) -> u32 {
+        self.timed + 1 + u32::from(self.tail)
+    }
+
+    /// The kernel of each timed dispatch.
+    pub fn kernels(&self) -> Vec<TraceKernel> {
+        if self.waves == 0 {
+            return vec![TraceKernel::Megakernel];
+        }
+        (0..self.waves)
+            .flat_map(|_| wave_kernels(self.max_bounces))
+            .take(self.timed as usize)
+            .collect()
+    }
+}
+
+/// A view's timestamps and sums.
+pub struct KernelTimer {
+    pub query_set: QuerySet,
+    /// The resolved timestamps.
+    stamps: Buffer,
+    params: Buffer,
+    /// The kernel of each timed dispatch, as `u32`s in [`TraceKernel::ALL`]'s order.
+    kernels: Buffer,
+    /// One f32 per [`TraceKernel`], in milliseconds.
+    pub times: Buffer,
+    pub bind_group: BindGroup,
+    /// This frame's plan, written by `prepare_accumulation`.
+    pub plan: Option<TimestampPlan>,
+    /// The plan whose kernels `kernels` holds.
+    uploaded: Option<TimestampPlan>,
+}
+
+/// Whether the device can time dispatches inside a compute pass.
+pub fn supported(device: &RenderDevice) -> bool {
+    device
+        .features()
+        .contains(WgpuFeatures::TIMESTAMP_QUERY | WgpuFeatures::TIMESTAMP_QUERY_INSIDE_PASSES)
+}
+
+impl KernelTimer {
+    pub fn new(
+        device: &RenderDevice,
+        pipeline_cache: &PipelineCache,
+        layout: &bevy::render::render_resource::BindGroupLayoutDescriptor,
+    ) -> Self {
+        let query_set = device.wgpu_device().create_query_set(&QuerySetDescriptor {
+            label: Some("path_tracer_kernel_timestamps"),
+            ty: QueryType::Timestamp,
+            count: MAX_TIMESTAMPS,
+        });
+        let buffer = |label: &'static str, size: u64, usage: BufferUsages| {
+            device.create_buffer(&BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let stamps = buffer(
+            "path_tracer_kernel_timestamps",
+            MAX_TIMESTAMPS as u64 * 8,
+            BufferUsages::QUERY_RESOLVE | BufferUsages::STORAGE,
+        );
+        let params = buffer(
+            "path_tracer_kernel_time_params",
+            size_of::<GpuKernelTimeParams>() as u64,
+            BufferUsages::UNIFORM | BufferUsages::COPY_DST,
+        );
+        let kernels = buffer(
+            "path_tracer_kernel_kinds",
+            MAX_TIMESTAMPS as u64 * 4,
+            BufferUsages::STORAGE | BufferUsages::COPY_DST,
+        );
+        let times = buffer(
+            "path_tracer_kernel_times",
+            TraceKernel::ALL.len() as u64 * 4,
+            BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+        );
+        let bind_group = device.create_bind_group(
+            "path_tracer_kernel_times_bind_group",
+            &pipeline_cache.get_bind_group_layout(layout),
+            &BindGroupEntries::sequential((
+                params.as_entire_binding(),
+                stamps.as_entire_binding(),
+                kernels.as_entire_binding(),
+                times.as_entire_binding(),
+            )),
+        );
+        Self {
+            query_set,
+            stamps,
+            params,
+            kernels,
+            times,
+            bind_group,
+            plan: None,
+            uploaded: None,
+        }
+    }
+
+    /// Plans this frame's timestamps and writes what the summing kernel needs.
+    pub fn prepare(
+        &mut self,
+        queue: &RenderQueue,
+        wave_layout: Option<WaveLayout>,
+        max_bounces: u32,
+    ) {
+        let plan = TimestampPlan::new(wave_layout, max_bounces);
+        if self.uploaded != Some(plan) {
+            let params = GpuKernelTimeParams {
+                timed: plan.timed,
+                tail: u32::from(plan.tail),
+                period_ms: queue.get_timestamp_period() * 1e-6,
+                _pad: 0,
+            };
+            queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+            let kernels: Vec<u32> = plan
+                .kernels()
+                .into_iter()
+                .map(|k| TraceKernel::ALL.iter().position(|&a| a == k).unwrap() as u32)
+                .collect();
+            queue.write_buffer(&self.kernels, 0, bytemuck::cast_slice(&kernels));
+            self.uploaded = Some(plan);
+        }
+        self.plan = Some(plan);
+    }
+
+    /// The resolved timestamps' buffer.
+    pub fn stamps(&self) -> &Buffer {
+        &self.stamps
+    }
+}
+
+/// The kernels a frame of `plan` reports, with their diagnostic names and byte offsets in
+/// [`KernelTimer::times`].
+pub fn reported(plan: &TimestampPlan) -> impl Iterator<Item = (&'static str, u64)> {
+    let plan = *plan;
+    TraceKernel::ALL
+        .into_iter()
+        .enumerate()
+        .filter(move |(_, k)| match k {
+            TraceKernel::Megakernel => plan.waves == 0,
+            TraceKernel::Untimed => plan.tail,
+            _ => plan.waves > 0,
+        })
+        .map(|(i, k)| (k.recorded_name(), i as u64 * 4))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_wave_dispatches_three_kernels_a_bounce_between_its_ends() {
+        use TraceKernel::*;
+        let k: Vec<TraceKernel> = wave_kernels(2).collect();
+        assert_eq!(
+            k,
+            [
+                Generate, CameraRays, Shade, Advance, Trace, Shade, Advance, Trace, Shade,
+                Advance, Gather, Next
+            ]
+        );
+        assert_eq!(wave_kernels(0).count(), 6);
+        assert_eq!(wave_kernels(8).count(), 30);
+    }
+
+    #[test]
+    fn plans_time_every_dispatch_until_the_query_set_is_full() {
+        let layout = |waves| WaveLayout {
+            wave_paths: 1000,
+            waves,
+            shadow_slots: 1,
+        };
+        let mega = TimestampPlan::new(None, 8);
+        assert_eq!((mega.timed, mega.tail, mega.stamps()), (1, false, 2));
+        assert_eq!(mega.kernels(), [TraceKernel::Megakernel]);
+        let p = TimestampPlan::new(Some(layout(16)), 8);
+        assert_eq!((p.timed, p.tail, p.stamps()), (480, false, 481));
+        let kernels = p.kernels();
+        assert_eq!(kernels.len(), 480);
+        assert_eq!(kernels[30], TraceKernel::Generate);
+        assert_eq!(kernels[479], TraceKernel::Next);
+        // 682 waves of 6 dispatches fit with the opening stamp; 683 need a tail.
+        let p = TimestampPlan::new(Some(layout(682)), 0);
+        assert_eq!((p.timed, p.tail, p.stamps()), (4092, false, 4093));
+        let p = TimestampPlan::new(Some(layout(683)), 0);
+        assert_eq!((p.timed, p.tail, p.stamps()), (4094, true, 4096));
+        assert_eq!(p.kernels().len(), 4094);
+        assert!(TimestampPlan::new(Some(layout(1_000_000)), 64).stamps() <= MAX_TIMESTAMPS);
+        let names: Vec<&str> = reported(&p).map(|(n, _)| n).collect();
+        assert!(names.contains(&"path_tracer/kernels/untimed"));
+        assert!(!names.contains(&"path_tracer/kernels/megakernel"));
+        assert_eq!(reported(&mega).count(), 1);
+    }
+}

@@ -1,0 +1,121 @@
+//! Kernel timings (`trace::kernel_times`): with them on, the trace pass reports a GPU time for
+//! each kernel its schedule dispatches and for no other, every time finite, not negative and
+//! within the trace pass's own; the image is the same with them off (up to rounding).
+
+use crate::common::{GPU, lambert, spawn_mesh, test_app_with};
+use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
+use bevy::prelude::*;
+use bevy::render::diagnostic::RenderDiagnosticsPlugin;
+use bevy_path_tracer::offline::render;
+use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
+
+fn traced(schedule: TraceSchedule, kernel_timings: bool) -> (Vec<Vec3>, App) {
+    let tracer = PathTracer {
+        samples_per_frame: 2,
+        max_bounces: 3,
+        ..default()
+    };
+    let mut t = test_app_with(
+        UVec2::new(16, 12),
+        Vec3::new(0.0, 1.0, 3.0),
+        Vec3::ZERO,
+        tracer,
+        RenderDiagnosticsPlugin,
+    );
+    t.app.insert_resource(PathTracerDispatch {
+        schedule,
+        kernel_timings,
+        ..default()
+    });
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(2.0)).mesh().build(),
+        lambert(),
+        Transform::default(),
+    );
+    spawn_mesh(
+        &mut t.app,
+        Sphere::new(0.4).mesh().ico(2).unwrap(),
+        StandardMaterial {
+            emissive: LinearRgba::rgb(4.0, 4.0, 4.0),
+            ..lambert()
+        },
+        Transform::from_xyz(0.0, 0.6, 0.0),
+    );
+    let image = render(&mut t.app, t.camera, 32).unwrap();
+    // Then trace on until diagnostics (which read back a frame or two late) hold some frames
+    // of each kernel: the summing kernel compiles only once timings are asked for.
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .max_samples = 0;
+    let start = std::time::Instant::now();
+    while start.elapsed().as_secs() < 60 {
+        t.app.update();
+        let store = t.app.world().resource::<DiagnosticsStore>();
+        let frames = kernel_time_history(store).first().map_or(0, |(_, v)| v.len());
+        if (!kernel_timings && start.elapsed().as_secs() >= 2) || frames >= 8 {
+            break;
+        }
+    }
+    (image.radiance, t.app)
+}
+
+#[test]
+fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    use TraceKernel::*;
+    for (schedule, expected) in [
+        (
+            TraceSchedule::Wavefront,
+            vec![Generate, CameraRays, Trace, Shade, Advance, Gather, Next],
+        ),
+        (TraceSchedule::Megakernel, vec![Megakernel]),
+    ] {
+        let (untimed_image, untimed) = traced(schedule, false);
+        let store = untimed.world().resource::<DiagnosticsStore>();
+        assert!(
+            kernel_time_history(store).is_empty(),
+            "{schedule:?}: kernels timed while kernel timings are off"
+        );
+        let (image, app) = traced(schedule, true);
+        // Equal up to rounding: static instances merge at a frame that depends on timing.
+        for (a, b) in image.iter().zip(&untimed_image) {
+            assert!(
+                (*a - *b).abs().max_element() <= 1e-4 * b.max_element().max(1e-3),
+                "{schedule:?}: timing changed the image: {a} against {b}"
+            );
+        }
+        let store = app.world().resource::<DiagnosticsStore>();
+        let history = kernel_time_history(store);
+        let kernels: Vec<TraceKernel> = history.iter().map(|(k, _)| *k).collect();
+        assert_eq!(kernels, expected, "{schedule:?}: kernels reported");
+        let pass: Vec<f64> = store
+            .get(&DiagnosticPath::const_new("render/path_tracer/trace/elapsed_gpu"))
+            .expect("the trace pass is timed")
+            .measurements()
+            .map(|m| m.value)
+            .collect();
+        let frames = history[0].1.len();
+        assert!(frames >= 4, "{schedule:?}: only {frames} frames timed");
+        assert!(pass.len() >= frames);
+        for (kernel, values) in &history {
+            assert_eq!(values.len(), frames, "{schedule:?}: frames of {kernel:?}");
+            for v in values {
+                assert!(v.is_finite() && *v >= 0.0, "{schedule:?}: {kernel:?} took {v} ms");
+            }
+        }
+        // Each frame's diagnostics arrive together, so the newest values are the same frames.
+        // The pass's own stamps enclose the kernels' first and last.
+        let pass = &pass[pass.len() - frames..];
+        for (i, pass_ms) in pass.iter().enumerate() {
+            let sum: f64 = history.iter().map(|(_, v)| v[i]).sum();
+            assert!(
+                sum <= pass_ms * 1.001 + 1e-4,
+                "{schedule:?}, frame {i}: kernels sum to {sum} ms in a pass of {pass_ms} ms"
+            );
+        }
+    }
+}
