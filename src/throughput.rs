@@ -374,7 +374,7 @@ pub fn measure(
     }
 
     let per_dispatch = |total: u64| -> Result<u64, OfflineError> {
-        if total % iterations as u64 != 0 {
+        if !total.is_multiple_of(iterations as u64) {
             return Err(OfflineError::Gpu(format!(
                 "{total} rays over {iterations} identical dispatches: the ray counter is wrong"
             )));

@@ -294,14 +294,13 @@ fn one_triangle_lands_on_the_same_pixels_as_in_mitsuba() {
     let image = read_accumulation(&mut app, camera).unwrap();
     // Covered pixels (any sample on the triangle) must match exactly in extent.
     let covered = |v: f32| v > 0.0;
-    for p in 0..reference.len() {
+    for (p, &theirs) in reference.iter().enumerate() {
         let (x, y) = (p as u32 % size.x, p as u32 / size.x);
         let ours = luminance(image.radiance[p]);
         assert_eq!(
             covered(ours),
-            covered(reference[p]),
-            "pixel ({x}, {y}): ours {ours}, Mitsuba {}",
-            reference[p]
+            covered(theirs),
+            "pixel ({x}, {y}): ours {ours}, Mitsuba {theirs}"
         );
     }
     let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);

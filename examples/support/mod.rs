@@ -212,20 +212,22 @@ fn sync_stand_ins(
 /// The showcase's scene list: switching despawns the scene's meshes and lights and spawns the
 /// next, with its own view.
 #[allow(clippy::too_many_arguments)]
+/// What a demo scene spawns, and a scene switch despawns.
+type SceneEntityFilter = Or<(
+    With<Mesh3d>,
+    With<PointLight>,
+    With<SpotLight>,
+    With<DirectionalLight>,
+)>;
+
+// A system's parameters are the resources it touches; bundling them would only hide that.
+#[allow(clippy::too_many_arguments)]
 fn scene_picker(
     mut contexts: EguiContexts,
     mut commands: Commands,
     mut demo: ResMut<Demo>,
     mut camera: Query<(Entity, &mut PathTracer), With<DemoCamera>>,
-    scene_entities: Query<
-        Entity,
-        Or<(
-            With<Mesh3d>,
-            With<PointLight>,
-            With<SpotLight>,
-            With<DirectionalLight>,
-        )>,
-    >,
+    scene_entities: Query<Entity, SceneEntityFilter>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
     mut images: ResMut<Assets<Image>>,
