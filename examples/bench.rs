@@ -206,6 +206,16 @@ fn main() {
         }
     );
 
+    if dispatch.kernel_timings {
+        // Kernel sums start once their pipeline has compiled: time no row before.
+        let start = Instant::now();
+        while start.elapsed().as_secs() < 60
+            && kernel_time_history(app.world().resource::<bevy::diagnostic::DiagnosticsStore>())
+                .is_empty()
+        {
+            app.update();
+        }
+    }
     let mut rows = Vec::new();
     let mut kernel_rows = Vec::new();
     for &spp in &spp_list {

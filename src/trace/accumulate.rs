@@ -418,6 +418,10 @@ pub fn prepare_accumulation(
             );
             false
         };
+    if timing_kernels {
+        // Before the first timed frame, so that its sums do not wait on a compile.
+        pipelines.queue_kernel_times(&pipeline_cache);
+    }
     let max_binding = limits
         .max_storage_buffer_binding_size
         .min(limits.max_buffer_size);
@@ -635,7 +639,6 @@ pub fn prepare_accumulation(
         };
         queue.write_buffer(&state.uniform, 0, bytemuck::bytes_of(&gpu_view));
         if timing_kernels && dispatch > 0 {
-            pipelines.queue_kernel_times(&pipeline_cache);
             let timer = state.kernel_timer.get_or_insert_with(|| {
                 KernelTimer::new(&device, &pipeline_cache, &pipelines.kernel_times_layout)
             });
