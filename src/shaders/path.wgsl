@@ -68,8 +68,35 @@ struct ShadowRay {
 }
 
 #ifdef WAVEFRONT
-/// Shadow rays queued by `shade_hit`: `view.shadow_slots` per path, from `path * shadow_slots`.
-@group(1) @binding(8) var<storage, read_write> shadow_rays: array<ShadowRay>;
+/// Shadow rays queued by `shade_hit`: `view.shadow_slots` per path, from slot
+/// `path * shadow_slots`, as three 16-byte chunks in structure-of-arrays order
+/// (`shadow_ray_chunk`): a warp's accesses to one chunk are then contiguous, full cache sectors,
+/// where whole structs at a 48-byte stride split into scalar accesses that each touch a sector
+/// per thread.
+@group(1) @binding(8) var<storage, read_write> shadow_rays: array<vec4<u32>>;
+
+/// Where chunk `k` of shadow-ray slot `slot` is.
+fn shadow_ray_chunk(k: u32, slot: u32) -> u32 {
+    return k * view.wave_paths * view.shadow_slots + slot;
+}
+
+fn store_shadow_ray(slot: u32, r: ShadowRay) {
+    shadow_rays[shadow_ray_chunk(0u, slot)] = vec4(bitcast<vec3<u32>>(r.origin), bitcast<u32>(r.distance));
+    shadow_rays[shadow_ray_chunk(1u, slot)] = vec4(bitcast<vec3<u32>>(r.direction), 0u);
+    shadow_rays[shadow_ray_chunk(2u, slot)] = vec4(bitcast<vec3<u32>>(r.contribution), 0u);
+}
+
+fn load_shadow_ray(slot: u32) -> ShadowRay {
+    let a = shadow_rays[shadow_ray_chunk(0u, slot)];
+    let b = shadow_rays[shadow_ray_chunk(1u, slot)];
+    let c = shadow_rays[shadow_ray_chunk(2u, slot)];
+    var r: ShadowRay;
+    r.origin = bitcast<vec3<f32>>(a.xyz);
+    r.distance = bitcast<f32>(a.w);
+    r.direction = bitcast<vec3<f32>>(b.xyz);
+    r.contribution = bitcast<vec3<f32>>(c.xyz);
+    return r;
+}
 /// The path `shade_hit` shades, and how many shadow rays it has queued for it so far.
 var<private> wave_path: u32;
 var<private> wave_shadow_count: u32;
@@ -318,7 +345,7 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
                 if wave_shadow_count < view.shadow_slots {
                     var queued = shadow;
                     queued.contribution = (*p).throughput * shadow.contribution;
-                    shadow_rays[wave_path * view.shadow_slots + wave_shadow_count] = queued;
+                    store_shadow_ray(wave_path * view.shadow_slots + wave_shadow_count, queued);
                     wave_shadow_count += 1u;
                 }
 #else

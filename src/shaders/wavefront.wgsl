@@ -1,4 +1,4 @@
-#import bevy_path_tracer::path::{PathState, ShadowRay, start_path, shade_hit, add_sample, accumulate_block, begin_ray_count, end_ray_count, view, rays_traced, wave_path, wave_shadow_count, shadow_rays}
+#import bevy_path_tracer::path::{PathState, start_path, shade_hit, add_sample, accumulate_block, begin_ray_count, end_ray_count, view, rays_traced, wave_path, wave_shadow_count, load_shadow_ray}
 #import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
 #import bevy_path_tracer::rng::rng_seed
 
@@ -36,8 +36,79 @@ struct WaveControl {
 }
 
 @group(1) @binding(5) var<storage, read_write> control: WaveControl;
-@group(1) @binding(6) var<storage, read_write> paths: array<PathState>;
-@group(1) @binding(7) var<storage, read_write> hits: array<RayHit>;
+/// The wave's paths, in 16-byte chunks in structure-of-arrays order (`path_chunk`), and their
+/// closest hits in 8-byte chunks (`hit_chunk`). With whole structs at an 80-byte stride
+/// (`array<PathState>`), `wave_generate`, which only writes paths, ran at a tenth of the memory's
+/// bandwidth on an H200 (kernel timings, docs/BENCHMARKS.md): a struct store becomes a scalar
+/// store per member word, and each touches a cache sector per thread. A chunk of a warp's paths
+/// is 512 contiguous bytes written by one vector store per thread, and the change took a third
+/// off the frame.
+@group(1) @binding(6) var<storage, read_write> paths: array<vec4<u32>>;
+@group(1) @binding(7) var<storage, read_write> hits: array<vec2<u32>>;
+
+// A path's chunks: (o, bsdf_pdf), (d, bounce with bsdf_delta in bit 31), (throughput, rng),
+// (radiance, shadow_count), and (absorption, unused) only where transmission is compiled in.
+const PATH_DELTA_BIT: u32 = 0x80000000u;
+
+fn path_chunk(k: u32, path: u32) -> u32 {
+    return k * view.wave_paths + path;
+}
+
+fn load_path(path: u32) -> PathState {
+    let c0 = paths[path_chunk(0u, path)];
+    let c1 = paths[path_chunk(1u, path)];
+    let c2 = paths[path_chunk(2u, path)];
+    let c3 = paths[path_chunk(3u, path)];
+    var p: PathState;
+    p.o = bitcast<vec3<f32>>(c0.xyz);
+    p.bsdf_pdf = bitcast<f32>(c0.w);
+    p.d = bitcast<vec3<f32>>(c1.xyz);
+    p.bounce = c1.w & ~PATH_DELTA_BIT;
+    p.bsdf_delta = select(0u, 1u, (c1.w & PATH_DELTA_BIT) != 0u);
+    p.throughput = bitcast<vec3<f32>>(c2.xyz);
+    p.rng = c2.w;
+    p.radiance = bitcast<vec3<f32>>(c3.xyz);
+    p.shadow_count = c3.w;
+#ifdef TRANSMISSION
+    p.absorption = bitcast<vec3<f32>>(paths[path_chunk(4u, path)].xyz);
+#else
+    p.absorption = vec3(0.0);
+#endif
+    return p;
+}
+
+fn store_path(path: u32, p: PathState) {
+    let bounce = p.bounce | select(0u, PATH_DELTA_BIT, p.bsdf_delta != 0u);
+    paths[path_chunk(0u, path)] = vec4(bitcast<vec3<u32>>(p.o), bitcast<u32>(p.bsdf_pdf));
+    paths[path_chunk(1u, path)] = vec4(bitcast<vec3<u32>>(p.d), bounce);
+    paths[path_chunk(2u, path)] = vec4(bitcast<vec3<u32>>(p.throughput), p.rng);
+    paths[path_chunk(3u, path)] = vec4(bitcast<vec3<u32>>(p.radiance), p.shadow_count);
+#ifdef TRANSMISSION
+    paths[path_chunk(4u, path)] = vec4(bitcast<vec3<u32>>(p.absorption), 0u);
+#endif
+}
+
+fn hit_chunk(k: u32, path: u32) -> u32 {
+    return k * view.wave_paths + path;
+}
+
+fn store_hit(path: u32, h: RayHit) {
+    hits[hit_chunk(0u, path)] = vec2(bitcast<u32>(h.t), h.instance);
+    hits[hit_chunk(1u, path)] = vec2(h.triangle, bitcast<u32>(h.barycentrics.x));
+    hits[hit_chunk(2u, path)] = vec2(bitcast<u32>(h.barycentrics.y), 0u);
+}
+
+fn load_hit(path: u32) -> RayHit {
+    let a = hits[hit_chunk(0u, path)];
+    let b = hits[hit_chunk(1u, path)];
+    let c = hits[hit_chunk(2u, path)];
+    var h: RayHit;
+    h.t = bitcast<f32>(a.x);
+    h.instance = a.y;
+    h.triangle = b.x;
+    h.barycentrics = bitcast<vec2<f32>>(vec2(b.y, c.x));
+    return h;
+}
 
 /// Indirect dispatch arguments (x, y, z and an unused word). A group of its own, bound only by
 /// `wave_advance` and `wave_next`: a dispatch cannot read its own arguments as storage.
@@ -111,7 +182,7 @@ fn wave_generate(@builtin(global_invocation_id) id: vec3<u32>) {
     var rng = rng_seed(pixel_index, view.sample_base + sample, view.seed);
     var p = start_path(vec2<f32>(corner), span, &rng);
     p.rng = rng;
-    paths[i] = p;
+    store_path(i, p);
     control.entries[i] = i;
 }
 
@@ -128,23 +199,25 @@ fn wave_trace(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgro
     let i = id.y * groups.x * WAVE_WORKGROUP_SIZE + id.x;
     if i < control.shadows {
         let path = control.entries[2u * view.wave_paths + i];
-        let n = paths[path].shadow_count;
-        var radiance = paths[path].radiance;
+        let c3 = paths[path_chunk(3u, path)];
+        let n = c3.w;
+        var radiance = bitcast<vec3<f32>>(c3.xyz);
         for (var j = 0u; j < n; j += 1u) {
-            let r = shadow_rays[path * view.shadow_slots + j];
+            let r = load_shadow_ray(path * view.shadow_slots + j);
             rays_traced += 1u;
             if !trace_occluded(r.origin, r.direction, r.distance) {
                 radiance += r.contribution;
             }
         }
-        paths[path].radiance = radiance;
+        paths[path_chunk(3u, path)] = vec4(bitcast<vec3<u32>>(radiance), n);
     } else if i - control.shadows < control.active_paths {
         let path = control.entries[control.parity * view.wave_paths + i - control.shadows];
-        let o = paths[path].o;
-        let d = paths[path].d;
-        let bounce = paths[path].bounce;
+        let c0 = paths[path_chunk(0u, path)];
+        let c1 = paths[path_chunk(1u, path)];
+        let bounce = c1.w & ~PATH_DELTA_BIT;
         rays_traced += 1u;
-        hits[path] = trace_ray(o, d, RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
+        let hit = trace_ray(bitcast<vec3<f32>>(c0.xyz), bitcast<vec3<f32>>(c1.xyz), RAY_T_FAR, select(0u, RAY_CULL, bounce == 0u));
+        store_hit(path, hit);
     }
     end_ray_count(local);
 }
@@ -167,14 +240,14 @@ fn wave_shade(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invoc
     var shadow_slot = 0u;
     if i < control.active_paths {
         path = control.entries[control.parity * view.wave_paths + i];
-        var p = paths[path];
+        var p = load_path(path);
         var rng = p.rng;
         wave_path = path;
         wave_shadow_count = 0u;
-        alive = shade_hit(&p, hits[path], &rng);
+        alive = shade_hit(&p, load_hit(path), &rng);
         p.rng = rng;
         p.shadow_count = wave_shadow_count;
-        paths[path] = p;
+        store_path(path, p);
         queued = wave_shadow_count > 0u;
         if alive {
             next_slot = atomicAdd(&group_next, 1u);
@@ -239,7 +312,7 @@ fn wave_gather(@builtin(workgroup_id) group: vec3<u32>, @builtin(num_workgroups)
     var share = vec4(0.0);
     var rejected = 0.0;
     for (var s = first; s < last; s += 1u) {
-        add_sample(paths[s * count + b - start].radiance, &share, &rejected);
+        add_sample(bitcast<vec3<f32>>(paths[path_chunk(3u, s * count + b - start)].xyz), &share, &rejected);
     }
     let block = max(view.pixel_size, 1u);
     let corner = wave_block(b, blocks) * block;
