@@ -4,7 +4,8 @@
 //!
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
-//! [--schedule megakernel|wavefront] [--merge on|off] [--kernel-times] [--all-features]`
+//! [--schedule megakernel|wavefront] [--wave-memory BYTES] [--merge on|off] [--kernel-times]
+//! [--all-features]`
 //!
 //! `GPU ms per spp` is the trace pass's median time per frame from GPU timestamps (Bevy's render
 //! diagnostics), where the adapter has them: the GPU's share of a frame without Bevy's CPU side.
@@ -91,6 +92,7 @@ fn main() {
                     other => panic!("--light-sampling mis|lights|bsdf, not {other:?}"),
                 }
             }
+            "--wave-memory" => dispatch.wave_memory = value.parse().expect("--wave-memory BYTES"),
             "--target-threads" => {
                 dispatch.target_threads = value.parse().expect("--target-threads N")
             }
@@ -210,8 +212,11 @@ fn main() {
         // Kernel sums start once their pipeline has compiled: time no row before.
         let start = Instant::now();
         while start.elapsed().as_secs() < 60
-            && kernel_time_history(app.world().resource::<bevy::diagnostic::DiagnosticsStore>())
-                .is_empty()
+            && kernel_time_history(
+                app.world().resource::<bevy::diagnostic::DiagnosticsStore>(),
+                None,
+            )
+            .is_empty()
         {
             app.update();
         }
@@ -258,14 +263,12 @@ fn main() {
         rows.push((spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path));
         if dispatch.kernel_timings {
             let store = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
-            let kernels: Vec<(TraceKernel, f64)> = kernel_time_history(store)
+            // The frames timed in this row, as for the trace pass's GPU time.
+            let kernels: Vec<(TraceKernel, f64, usize)> = kernel_time_history(store, Some(t0))
                 .into_iter()
-                .map(|(kernel, values)| {
-                    // This row's frames: the newest values, the settling frames left out.
-                    let mut last: Vec<f64> =
-                        values.iter().rev().take(frames as usize).copied().collect();
-                    last.sort_by(f64::total_cmp);
-                    (kernel, last[last.len() / 2])
+                .map(|(kernel, mut values)| {
+                    values.sort_by(f64::total_cmp);
+                    (kernel, values[values.len() / 2], values.len())
                 })
                 .collect();
             kernel_rows.push((spp, kernels));
@@ -284,19 +287,21 @@ fn main() {
         );
     }
     for (spp, kernels) in &kernel_rows {
-        let total: f64 = kernels.iter().map(|(_, ms)| ms).sum();
+        let total: f64 = kernels.iter().map(|(_, ms, _)| ms).sum();
         println!();
-        println!("| {spp} spp/frame: kernel | GPU ms per frame (median) | ms per spp | share |");
-        println!("| --- | --- | --- | --- |");
-        for (kernel, ms) in kernels {
+        println!(
+            "| {spp} spp/frame: kernel | GPU ms per frame (median) | ms per spp | share | frames |"
+        );
+        println!("| --- | --- | --- | --- | --- |");
+        for (kernel, ms, n) in kernels {
             println!(
-                "| {} | {ms:.3} | {:.3} | {:.1} % |",
+                "| {} | {ms:.3} | {:.3} | {:.1} % | {n} |",
                 kernel.name(),
                 ms / *spp as f64,
                 100.0 * ms / total.max(1e-12)
             );
         }
-        println!("| sum | {total:.3} | {:.3} | |", total / *spp as f64);
+        println!("| sum | {total:.3} | {:.3} | | |", total / *spp as f64);
     }
 
     // CPU cost of a frame once the image has converged: nothing is dispatched, nothing changed,

@@ -55,7 +55,7 @@ fn traced(schedule: TraceSchedule, kernel_timings: bool) -> (Vec<Vec3>, App) {
     while start.elapsed().as_secs() < 60 {
         t.app.update();
         let store = t.app.world().resource::<DiagnosticsStore>();
-        let frames = kernel_time_history(store).first().map_or(0, |(_, v)| v.len());
+        let frames = kernel_time_history(store, None).first().map_or(0, |(_, v)| v.len());
         if (!kernel_timings && start.elapsed().as_secs() >= 2) || frames >= 8 {
             break;
         }
@@ -77,7 +77,7 @@ fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
         let (untimed_image, untimed) = traced(schedule, false);
         let store = untimed.world().resource::<DiagnosticsStore>();
         assert!(
-            kernel_time_history(store).is_empty(),
+            kernel_time_history(store, None).is_empty(),
             "{schedule:?}: kernels timed while kernel timings are off"
         );
         let (image, app) = traced(schedule, true);
@@ -89,7 +89,7 @@ fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
             );
         }
         let store = app.world().resource::<DiagnosticsStore>();
-        let history = kernel_time_history(store);
+        let history = kernel_time_history(store, None);
         let kernels: Vec<TraceKernel> = history.iter().map(|(k, _)| *k).collect();
         assert_eq!(kernels, expected, "{schedule:?}: kernels reported");
         let pass: Vec<f64> = store

@@ -19,6 +19,7 @@ use bevy::render::{
     },
     renderer::{RenderDevice, RenderQueue},
 };
+use bevy::platform::time::Instant;
 use wgpu::{QuerySet, QuerySetDescriptor, QueryType};
 
 /// A trace kernel whose GPU time [kernel timings](super::dispatch::PathTracerDispatch::kernel_timings)
@@ -95,15 +96,19 @@ impl TraceKernel {
     }
 }
 
-/// Every kernel's GPU milliseconds per frame that the store holds, oldest first, for the kernels
-/// measured at all.
-pub fn kernel_time_history(store: &DiagnosticsStore) -> Vec<(TraceKernel, Vec<f64>)> {
+/// Every kernel's GPU milliseconds per frame that the store holds from after `since` on, oldest
+/// first, for the kernels measured at all.
+pub fn kernel_time_history(
+    store: &DiagnosticsStore,
+    since: Option<Instant>,
+) -> Vec<(TraceKernel, Vec<f64>)> {
     TraceKernel::ALL
         .into_iter()
         .filter_map(|k| {
             let values: Vec<f64> = store
                 .get(&k.diagnostic_path())?
                 .measurements()
+                .filter(|m| since.is_none_or(|s| m.time > s))
                 .map(|m| m.value)
                 .collect();
             (!values.is_empty()).then_some((k, values))
