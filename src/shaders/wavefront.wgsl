@@ -39,10 +39,9 @@ struct WaveControl {
 /// The wave's paths, in 16-byte chunks in structure-of-arrays order (`path_chunk`), and their
 /// closest hits in 8-byte chunks (`hit_chunk`). With whole structs at an 80-byte stride
 /// (`array<PathState>`), `wave_generate`, which only writes paths, ran at a tenth of the memory's
-/// bandwidth on an H200 (kernel timings, docs/BENCHMARKS.md): a struct store becomes a scalar
-/// store per member word, and each touches a cache sector per thread. A chunk of a warp's paths
-/// is 512 contiguous bytes written by one vector store per thread, and the change took a third
-/// off the frame.
+/// bandwidth on an H200 (kernel timings, docs/BENCHMARKS.md), as if each member word were
+/// stored on its own, touching a cache sector per thread. A chunk of a warp's paths is 512
+/// contiguous bytes, one vector store per thread, and the change took a third off the frame.
 @group(1) @binding(6) var<storage, read_write> paths: array<vec4<u32>>;
 @group(1) @binding(7) var<storage, read_write> hits: array<vec2<u32>>;
 
