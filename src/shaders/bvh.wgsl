@@ -1,7 +1,7 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, INSTANCE_MERGED, tlas_nodes, blas_nodes, triangles, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, INSTANCE_MERGED, tlas_nodes, blas_nodes, load_triangle, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::rng::pcg_hash
 
@@ -313,7 +313,7 @@ fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>
 /// Tests leaf-order triangle `local` of the instance and records an accepted hit closer than
 /// `hit.t`; returns whether it did.
 fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, local: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) -> bool {
-    let tri = triangles[inst.triangle_offset + local];
+    let tri = load_triangle(inst.triangle_offset + local);
     let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
     var accepted = h.x < (*hit).t;
 #ifdef HIT_FILTER

@@ -1,6 +1,6 @@
 #define_import_path bevy_path_tracer::lights
 
-#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, triangles, vertices, materials}
+#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, load_triangle, vertices, materials}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::bvh::transform_point
 #import bevy_path_tracer::sampling::orthonormal_basis
@@ -52,7 +52,7 @@ fn sample_emissive_light(p: vec3<f32>, u: vec4<f32>) -> LightSample {
         entry = lights[entry.alias_slot];
     }
     let inst = instances[entry.instance];
-    let tri = triangles[inst.triangle_offset + entry.triangle];
+    let tri = load_triangle(inst.triangle_offset + entry.triangle);
     let a = transform_point(inst.world_from_object, tri.a);
     let b = transform_point(inst.world_from_object, tri.b);
     let c = transform_point(inst.world_from_object, tri.c);

@@ -4,7 +4,7 @@
 
 #import bevy_path_tracer::types::{ThroughputView, ThroughputHit, NO_HIT}
 #import bevy_path_tracer::bvh::{RayHit, trace_closest, transform_normal, RAY_T_FAR}
-#import bevy_path_tracer::scene_bindings::{triangles, instances}
+#import bevy_path_tracer::scene_bindings::{load_triangle, instances}
 #import bevy_path_tracer::sampling::{orthonormal_basis, sample_cosine_hemisphere}
 #import bevy_path_tracer::surface::offset_ray_origin
 #import bevy_path_tracer::rng::{rng_seed, rand_vec2}
@@ -46,7 +46,7 @@ fn camera_direction(pixel: vec2<u32>) -> vec3<f32> {
 /// The geometric normal of a hit, facing the incoming ray.
 fn facing_normal(h: RayHit, d: vec3<f32>) -> vec3<f32> {
     let inst = instances[h.instance];
-    let tri = triangles[inst.triangle_offset + h.triangle];
+    let tri = load_triangle(inst.triangle_offset + h.triangle);
     let n = normalize(transform_normal(inst.object_from_world, cross(tri.b - tri.a, tri.c - tri.a)));
     return select(n, -n, dot(n, d) > 0.0);
 }

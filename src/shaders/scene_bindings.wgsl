@@ -193,7 +193,8 @@ struct PunctualLights {
 /// `CwbvhNode`s as five 16-byte words each, so that a node is read with five 128-bit loads
 /// (`bvh::load_cwbvh_node`) rather than member by member.
 @group(0) @binding(1) var<storage, read> blas_nodes: array<vec4<u32>>;
-@group(0) @binding(2) var<storage, read> triangles: array<Triangle>;
+/// `Triangle`s as three 16-byte words each, read with three 128-bit loads (`load_triangle`).
+@group(0) @binding(2) var<storage, read> triangles: array<vec4<u32>>;
 @group(0) @binding(3) var<storage, read> vertices: array<Vertex>;
 @group(0) @binding(4) var<storage, read> instances: array<Instance>;
 @group(0) @binding(5) var<storage, read> materials: array<Material>;
@@ -207,3 +208,11 @@ struct PunctualLights {
 /// Every material texture, packed into the layers of one rgba8 array (`scene::textures`) and
 /// read with `textureLoad`, so that any number of textures of any size fits the default limits.
 @group(0) @binding(10) var texture_atlas: texture_2d_array<f32>;
+
+/// Triangle `i` of the shared triangle buffer.
+fn load_triangle(i: u32) -> Triangle {
+    let a = triangles[3u * i];
+    let b = triangles[3u * i + 1u];
+    let c = triangles[3u * i + 2u];
+    return Triangle(bitcast<vec3<f32>>(a.xyz), a.w, bitcast<vec3<f32>>(b.xyz), b.w, bitcast<vec3<f32>>(c.xyz), c.w);
+}

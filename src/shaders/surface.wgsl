@@ -1,6 +1,6 @@
 #define_import_path bevy_path_tracer::surface
 
-#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, Material, Triangle, Vertex, Instance, triangles, vertices, instances, materials, TEXTURE_PRESENT, TEXTURE_TWO_CHANNEL, MATERIAL_FLIP_NORMAL_Y}
+#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, Material, Triangle, Vertex, Instance, load_triangle, vertices, instances, materials, TEXTURE_PRESENT, TEXTURE_TWO_CHANNEL, MATERIAL_FLIP_NORMAL_Y}
 #import bevy_path_tracer::bvh::{RayHit, transform_point, transform_vector, transform_normal}
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
@@ -51,7 +51,7 @@ fn decode_tangent(packed: u32, n: vec3<f32>) -> vec3<f32> {
 
 fn resolve_surface(hit: RayHit, ray_direction: vec3<f32>) -> Surface {
     let inst = instances[hit.instance];
-    let tri = triangles[inst.triangle_offset + hit.triangle];
+    let tri = load_triangle(inst.triangle_offset + hit.triangle);
     let w = vec3(1.0 - hit.barycentrics.x - hit.barycentrics.y, hit.barycentrics);
     let p = w.x * tri.a + w.y * tri.b + w.z * tri.c;
 
