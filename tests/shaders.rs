@@ -29,6 +29,7 @@ const ENTRY_POINTS: &[&str] = &[
     "ray_bench",
     "resolve",
     "bsdf_probe",
+    "kernel_times",
 ];
 
 fn source(name: &str) -> (String, String) {
