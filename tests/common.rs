@@ -182,3 +182,24 @@ pub fn lambert() -> StandardMaterial {
         ..default()
     }
 }
+
+/// `../shared/scenes/envmaps/spiaggia_di_mondello_1k.hdr`, an equirectangular beach whose sun
+/// carries half the power in about 50 of its 512 K texels, up to 72 704 times the mean.
+pub fn beach_hdr() -> Image {
+    use bevy::asset::RenderAssetUsages;
+    use bevy::image::{CompressedImageFormats, ImageSampler, ImageType};
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/scenes/envmaps/spiaggia_di_mondello_1k.hdr"
+    );
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    Image::from_buffer(
+        &bytes,
+        ImageType::Extension("hdr"),
+        CompressedImageFormats::NONE,
+        false,
+        ImageSampler::Default,
+        RenderAssetUsages::default(),
+    )
+    .unwrap()
+}

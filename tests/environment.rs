@@ -1,10 +1,9 @@
 //! Environments: importance sampled by luminance, and unbiased whichever strategy finds them.
 
 use crate::common::{
-    GPU, assert_finite, lambert, render_with, settled_raster, spawn_mesh, test_app,
+    GPU, assert_finite, beach_hdr, lambert, render_with, settled_raster, spawn_mesh, test_app,
 };
 use bevy::asset::RenderAssetUsages;
-use bevy::image::{CompressedImageFormats, ImageSampler, ImageType};
 use bevy::prelude::*;
 use bevy_path_tracer::offline::render;
 use bevy_path_tracer::prelude::*;
@@ -56,20 +55,7 @@ fn white_furnace_is_exactly_one_with_mis() {
 /// has less variance than cosine sampling.
 #[test]
 fn hdr_environment_importance_sampling_is_unbiased_and_less_noisy() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/scenes/envmaps/spiaggia_di_mondello_1k.hdr"
-    );
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let hdr = Image::from_buffer(
-        &bytes,
-        ImageType::Extension("hdr"),
-        CompressedImageFormats::NONE,
-        false,
-        ImageSampler::Default,
-        RenderAssetUsages::default(),
-    )
-    .unwrap();
+    let hdr = beach_hdr();
     assert_eq!(hdr.width(), 1024);
 
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());

@@ -214,6 +214,44 @@ pub(crate) fn means(
     (ours, theirs, sigma)
 }
 
+/// An equirectangular environment alone lights a diffuse floor and a rough metal quad
+/// (`env_probe.gltf`, `tools/reference/make_env_probe.py`): the sky seen directly, its
+/// reflection, the sun's shadow and the floor it lights agree with Mitsuba's render of the same
+/// file and HDR. The beach's sun is a thousand times brighter than the texels around it, so a
+/// light sample weighed by a neighbour's density shows here as a floor twice too bright in
+/// places.
+#[test]
+fn environment_lighting_agrees_with_mitsuba() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (size, reference, reference_var) = reference("env_probe_64");
+    let (mut app, camera) = gltf_app(&format!("{FIXTURES}/env_probe.gltf"), size, 8);
+    let image = app
+        .world_mut()
+        .resource_mut::<Assets<Image>>()
+        .add(crate::common::beach_hdr());
+    app.world_mut()
+        .entity_mut(camera)
+        .insert(PathTracedEnvironment {
+            image,
+            ..default()
+        });
+    run_until_samples(&mut app, camera, 512).unwrap();
+    let image = read_accumulation(&mut app, camera).unwrap();
+    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+    let bound = predicted + 4.0 * spread;
+    eprintln!("env_probe_64: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
+    assert!(
+        measured <= bound,
+        "env_probe_64: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
+         allow (expected {predicted:.3e})"
+    );
+    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
+    assert!(
+        (ours - theirs).abs() <= 4.0 * sigma,
+        "env_probe_64: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+    );
+}
+
 /// The two helmets of `../shared/scenes`, lit by a white background (the files have no lights),
 /// against their Mitsuba references: base colour, metallic-roughness, emissive and normal maps,
 /// with the tracer's tangent frames rebuilt in `tools/reference`. Each image without its normal

@@ -36,22 +36,25 @@ fn environment_radiance_from(d: vec3<f32>) -> vec3<f32> {
     return textureLoad(environment_radiance, env_texel(env_uv(to_env(d))), 0).rgb;
 }
 
-/// Solid-angle density with which `sample_environment` returns world direction `d`:
-/// P(texel) · W·H / (2π² sin θ), with P = luminance · sin θ(row centre) / total.
+/// Solid-angle density of `sample_environment` at a direction within `texel` at polar sine
+/// `sin_theta`: P(texel) · W·H / (2π² sin θ), with P = luminance · sin θ(row centre) / total.
+fn environment_texel_pdf(texel: vec2<u32>, sin_theta: f32) -> f32 {
+    if sin_theta <= 0.0 {
+        return 0.0;
+    }
+    let row_sin = sin(ENV_PI * (f32(texel.y) + 0.5) / f32(environment.size.y));
+    let p = env_luminance(textureLoad(environment_radiance, texel, 0).rgb) * row_sin / environment.total;
+    let texels = f32(environment.size.x) * f32(environment.size.y);
+    return p * texels / (2.0 * ENV_PI * ENV_PI * sin_theta);
+}
+
+/// Solid-angle density with which `sample_environment` returns world direction `d`.
 fn environment_pdf(d: vec3<f32>) -> f32 {
     if environment.total <= 0.0 {
         return 0.0;
     }
     let de = to_env(d);
-    let sin_theta = sqrt(max(1.0 - de.y * de.y, 0.0));
-    if sin_theta <= 0.0 {
-        return 0.0;
-    }
-    let texel = env_texel(env_uv(de));
-    let row_sin = sin(ENV_PI * (f32(texel.y) + 0.5) / f32(environment.size.y));
-    let p = env_luminance(textureLoad(environment_radiance, texel, 0).rgb) * row_sin / environment.total;
-    let texels = f32(environment.size.x) * f32(environment.size.y);
-    return p * texels / (2.0 * ENV_PI * ENV_PI * sin_theta);
+    return environment_texel_pdf(env_texel(env_uv(de)), sqrt(max(1.0 - de.y * de.y, 0.0)));
 }
 
 /// The interval of a CDF stored without its leading 0 in row `row` (`count` entries, the last
@@ -100,6 +103,11 @@ fn sample_environment(u: vec2<f32>) -> LightSample {
     s.direction = normalize((vec4(d_env, 0.0) * environment.env_from_world).xyz);
     s.distance = 3.0e38;
     s.radiance = textureLoad(environment_radiance, vec2(i, j), 0).rgb;
-    s.pdf = environment_pdf(s.direction);
+    // The density of the texel drawn, not of the texel the direction maps back to: within a few
+    // ulps of a texel edge the round trip through the rotation can land in the neighbour, and
+    // beside a sun a thousand times brighter than its neighbours that one sample in a few
+    // hundred, weighed by the neighbour's density, doubled the sun's light on a diffuse floor
+    // (measured against Mitsuba, tests/reference.rs).
+    s.pdf = environment_texel_pdf(vec2(i, j), sin(theta));
     return s;
 }

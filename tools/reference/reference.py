@@ -53,6 +53,13 @@ def build_parser():
                    help="bevy_path_tracer's PathTracer::max_bounces (default 8); Mitsuba max_depth = B + 1")
     p.add_argument("--background", type=parse_triple, default=[0.0, 0.0, 0.0],
                    help="radiance of escaping rays, camera rays included (Bevy's clear colour, linear)")
+    p.add_argument("--env", default=None,
+                   help="equirectangular .hdr/.exr environment that escaping rays see instead of the "
+                        "background (PathTracedEnvironment: centre column along -Z, top row +Y; "
+                        "intensity 1, no rotation), light-sampled by luminance as the tracer does")
+    p.add_argument("--env-bsdf-only", action="store_true",
+                   help="find the environment by BSDF sampling alone (a cross-check of its light "
+                        "sampling: the same mean, more noise)")
     p.add_argument("--ambient", type=parse_triple, default=[0.0, 0.0, 0.0],
                    help="Bevy's ambient light (colour x brightness, nits), added to rays escaping after "
                         "the first bounce (default 0)")
@@ -215,11 +222,22 @@ def build_scene(args):
         emissive[k] = np.concatenate(emissive[k]) if emissive[k] else np.zeros((0, 3))
 
     max_depth = args.max_bounces + 1
+    environment = None
+    if args.env is not None:
+        if args.integrator != "reference":
+            sys.exit("error: --env needs the reference integrator")
+        if max(args.background) > 0:
+            sys.exit("error: --background and --env exclude each other")
+        bitmap = mi.Bitmap(args.env).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32, False)
+        environment = np.array(bitmap, dtype=np.float32)
+        if not np.all(np.isfinite(environment)):
+            sys.exit(f"error: --env {args.env}: texels that are not finite")
     if args.integrator == "reference":
         integrator = ReferenceIntegrator()
         integrator.configure(max_depth, args.background, args.ambient, scene_desc.lights, emissive,
                              has_alpha, has_cull, has_absorption, rr_depth=args.rr_depth,
-                             one_sided_emission=args.one_sided_emission)
+                             one_sided_emission=args.one_sided_emission, environment=environment,
+                             env_light_sampling=not args.env_bsdf_only)
     else:
         integrator = mi.load_dict({"type": "path", "max_depth": max_depth,
                                    "rr_depth": args.rr_depth if args.rr_depth > 0 else max_depth + 100,
@@ -332,6 +350,12 @@ def main(argv=None):
         "max_bounces": args.max_bounces,
         "mitsuba_max_depth": max_depth,
         "background": args.background,
+        "environment": None if args.env is None else {
+            "file": os.path.relpath(os.path.abspath(args.env), os.getcwd()),
+            "crc32": f"{zlib.crc32(open(args.env, 'rb').read()):08x}",
+            "intensity": 1.0,
+            "rotation": "identity",
+        },
         "ambient": args.ambient,
         "exposure_ev100": args.exposure_ev100,
         "camera": {

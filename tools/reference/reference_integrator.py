@@ -14,8 +14,12 @@ transport conventions of bevy_path_tracer (src/shaders/path_trace.wgsl, lights.w
   it subtends, and BSDF rays after the first bounce that pass through it collect its radiance
   (it neither occludes nor is seen by the camera), the two weighed by the power heuristic. From
   inside the sphere it is a point light at its centre;
-- rays that escape see the background radiance; after the first bounce Bevy's ambient light
-  adds to it;
+- rays that escape see the background radiance, or an equirectangular environment looked up
+  at the nearest texel with the tracer's mapping (environment.wgsl: u = 1/2 + atan2(x, -z) / 2pi,
+  v = acos(y) / pi); the environment is light-sampled as the tracer samples it (a texel with
+  probability proportional to luminance x sin(theta of its row centre), uniform within it) and
+  weighed against BSDF sampling by the power heuristic; after the first bounce Bevy's ambient
+  light adds to either;
 - alpha mask and blend let rays pass (blend with probability 1 - alpha; shadow rays take the
   expected transmittance), `cull_mode` applies to camera rays only;
 - Beer-Lambert absorption along path segments inside solids (thickness > 0);
@@ -62,10 +66,34 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
         self.has_skips = False  # alpha or culling somewhere
         self.has_alpha = False
         self.has_absorption = False
+        self.env_total = 0.0
+        self.env_size = None
 
     def configure(self, max_depth, background, ambient, lights, emissive, has_alpha, has_cull,
-                  has_absorption, rr_depth=0, one_sided_emission=False):
-        """`emissive` = dict(p0, p1, p2, uv0, uv1, uv2: (n, 3/2) arrays, lum: (n,), bsdfs: list)."""
+                  has_absorption, rr_depth=0, one_sided_emission=False, environment=None,
+                  env_light_sampling=True):
+        """`emissive` = dict(p0, p1, p2, uv0, uv1, uv2: (n, 3/2) arrays, lum: (n,), bsdfs: list);
+        `environment`: an (h, w, 3) float array of linear radiance, or None; with
+        `env_light_sampling` off, only BSDF sampling finds it (a cross-check of the light
+        sampling, unbiased but noisy)."""
+        self.env_size = None
+        self.env_total = 0.0
+        if environment is not None:
+            h, w, _ = environment.shape
+            self.env_size = (w, h)
+            flat = environment.reshape(-1, 3).astype(np.float64)
+            self.env_rgb = [float_array(flat[:, k].astype(np.float32)) for k in range(3)]
+            lum = flat @ np.array([0.2126, 0.7152, 0.0722])
+            row_sin = np.repeat(np.sin(np.pi * (np.arange(h) + 0.5) / h), w)
+            weight = np.maximum(lum, 0.0) * row_sin
+            total = float(weight.sum())
+            self.env_weight = float_array(weight.astype(np.float32))
+            if total > 0.0 and env_light_sampling:
+                self.env_total = total
+                cdf = np.cumsum(weight) / total
+                cdf[-1] = 1.0
+                self.env_cdf_np = cdf.astype(np.float32)
+                self.env_cdf = float_array(self.env_cdf_np)
         self.max_depth = int(max_depth)
         self.rr_depth = int(rr_depth)
         self.background = [float(v) for v in background]
@@ -153,6 +181,52 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
         else:
             T = dr.select(active & NOT(scene.ray_test(ray, active)), 1.0, 0.0)
         return T
+
+    # -- environment -----------------------------------------------------------------------
+
+    def env_texel(self, d):
+        """The texel index a world direction looks up, and sin(theta) of the direction."""
+        w, h = self.env_size
+        u = 0.5 + dr.atan2(d.x, -d.z) / (2.0 * math.pi)
+        u = u - dr.floor(u)
+        v = dr.acos(dr.clip(d.y, -1.0, 1.0)) / math.pi
+        i = dr.minimum(mi.UInt32(u * w), w - 1)
+        j = dr.minimum(mi.UInt32(v * h), h - 1)
+        return j * w + i, dr.sqrt(dr.maximum(1.0 - d.y * d.y, 0.0))
+
+    def env_radiance(self, idx, active):
+        return mi.Color3f(*[gather_float(a, idx, active) for a in self.env_rgb])
+
+    def env_pdf(self, idx, sin_theta, active):
+        """Solid-angle density of `sample_env` at a direction in texel `idx`."""
+        w, h = self.env_size
+        p = gather_float(self.env_weight, idx, active) / self.env_total
+        ok = active & (sin_theta > 0.0)
+        return dr.select(ok, p * (w * h) / (2.0 * math.pi * math.pi * dr.select(ok, sin_theta, 1.0)), 0.0)
+
+    def sample_env(self, scene, sampler, si, bsdf, ctx, active):
+        w, h = self.env_size
+        u = sampler.next_1d(active)
+        u2 = sampler.next_2d(active)
+        n = w * h
+        if IS_JIT:
+            idx = dr.binary_search(0, n - 1, lambda k: dr.gather(mi.Float, self.env_cdf, k) < u)
+        else:
+            idx = int(np.searchsorted(self.env_cdf_np, u, side="left"))
+        idx = dr.minimum(mi.UInt32(idx), n - 1)
+        i = idx % w
+        j = idx // w
+        phi = ((mi.Float(i) + u2.x) / w - 0.5) * (2.0 * math.pi)
+        theta = (mi.Float(j) + u2.y) / h * math.pi
+        direction = mi.Vector3f(dr.sin(theta) * dr.sin(phi), dr.cos(theta), -dr.sin(theta) * dr.cos(phi))
+        pdf = self.env_pdf(idx, dr.sin(theta), active)
+        ok = active & (pdf > 0.0)
+        le = self.env_radiance(idx, ok)
+        f, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(direction), ok)
+        ok &= dr.max(f * le) > 0.0
+        vis = self.visibility(scene, si.spawn_ray(direction), ok)
+        wgt = power_heuristic(pdf, bsdf_pdf)
+        return dr.select(ok, f * le * (vis * wgt / dr.select(ok, pdf, 1.0)), 0.0)
 
     # -- next-event estimation -----------------------------------------------------------
 
@@ -317,6 +391,13 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
                 for light in spheres:
                     L = L + beta * self.hit_sphere(light, ray, t_max, prev_pdf, prev_delta, active & (depth > 0))
             env = background + dr.select(depth > 0, ambient, mi.Spectrum(0.0))
+            if dr.hint(self.env_size is not None, mode="scalar"):
+                idx, sin_theta = self.env_texel(ray.d)
+                sky = self.env_radiance(idx, miss)
+                if dr.hint(self.env_total > 0.0, mode="scalar"):
+                    env_w = dr.select(prev_delta, 1.0, power_heuristic(prev_pdf, self.env_pdf(idx, sin_theta, miss)))
+                    sky = sky * env_w
+                env = env + sky
             L = dr.select(miss, L + beta * env, L)
             active &= si.is_valid()
 
@@ -346,6 +427,8 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
             nee = active & NOT(is_delta)
             if dr.hint(self.n_emissive > 0, mode="scalar"):
                 L = L + beta * self.sample_emissive(scene, sampler, si, bsdf, ctx, nee)
+            if dr.hint(self.env_total > 0.0, mode="scalar"):
+                L = L + beta * self.sample_env(scene, sampler, si, bsdf, ctx, nee)
             for light in self.lights:
                 if dr.hint(light.kind != "directional" and light.radius > 0.0, mode="scalar"):
                     # A sphere seen from outside, else (from inside) a point at its centre.
