@@ -138,8 +138,9 @@ pub struct TimestampPlan {
     pub timed: u32,
     /// Whether one more stamp closes the dispatches after them.
     pub tail: bool,
-    /// Waves (0 for the megakernel) and bounces: what the dispatches are.
+    /// Waves of the frame; 0 for the megakernel's single dispatch.
     pub waves: u32,
+    /// The bounce limit, which sets a wave's dispatches ([`wave_kernels`]).
     pub max_bounces: u32,
 }
 
@@ -185,6 +186,7 @@ impl TimestampPlan {
 
 /// A view's timestamps and sums.
 pub struct KernelTimer {
+    /// One timestamp after each timed dispatch, and one before the first.
     pub query_set: QuerySet,
     /// The resolved timestamps.
     stamps: Buffer,
@@ -208,6 +210,7 @@ pub fn supported(device: &RenderDevice) -> bool {
 }
 
 impl KernelTimer {
+    /// The query set and buffers, bound for `kernel_times.wgsl` through `layout`.
     pub fn new(
         device: &RenderDevice,
         pipeline_cache: &PipelineCache,
