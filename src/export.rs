@@ -9,10 +9,10 @@
 //! images; `uv_transform` as `KHR_texture_transform`, the sampler's address modes and filters);
 //! point, spot and directional lights as `KHR_lights_punctual`, in the units and colour encoding
 //! Bevy's glTF loader converts back (intensity / 4π candela, colour sRGB-encoded, `range` where
-//! it is not Bevy's default of 20), the radius of sphere lights in the light's `extras` under
-//! [`EXTRAS_KEY`]; and the first active perspective `Camera3d`. Everything else (occlusion
-//! textures, other texture formats, infinite ranges, sun discs, environment maps, ambient
-//! light, clear colour) is left out, each with a warning that names it, so a round trip through
+//! it is not Bevy's default of 20), the radius of sphere lights and the angular diameter of sun
+//! discs in the light's `extras` under [`EXTRAS_KEY`]; and the first active perspective
+//! `Camera3d`. Everything else (occlusion textures, other texture formats, infinite ranges,
+//! environment maps, ambient light, clear colour) is left out, each with a warning that names it, so a round trip through
 //! Bevy's loader (with [`crate::scene_file::apply_gltf_light_extras`], which
 //! [`crate::PathTracerPlugin`] runs) gives back the same materials and lights.
 
@@ -30,9 +30,11 @@ use std::path::Path;
 
 /// The key of bevy_path_tracer's own data in a glTF object's `extras`. On a light of
 /// `KHR_lights_punctual`: `{"bevy_path_tracer": {"radius": r}}`, the radius in metres of a
-/// `PointLight` or `SpotLight` that is a sphere light (glTF lights are points). Bevy's loader
-/// keeps `extras` as `GltfExtras`, and [`crate::scene_file::apply_gltf_light_extras`] puts the
-/// radius back; `tools/reference` reads the same key.
+/// `PointLight` or `SpotLight` that is a sphere light, or `{"bevy_path_tracer":
+/// {"sun_disc_angular_diameter": a}}`, a directional light's [`crate::SunDisc`] in radians
+/// (glTF lights are points). Bevy's loader keeps `extras` as `GltfExtras`, and
+/// [`crate::scene_file::apply_gltf_light_extras`] puts both back; `tools/reference` reads the
+/// same key.
 pub const EXTRAS_KEY: &str = "bevy_path_tracer";
 
 /// Why a scene could not be written.
@@ -688,13 +690,14 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
             light
         } else {
             let d = directional.expect("filtered above");
-            if let Some(disc) = disc.filter(|_| d.illuminance > 0.0) {
-                report.skipped.push(format!(
-                    "directional light {entity}: SunDisc of {} rad (glTF lights are points)",
-                    disc.angular_diameter
-                ));
+            let mut light =
+                json!({ "type": "directional", "color": srgb3(d.color), "intensity": d.illuminance });
+            // glTF lights are points; the disc travels in the extras, as a sphere's radius does.
+            if let Some(disc) = disc {
+                light["extras"] =
+                    json!({ EXTRAS_KEY: { "sun_disc_angular_diameter": disc.angular_diameter } });
             }
-            json!({ "type": "directional", "color": srgb3(d.color), "intensity": d.illuminance })
+            light
         };
         lights.push(light);
         nodes.push(json!({

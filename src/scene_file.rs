@@ -106,18 +106,30 @@ fn first_line(message: &str) -> String {
         .to_string()
 }
 
-/// Gives glTF lights back the sphere radius that [`crate::export`] keeps in their `extras`
-/// (under [`EXTRAS_KEY`]), which Bevy's loader cannot read: it makes every point light a point
-/// and gives a spot light its range as radius. Lights without that key keep what the loader
+/// Gives glTF lights back the sphere radius and the sun disc that [`crate::export`] keeps in
+/// their `extras` (under [`EXTRAS_KEY`]), which Bevy's loader cannot read: it makes every point
+/// light a point, gives a spot light its range as radius, and a directional light no disc. Lights without that key keep what the loader
 /// gave them. Runs in `PostUpdate` (added by [`crate::PathTracerPlugin`]), after the scene
 /// spawner, so a spawned file is traced with its radii from its first frame.
 pub fn apply_gltf_light_extras(
+    mut commands: Commands,
     mut lights: Query<
-        (&GltfExtras, Option<&mut PointLight>, Option<&mut SpotLight>),
+        (
+            Entity,
+            &GltfExtras,
+            Option<&mut PointLight>,
+            Option<&mut SpotLight>,
+            Has<DirectionalLight>,
+        ),
         Changed<GltfExtras>,
     >,
 ) {
-    for (extras, point, spot) in &mut lights {
+    for (entity, extras, point, spot, directional) in &mut lights {
+        if directional && let Some(angular_diameter) = extras_sun_disc(&extras.value) {
+            commands
+                .entity(entity)
+                .insert(crate::SunDisc { angular_diameter });
+        }
         let Some(radius) = extras_light_radius(&extras.value) else {
             continue;
         };
@@ -128,6 +140,17 @@ pub fn apply_gltf_light_extras(
             light.radius = radius;
         }
     }
+}
+
+/// The sun disc's angular diameter in a directional light's glTF `extras`, in radians, if the
+/// file says one (finite, in [0, π]).
+pub fn extras_sun_disc(extras: &str) -> Option<f32> {
+    let value: serde_json::Value = serde_json::from_str(extras).ok()?;
+    let angle = value
+        .get(EXTRAS_KEY)?
+        .get("sun_disc_angular_diameter")?
+        .as_f64()? as f32;
+    (angle.is_finite() && (0.0..=std::f32::consts::PI).contains(&angle)).then_some(angle)
 }
 
 /// The sphere radius in a light's glTF `extras`, if the file says one (finite, ≥ 0).
@@ -271,6 +294,23 @@ pub fn scene_view(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sun_disc_is_read_from_our_extras_only() {
+        assert_eq!(
+            extras_sun_disc(r#"{"bevy_path_tracer": {"sun_disc_angular_diameter": 0.0093}}"#),
+            Some(0.0093)
+        );
+        for bad in [
+            r#"{"sun_disc_angular_diameter": 0.0093}"#,
+            r#"{"bevy_path_tracer": {"sun_disc_angular_diameter": -0.1}}"#,
+            r#"{"bevy_path_tracer": {"sun_disc_angular_diameter": 4.0}}"#,
+            r#"{"bevy_path_tracer": {"radius": 0.25}}"#,
+            "not json",
+        ] {
+            assert_eq!(extras_sun_disc(bad), None, "{bad}");
+        }
+    }
 
     #[test]
     fn light_radius_is_read_from_our_extras_only() {

@@ -13,7 +13,7 @@ use bevy_path_tracer::offline::{
     RenderedImage, gltf_camera, headless_app, luminance, render, spawn_gltf,
 };
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scene::lights::{point_light, spot_light};
+use bevy_path_tracer::scene::lights::{directional_light, point_light, spot_light};
 use bevy_path_tracer::scene_file::CameraSource;
 use bevy_path_tracer::scenes::{CornellBox, VeachMis, spawn_in};
 use std::path::Path;
@@ -524,11 +524,22 @@ fn punctual_lights_keep_radius_range_and_colour_through_gltf() {
         },
         down(0.5),
     ));
+    world.spawn((
+        DirectionalLight {
+            color: Color::srgb(1.0, 0.9, 0.8),
+            illuminance: 3.0,
+            ..default()
+        },
+        SunDisc {
+            angular_diameter: 0.05,
+        },
+        Transform::default().looking_to(Vec3::new(0.3, -1.0, 0.2), Vec3::Y),
+    ));
     t.app.update();
     t.app.update();
     let path = std::env::temp_dir().join(format!("bpt_export_lights_{}.glb", std::process::id()));
     let report = export_glb(t.app.world_mut(), &path).unwrap();
-    assert_eq!(report.lights, 4, "{report:?}");
+    assert_eq!(report.lights, 5, "{report:?}");
     assert!(report.skipped.is_empty(), "{:?}", report.skipped);
     let glb = std::fs::read(&path).unwrap();
     let json: serde_json::Value =
@@ -557,6 +568,9 @@ fn punctual_lights_keep_radius_range_and_colour_through_gltf() {
         let mut spots = world.query::<(&SpotLight, &GlobalTransform)>();
         lights.extend(spots.iter(world).map(|(l, t)| spot_light(l, t)));
         lights.sort_by(|a, b| a.position[0].total_cmp(&b.position[0]));
+        // The sun disc travels in the light's extras too.
+        let mut suns = world.query::<(&DirectionalLight, &GlobalTransform, Option<&SunDisc>)>();
+        lights.extend(suns.iter(world).map(|(l, t, d)| directional_light(l, t, d)));
         lights
     };
     let (ours, loaded) = (gpu_lights(t.app.world_mut()), gpu_lights(app.world_mut()));

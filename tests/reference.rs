@@ -252,6 +252,38 @@ fn environment_lighting_agrees_with_mitsuba() {
     );
 }
 
+/// A directional light with a sun disc 0.15 rad across lights the same floor and quad
+/// (`sun_probe.gltf`, `make_env_probe.py --sun`): the disc comes in through the light's glTF
+/// extras, and the soft shadow's penumbra and the quad's glossy reflection of the disc agree with
+/// Mitsuba's render of the file.
+#[test]
+fn sun_disc_agrees_with_mitsuba() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let (size, reference, reference_var) = reference("sun_probe_64");
+    let (mut app, camera) = gltf_app(&format!("{FIXTURES}/sun_probe.gltf"), size, 8);
+    let mut discs = app.world_mut().query::<&SunDisc>();
+    let discs: Vec<f32> = discs
+        .iter(app.world())
+        .map(|d| d.angular_diameter)
+        .collect();
+    assert_eq!(discs, [0.15], "the sun disc from the light's extras");
+    run_until_samples(&mut app, camera, 256).unwrap();
+    let image = read_accumulation(&mut app, camera).unwrap();
+    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+    let bound = predicted + 4.0 * spread;
+    eprintln!("sun_probe_64: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
+    assert!(
+        measured <= bound,
+        "sun_probe_64: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
+         allow (expected {predicted:.3e})"
+    );
+    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
+    assert!(
+        (ours - theirs).abs() <= 4.0 * sigma,
+        "sun_probe_64: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+    );
+}
+
 /// The two helmets of `../shared/scenes`, lit by a white background (the files have no lights),
 /// against their Mitsuba references: base colour, metallic-roughness, emissive and normal maps,
 /// with the tracer's tangent frames rebuilt in `tools/reference`. Each image without its normal

@@ -107,6 +107,8 @@ class Light:
         self.intensity = np.zeros(3)  # point/spot: candela per channel; directional: lux
         self.inverse_range_squared = 0.0
         self.radius = 0.0
+        # Directional: 1 - cos of the sun disc's angular radius (SunDisc), 0 for a delta light.
+        self.one_minus_cos = 0.0
         self.spot_scale = 0.0
         self.spot_offset = 0.0
 
@@ -531,6 +533,16 @@ def load(path, exposure=1.0):
         if out.kind == "directional":
             # DirectionalLight { illuminance: intensity } -> intensity in lux, towards back().
             out.intensity = np.maximum(color * intensity, 0.0)
+            # The crate's exporter keeps a SunDisc's angular diameter in the light's extras, and
+            # its glTF loading puts it back (src/scene_file.rs apply_gltf_light_extras).
+            extras = light.get("extras")
+            mine = extras.get(EXTRAS_KEY) if isinstance(extras, dict) else None
+            angle = mine.get("sun_disc_angular_diameter") if isinstance(mine, dict) else None
+            if isinstance(angle, (int, float)) and math.isfinite(angle) and 0.0 <= angle <= math.pi:
+                # As src/scene/lights.rs directional_light: 1 - cos(a/2) = 2 sin^2(a/4).
+                out.one_minus_cos = float(np.float32(2.0 * math.sin(float(np.float32(angle)) / 4.0) ** 2))
+            elif mine is not None:
+                scene.warn(f"light {out.name!r}: extras {EXTRAS_KEY!r} without a valid sun disc ignored")
         else:
             # PointLight/SpotLight { intensity: I * 4 pi lumens } -> tracer: lumens / 4 pi candela.
             lumens = np.float32(intensity * np.float32(math.pi) * 4.0)

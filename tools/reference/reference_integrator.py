@@ -8,6 +8,10 @@ transport conventions of bevy_path_tracer (src/shaders/path_trace.wgsl, lights.w
   exposure, are not light-sampled and scatter nothing;
 - punctual lights (point, spot, directional) are delta lights with Bevy's range window and
   spot cone falloff, found by light sampling only (the camera does not see them);
+- a directional light with a sun disc (SunDisc, kept in the glTF light's extras) is a disc of
+  uniform radiance E / (pi sin^2 a) within angular radius a of its direction, E its illuminance:
+  light sampling picks a direction uniformly in that cone, and BSDF rays after the first bounce
+  that escape within it collect its radiance, the two weighed by the power heuristic;
 - a point or spot light with a radius r > 0 is a sphere light (lights.wgsl): seen from a point p
   outside it, the sphere has uniform radiance I * falloff(p) / (pi r^2), with the range window and
   cone factor of its centre seen from p; light sampling picks a direction uniformly in the cone
@@ -341,6 +345,40 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
             falloff = falloff * a * a
         return falloff
 
+    def sun_disc(self, light):
+        """A sun disc's axis (towards the light), radiance, and cone density."""
+        d = -np.asarray(light.direction, dtype=np.float64)
+        axis = d / np.linalg.norm(d)
+        omc = float(light.one_minus_cos)
+        radiance = [float(x) / (math.pi * omc * (2.0 - omc)) for x in light.intensity]
+        return axis, radiance, 1.0 / (2.0 * math.pi * omc)
+
+    def sample_sun(self, scene, sampler, si, bsdf, ctx, light, active):
+        """Next-event estimation of a sun disc (lights.wgsl sample_punctual_light): a direction
+        uniform in its cone, weighed against BSDF sampling by the power heuristic."""
+        axis, radiance, pdf = self.sun_disc(light)
+        omc = float(light.one_minus_cos)
+        u = sampler.next_2d(active)
+        one_minus_cos = u.x * omc
+        cos_t = 1.0 - one_minus_cos
+        sin_t = dr.sqrt(dr.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
+        phi = 2.0 * dr.pi * u.y
+        frame = mi.Frame3f(mi.Vector3f(*[float(x) for x in axis]))
+        direction = frame.to_world(mi.Vector3f(sin_t * dr.cos(phi), sin_t * dr.sin(phi), cos_t))
+        f, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(direction), active)
+        ok = active & (dr.max(f) > 0.0)
+        vis = self.visibility(scene, si.spawn_ray(direction), ok)
+        w = power_heuristic(mi.Float(pdf), bsdf_pdf)
+        return dr.select(ok, f * mi.Color3f(*radiance) * (vis * w / pdf), 0.0)
+
+    def hit_sun(self, light, d, prev_pdf, prev_delta, active):
+        """The radiance an escaping ray collects from sun disc `light` (lights.wgsl
+        hit_sun_disc), weighed against `sample_sun`."""
+        axis, radiance, pdf = self.sun_disc(light)
+        inside = 1.0 - dr.dot(d, mi.Vector3f(*[float(x) for x in axis])) <= float(light.one_minus_cos)
+        w = dr.select(prev_delta, 1.0, power_heuristic(prev_pdf, mi.Float(pdf)))
+        return dr.select(active & inside, mi.Color3f(*radiance) * w, 0.0)
+
     def sample_punctual(self, scene, si, bsdf, ctx, light, active):
         if light.kind == "directional":
             d = -np.asarray(light.direction, dtype=np.float64)
@@ -381,6 +419,7 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
         background = mi.Spectrum(*self.background)
         ambient = mi.Spectrum(*self.ambient)
         spheres = [l for l in self.lights if l.kind != "directional" and l.radius > 0.0]
+        suns = [l for l in self.lights if l.kind == "directional" and l.one_minus_cos > 0.0]
 
         while dr.hint(active, max_iterations=-1, label="bevy_path_tracer reference"):
             si, t = self.intersect(scene, sampler, ray, depth == 0, active)
@@ -391,6 +430,8 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
                 for light in spheres:
                     L = L + beta * self.hit_sphere(light, ray, t_max, prev_pdf, prev_delta, active & (depth > 0))
             env = background + dr.select(depth > 0, ambient, mi.Spectrum(0.0))
+            for light in suns:
+                env = env + self.hit_sun(light, ray.d, prev_pdf, prev_delta, miss & (depth > 0))
             if dr.hint(self.env_size is not None, mode="scalar"):
                 idx, sin_theta = self.env_texel(ray.d)
                 sky = self.env_radiance(idx, miss)
@@ -436,6 +477,8 @@ class ReferenceIntegrator(mi.SamplingIntegrator):
                     outside = dr.squared_norm(pos - si.p) > float(light.radius) ** 2
                     L = L + beta * self.sample_sphere(scene, sampler, si, bsdf, ctx, light, nee & outside)
                     L = L + beta * self.sample_punctual(scene, si, bsdf, ctx, light, nee & NOT(outside))
+                elif dr.hint(light.kind == "directional" and light.one_minus_cos > 0.0, mode="scalar"):
+                    L = L + beta * self.sample_sun(scene, sampler, si, bsdf, ctx, light, nee)
                 else:
                     L = L + beta * self.sample_punctual(scene, si, bsdf, ctx, light, nee)
 
