@@ -214,6 +214,27 @@ pub(crate) fn means(
     (ours, theirs, sigma)
 }
 
+/// Renders `samples` spp and holds the image to `fixture`: relMSE within the prediction of both
+/// images' variances plus 4σ, and the mean luminance within 4σ.
+fn assert_agrees_with_reference(app: &mut App, camera: Entity, samples: u32, fixture: &str) {
+    let (_, reference, reference_var) = reference(fixture);
+    run_until_samples(app, camera, samples).unwrap();
+    let image = read_accumulation(app, camera).unwrap();
+    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
+    let bound = predicted + 4.0 * spread;
+    eprintln!("{fixture}: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
+    assert!(
+        measured <= bound,
+        "{fixture}: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
+         allow (expected {predicted:.3e})"
+    );
+    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
+    assert!(
+        (ours - theirs).abs() <= 4.0 * sigma,
+        "{fixture}: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
+    );
+}
+
 /// An equirectangular environment alone lights a diffuse floor and a rough metal quad
 /// (`env_probe.gltf`, `tools/reference/make_env_probe.py`): the sky seen directly, its
 /// reflection, the sun's shadow and the floor it lights agree with Mitsuba's render of the same
@@ -223,7 +244,7 @@ pub(crate) fn means(
 #[test]
 fn environment_lighting_agrees_with_mitsuba() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let (size, reference, reference_var) = reference("env_probe_64");
+    let size = reference("env_probe_64").0;
     let (mut app, camera) = gltf_app(&format!("{FIXTURES}/env_probe.gltf"), size, 8);
     let image = app
         .world_mut()
@@ -235,21 +256,7 @@ fn environment_lighting_agrees_with_mitsuba() {
             image,
             ..default()
         });
-    run_until_samples(&mut app, camera, 512).unwrap();
-    let image = read_accumulation(&mut app, camera).unwrap();
-    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
-    let bound = predicted + 4.0 * spread;
-    eprintln!("env_probe_64: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
-    assert!(
-        measured <= bound,
-        "env_probe_64: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
-         allow (expected {predicted:.3e})"
-    );
-    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
-    assert!(
-        (ours - theirs).abs() <= 4.0 * sigma,
-        "env_probe_64: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
-    );
+    assert_agrees_with_reference(&mut app, camera, 512, "env_probe_64");
 }
 
 /// A directional light with a sun disc 0.15 rad across lights the same floor and quad
@@ -259,7 +266,7 @@ fn environment_lighting_agrees_with_mitsuba() {
 #[test]
 fn sun_disc_agrees_with_mitsuba() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let (size, reference, reference_var) = reference("sun_probe_64");
+    let size = reference("sun_probe_64").0;
     let (mut app, camera) = gltf_app(&format!("{FIXTURES}/sun_probe.gltf"), size, 8);
     let mut discs = app.world_mut().query::<&SunDisc>();
     let discs: Vec<f32> = discs
@@ -267,21 +274,7 @@ fn sun_disc_agrees_with_mitsuba() {
         .map(|d| d.angular_diameter)
         .collect();
     assert_eq!(discs, [0.15], "the sun disc from the light's extras");
-    run_until_samples(&mut app, camera, 256).unwrap();
-    let image = read_accumulation(&mut app, camera).unwrap();
-    let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
-    let bound = predicted + 4.0 * spread;
-    eprintln!("sun_probe_64: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
-    assert!(
-        measured <= bound,
-        "sun_probe_64: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
-         allow (expected {predicted:.3e})"
-    );
-    let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
-    assert!(
-        (ours - theirs).abs() <= 4.0 * sigma,
-        "sun_probe_64: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
-    );
+    assert_agrees_with_reference(&mut app, camera, 256, "sun_probe_64");
 }
 
 /// The two helmets of `../shared/scenes`, lit by a white background (the files have no lights),
