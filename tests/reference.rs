@@ -215,13 +215,20 @@ pub(crate) fn means(
 }
 
 /// Renders `samples` spp and holds the image to `fixture`: relMSE within the prediction of both
-/// images' variances plus 4σ, and the mean luminance within 4σ.
-fn assert_agrees_with_reference(app: &mut App, camera: Entity, samples: u32, fixture: &str) {
+/// images' variances, raised by the fraction `slack`, plus 4σ, and the mean luminance within 4σ.
+/// Returns the relMSE bound.
+fn assert_agrees_with_reference(
+    app: &mut App,
+    camera: Entity,
+    samples: u32,
+    fixture: &str,
+    slack: f64,
+) -> f64 {
     let (_, reference, reference_var) = reference(fixture);
     run_until_samples(app, camera, samples).unwrap();
     let image = read_accumulation(app, camera).unwrap();
     let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
-    let bound = predicted + 4.0 * spread;
+    let bound = predicted * (1.0 + slack) + 4.0 * spread;
     eprintln!("{fixture}: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
     assert!(
         measured <= bound,
@@ -233,6 +240,7 @@ fn assert_agrees_with_reference(app: &mut App, camera: Entity, samples: u32, fix
         (ours - theirs).abs() <= 4.0 * sigma,
         "{fixture}: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
     );
+    bound
 }
 
 /// An equirectangular environment alone lights a diffuse floor and a rough metal quad
@@ -256,7 +264,7 @@ fn environment_lighting_agrees_with_mitsuba() {
             image,
             ..default()
         });
-    assert_agrees_with_reference(&mut app, camera, 512, "env_probe_64");
+    assert_agrees_with_reference(&mut app, camera, 512, "env_probe_64", 0.0);
 }
 
 /// A directional light with a sun disc 0.15 rad across lights the same floor and quad
@@ -274,7 +282,7 @@ fn sun_disc_agrees_with_mitsuba() {
         .map(|d| d.angular_diameter)
         .collect();
     assert_eq!(discs, [0.15], "the sun disc from the light's extras");
-    assert_agrees_with_reference(&mut app, camera, 256, "sun_probe_64");
+    assert_agrees_with_reference(&mut app, camera, 256, "sun_probe_64", 0.0);
 }
 
 /// The two helmets of `../shared/scenes`, lit by a white background (the files have no lights),
@@ -306,21 +314,7 @@ fn helmets_agree_with_mitsuba_normal_maps_included() {
     ] {
         let (size, reference, reference_var) = reference(fixture);
         let (mut app, camera) = gltf_app_lit(file, size, 8, Color::WHITE);
-        run_until_samples(&mut app, camera, 256).unwrap();
-        let image = read_accumulation(&mut app, camera).unwrap();
-        let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
-        let bound = predicted * (1.0 + tangent_slack) + 4.0 * spread;
-        eprintln!("{fixture}: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
-        assert!(
-            measured <= bound,
-            "{fixture}: relMSE {measured:.3e} exceeds the {bound:.3e} that the images' variances \
-             allow (expected {predicted:.3e})"
-        );
-        let (ours, theirs, sigma) = means(&image, &reference, &reference_var);
-        assert!(
-            (ours - theirs).abs() <= 4.0 * sigma,
-            "{fixture}: mean luminance {ours:.5} against Mitsuba's {theirs:.5} (σ {sigma:.2e})"
-        );
+        let bound = assert_agrees_with_reference(&mut app, camera, 256, fixture, tangent_slack);
         let handles: Vec<_> = app
             .world_mut()
             .resource::<Assets<StandardMaterial>>()
