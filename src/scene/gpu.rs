@@ -238,15 +238,17 @@ pub struct GpuScene {
     punctual_lights: Option<Buffer>,
     punctual_generation: Option<u64>,
     offsets: HashMap<AssetId<Mesh>, MeshOffsets>,
-    /// Where the merged BLAS sits in the buffers, after every mesh, and which one it is.
-    merged_offsets: Option<(MeshOffsets, usize)>,
+    /// Where the merged BLAS sits in the buffers, after every mesh, and which one it is. Held,
+    /// not named by address: a freed BLAS's address can come back as the next one's, which would
+    /// then pass for the BLAS still in the buffers.
+    merged_offsets: Option<(MeshOffsets, Arc<Blas>)>,
     merging: InstanceMerging,
     merge_enabled: bool,
     /// BLAS builds in flight, with the geometry each was started from.
     builds: HashMap<AssetId<Mesh>, (Arc<MeshGeometry>, Task<Result<Blas, BvhError>>)>,
-    /// The BLAS of each mesh in the buffers (by address), to tell a real change from a repack
-    /// that would upload the same thing.
-    packed: HashMap<AssetId<Mesh>, usize>,
+    /// The BLAS of each mesh in the buffers, to tell a real change from a repack that would
+    /// upload the same thing. Held for the same reason as the merged one.
+    packed: HashMap<AssetId<Mesh>, Arc<Blas>>,
     packed_instances: (Vec<GpuInstance>, Vec<GpuMaterial>),
     /// Build time summed over the BLASes that finished since the last repack.
     finished_build_time: Duration,
@@ -410,17 +412,20 @@ pub fn prepare_scene(
                 _ => scene.previous.get(id).map(|blas| (*id, blas)),
             })
             .collect();
-        let packed: HashMap<AssetId<Mesh>, usize> = traced
+        let packed: HashMap<AssetId<Mesh>, Arc<Blas>> = traced
             .iter()
-            .map(|(id, blas)| (*id, Arc::as_ptr(blas) as usize))
+            .map(|(id, blas)| (*id, Arc::clone(blas)))
             .collect();
         let merged = gpu.merging.ready().map(|m| m.blas.clone());
-        let merged_key = merged.as_ref().map(|b| Arc::as_ptr(b) as usize);
-        let meshes_changed = packed != gpu.packed;
-        if meshes_changed
-            || merged_key != gpu.merged_offsets.map(|(_, key)| key)
-            || gpu.blas_nodes.is_none()
-        {
+        let meshes_changed = packed.len() != gpu.packed.len()
+            || packed
+                .iter()
+                .any(|(id, blas)| !gpu.packed.get(id).is_some_and(|p| Arc::ptr_eq(p, blas)));
+        let merged_changed = match (&merged, &gpu.merged_offsets) {
+            (Some(a), Some((_, b))) => !Arc::ptr_eq(a, b),
+            (a, b) => a.is_some() != b.is_some(),
+        };
+        if meshes_changed || merged_changed || gpu.blas_nodes.is_none() {
             let mut nodes = Vec::new();
             let mut triangles = Vec::new();
             let mut vertices = Vec::new();
@@ -439,7 +444,7 @@ pub fn prepare_scene(
                 vertices.extend_from_slice(&blas.vertices);
             }
             // Last, so that swapping it in or out moves no mesh's offsets.
-            gpu.merged_offsets = merged.as_ref().zip(merged_key).map(|(blas, key)| {
+            gpu.merged_offsets = merged.map(|blas| {
                 let offsets = MeshOffsets {
                     node: nodes.len() as u32,
                     triangle: triangles.len() as u32,
@@ -447,7 +452,7 @@ pub fn prepare_scene(
                 };
                 nodes.extend_from_slice(&blas.nodes);
                 triangles.extend_from_slice(&blas.triangles);
-                (offsets, key)
+                (offsets, blas)
             });
             gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
             gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
@@ -526,11 +531,11 @@ pub fn prepare_scene(
         let sources = gpu
             .merging
             .plan(&candidates, merge)
-            .zip(gpu.merged_offsets)
-            .filter(|(_, (_, key))| {
+            .zip(gpu.merged_offsets.clone())
+            .filter(|(_, (_, packed))| {
                 gpu.merging
                     .ready()
-                    .is_some_and(|m| Arc::as_ptr(&m.blas) as usize == *key)
+                    .is_some_and(|m| Arc::ptr_eq(&m.blas, packed))
             });
         let mut in_merge = vec![false; placed.len()];
         for &i in sources.iter().flat_map(|(s, _)| s) {
