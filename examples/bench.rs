@@ -39,8 +39,8 @@ use bevy_path_tracer::offline::{
     headless_app_with, image_target, read_accumulation, trace_gpu_times,
 };
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
 use bevy_path_tracer::scenes::{CornellBox, spawn_in};
+use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
 use std::time::Instant;
 
 fn wait_for_gpu(app: &App) {

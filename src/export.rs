@@ -690,8 +690,7 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
             light
         } else {
             let d = directional.expect("filtered above");
-            let mut light =
-                json!({ "type": "directional", "color": srgb3(d.color), "intensity": d.illuminance });
+            let mut light = json!({ "type": "directional", "color": srgb3(d.color), "intensity": d.illuminance });
             // glTF lights are points; the disc travels in the extras, as a sphere's radius does.
             if let Some(disc) = disc {
                 light["extras"] =

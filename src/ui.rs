@@ -588,9 +588,7 @@ fn panel(
                                     .filter(|_| kernel_timings == Some(true));
                                 for kernel in TraceKernel::ALL {
                                     let path = kernel.diagnostic_path();
-                                    if let Some(ms) =
-                                        kernels.and_then(|d| d.get(&path)?.value())
-                                    {
+                                    if let Some(ms) = kernels.and_then(|d| d.get(&path)?.value()) {
                                         row(
                                             ui,
                                             &format!("  {}", kernel.name()),

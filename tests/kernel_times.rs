@@ -55,7 +55,9 @@ fn traced(schedule: TraceSchedule, kernel_timings: bool) -> (Vec<Vec3>, App) {
     while start.elapsed().as_secs() < 60 {
         t.app.update();
         let store = t.app.world().resource::<DiagnosticsStore>();
-        let frames = kernel_time_history(store, None).first().map_or(0, |(_, v)| v.len());
+        let frames = kernel_time_history(store, None)
+            .first()
+            .map_or(0, |(_, v)| v.len());
         if (!kernel_timings && start.elapsed().as_secs() >= 2) || frames >= 8 {
             break;
         }
@@ -93,7 +95,9 @@ fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
         let kernels: Vec<TraceKernel> = history.iter().map(|(k, _)| *k).collect();
         assert_eq!(kernels, expected, "{schedule:?}: kernels reported");
         let pass: Vec<f64> = store
-            .get(&DiagnosticPath::const_new("render/path_tracer/trace/elapsed_gpu"))
+            .get(&DiagnosticPath::const_new(
+                "render/path_tracer/trace/elapsed_gpu",
+            ))
             .expect("the trace pass is timed")
             .measurements()
             .map(|m| m.value)
@@ -104,7 +108,10 @@ fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
         for (kernel, values) in &history {
             assert_eq!(values.len(), frames, "{schedule:?}: frames of {kernel:?}");
             for v in values {
-                assert!(v.is_finite() && *v >= 0.0, "{schedule:?}: {kernel:?} took {v} ms");
+                assert!(
+                    v.is_finite() && *v >= 0.0,
+                    "{schedule:?}: {kernel:?} took {v} ms"
+                );
             }
         }
         // Each frame's diagnostics arrive together, so the newest values are the same frames.

@@ -260,10 +260,7 @@ fn environment_lighting_agrees_with_mitsuba() {
         .add(crate::common::beach_hdr());
     app.world_mut()
         .entity_mut(camera)
-        .insert(PathTracedEnvironment {
-            image,
-            ..default()
-        });
+        .insert(PathTracedEnvironment { image, ..default() });
     assert_agrees_with_reference(&mut app, camera, 512, "env_probe_64", 0.0);
 }
 

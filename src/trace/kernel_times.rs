@@ -12,6 +12,7 @@
 use super::dispatch::WaveLayout;
 use crate::gpu_types::GpuKernelTimeParams;
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
+use bevy::platform::time::Instant;
 use bevy::render::{
     render_resource::{
         BindGroup, BindGroupEntries, Buffer, BufferDescriptor, BufferUsages, PipelineCache,
@@ -19,7 +20,6 @@ use bevy::render::{
     },
     renderer::{RenderDevice, RenderQueue},
 };
-use bevy::platform::time::Instant;
 use wgpu::{QuerySet, QuerySetDescriptor, QueryType};
 
 /// A trace kernel whose GPU time [kernel timings](super::dispatch::PathTracerDispatch::kernel_timings)
@@ -330,8 +330,8 @@ mod tests {
         assert_eq!(
             k,
             [
-                Generate, CameraRays, Shade, Advance, Trace, Shade, Advance, Trace, Shade,
-                Advance, Gather, Next
+                Generate, CameraRays, Shade, Advance, Trace, Shade, Advance, Trace, Shade, Advance,
+                Gather, Next
             ]
         );
         assert_eq!(wave_kernels(0).count(), 6);

@@ -1,11 +1,11 @@
 //! Pipelines and the `Core3d` system that traces a view and writes it over the raster image.
 
 use super::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
-use super::kernel_times::{KernelTimer, TraceKernel, reported, wave_kernels};
 use super::dispatch::{
     WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_QUEUE_BYTES,
     WAVE_SHADOW_RAY_BYTES, WaveLayout,
 };
+use super::kernel_times::{KernelTimer, TraceKernel, reported, wave_kernels};
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{
@@ -223,7 +223,10 @@ impl PathTracePipelines {
     }
 
     /// The compiled kernel-timing sum, once queued and ready.
-    pub fn kernel_times_pipeline<'a>(&self, cache: &'a PipelineCache) -> Option<&'a ComputePipeline> {
+    pub fn kernel_times_pipeline<'a>(
+        &self,
+        cache: &'a PipelineCache,
+    ) -> Option<&'a ComputePipeline> {
         cache.get_compute_pipeline(self.kernel_times?)
     }
 
