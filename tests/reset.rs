@@ -432,10 +432,11 @@ fn bad_meshes_are_skipped_and_repairs_picked_up() {
     assert_eq!(repaired.resets, s.resets + 1);
 }
 
-/// BVHs build off the render thread: while a new mesh's BVH builds, the scene without it keeps
-/// accumulating (no restart, no stall), the restart comes once, when it swaps in, and a mesh
-/// edited in place is traced with its previous BVH until the new one is ready. At start-up,
-/// nothing is traced until the first BVH exists.
+/// Meshes convert and BVHs build off the render thread: while a new mesh's BVH builds, the scene
+/// without it keeps accumulating (no restart, no stall), the restart comes once, when it swaps
+/// in, and a mesh edited in place is traced with its previous BVH until the new one is ready.
+/// No frame waits for the conversion, whose MikkTSpace tangents take most of a second here. At
+/// start-up, nothing is traced until the first BVH exists.
 #[test]
 fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
@@ -453,8 +454,9 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
     );
     t.app
         .insert_resource(ClearColor(Color::linear_rgb(1.0, 1.0, 1.0)));
-    // 327,680 triangles: about 0.25 s of BVH build on two cores, many frames of a 16² image.
-    let sphere = || Sphere::new(1.0).mesh().ico(7).unwrap();
+    // 81,920 triangles with UVs and no tangents: a conversion (MikkTSpace) and BVH build of
+    // many frames of a 16² image.
+    let sphere = || Sphere::new(1.0).mesh().uv(256, 160);
     let (entity, _) = spawn_mesh(
         &mut t.app,
         sphere(),
@@ -494,6 +496,9 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
     // Edit the mesh in place: move it aside.
     let handle = t.app.world().get::<Mesh3d>(entity).unwrap().0.clone();
     let edited = sphere().translated_by(Vec3::new(3.0, 0.0, 0.0));
+    let started = std::time::Instant::now();
+    bevy_path_tracer::scene::mesh::MeshGeometry::from_mesh(&edited).unwrap();
+    let conversion = started.elapsed();
     let before = run_to(&mut t.app, t.camera, 4);
     *t.app
         .world_mut()
@@ -501,8 +506,11 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
         .get_mut(&handle)
         .unwrap() = edited;
     let (mut building_frames, mut last) = (0, before.clone());
+    let mut longest_frame = std::time::Duration::ZERO;
     loop {
+        let started = std::time::Instant::now();
         t.app.update();
+        longest_frame = longest_frame.max(started.elapsed());
         let s = stats(&t.app, t.camera);
         if s.building_bvh {
             building_frames += 1;
@@ -526,6 +534,11 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
     assert!(
         last.samples > before.samples,
         "no samples were traced while the BVH built: {before:?} → {last:?}"
+    );
+    assert!(
+        longest_frame < conversion / 2,
+        "a frame took {longest_frame:?}, against {conversion:?} for the mesh's conversion: \
+         it was converted on the render thread"
     );
     run_to(&mut t.app, t.camera, 2);
     assert_eq!(

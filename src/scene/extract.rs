@@ -3,7 +3,7 @@
 //! changed. A frame where nothing changed costs one pass over the instances' change ticks.
 
 use super::material::{ExtractedMaterial, extract_material, ignored_fields, material_images};
-use super::mesh::MeshGeometry;
+use super::mesh::MeshSource;
 use super::textures::{DecodedTexture, decode_texture};
 use bevy::asset::AssetEvent;
 use bevy::ecs::entity::EntityHashSet;
@@ -19,8 +19,11 @@ use std::sync::Arc;
 /// A mesh as the render world holds it.
 #[derive(Clone, Debug)]
 pub enum MeshState {
-    /// Converted, waiting for its BLAS, which builds off the render thread (`prepare_scene`).
-    Converted(Arc<MeshGeometry>),
+    /// Copied out of the main world, waiting for `prepare_scene` to start its conversion and
+    /// BLAS build, which run off the render thread.
+    Queued(MeshSource),
+    /// Converting and building; the number names the build, so that a stale one is ignored.
+    Building(u64),
     /// BLAS built and ready to pack.
     Ready(Arc<super::bvh::Blas>),
     /// Cannot be traced, for this reason; instances of it are skipped with a warning.
@@ -56,6 +59,9 @@ pub struct ExtractedScene {
     pub instances_dirty: bool,
     /// Set when a texture was decoded, changed or dropped: the atlas must be rebuilt.
     pub textures_dirty: bool,
+    /// Set when a mesh's conversion or build failed after extraction queued it: the next
+    /// extraction walks the instances again, to skip (and name) the entities that use it.
+    pub meshes_failed: bool,
     entities_seen: usize,
     /// Images materials use that have not loaded yet.
     waiting_images: HashSet<AssetId<Image>>,
@@ -123,7 +129,7 @@ pub fn extract_scene(
     );
     // Asset events invalidate cached conversions; the instance pass below converts again
     // whatever is still referenced.
-    let mut assets_changed = false;
+    let mut assets_changed = std::mem::take(&mut scene.meshes_failed);
     for id in changed_assets(mesh_events) {
         assets_changed = true;
         match scene.meshes.remove(&id) {
@@ -189,16 +195,8 @@ pub fn extract_scene(
                 // Still loading: the Added event brings it in later.
                 None => continue,
                 Some(mesh) => {
-                    let start = std::time::Instant::now();
-                    let state = match MeshGeometry::from_mesh(mesh) {
-                        Ok(geometry) => {
-                            debug!(
-                                "path tracer: mesh {mesh_id} ({} triangles) converted in {:?}",
-                                geometry.triangles.len(),
-                                start.elapsed()
-                            );
-                            MeshState::Converted(Arc::new(geometry))
-                        }
+                    let state = match MeshSource::from_mesh(mesh) {
+                        Ok(source) => MeshState::Queued(source),
                         Err(error) => MeshState::Failed(error.to_string()),
                     };
                     scene.meshes.insert(mesh_id, state);

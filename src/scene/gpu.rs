@@ -1,12 +1,12 @@
 //! Packs the extracted scene into GPU buffers and the scene bind group (group 0 of every pass
 //! that traces rays). Buffers are rebuilt only when what they hold changed.
 
-use super::bvh::{BLAS_STACK_SIZE, Blas, BvhError, TLAS_STACK_SIZE, build_blas, build_tlas};
+use super::bvh::{BLAS_STACK_SIZE, Blas, TLAS_STACK_SIZE, build_blas, build_tlas};
 use super::energy::specular_albedo_table;
 use super::extract::{ExtractedScene, MeshState};
 use super::lights::{ExtractedLights, alias_table, emissive_triangles};
 use super::merge::{InstanceMerging, MergeCandidate};
-use super::mesh::MeshGeometry;
+use super::mesh::{MeshGeometry, MeshSource};
 use super::textures::{TextureAtlas, build_atlas};
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::gpu_types::{
@@ -244,8 +244,10 @@ pub struct GpuScene {
     merged_offsets: Option<(MeshOffsets, Arc<Blas>)>,
     merging: InstanceMerging,
     merge_enabled: bool,
-    /// BLAS builds in flight, with the geometry each was started from.
-    builds: HashMap<AssetId<Mesh>, (Arc<MeshGeometry>, Task<Result<Blas, BvhError>>)>,
+    /// Mesh conversions and BLAS builds in flight, with the number of each (`MeshState::Building`).
+    builds: HashMap<AssetId<Mesh>, (u64, Task<Result<Blas, String>>)>,
+    /// The number of the last build started.
+    last_build: u64,
     /// The BLAS of each mesh in the buffers, to tell a real change from a repack that would
     /// upload the same thing. Held for the same reason as the merged one.
     packed: HashMap<AssetId<Mesh>, Arc<Blas>>,
@@ -361,11 +363,10 @@ pub fn prepare_scene(
         .map(|(id, _)| *id)
         .collect();
     for id in finished {
-        let (geometry, task) = gpu.builds.remove(&id).expect("listed above");
+        let (build, task) = gpu.builds.remove(&id).expect("listed above");
         let result = block_on(task);
         // The mesh may have changed again, or gone, while it built: then this BLAS is stale.
-        let current = matches!(scene.meshes.get(&id), Some(MeshState::Converted(g)) if Arc::ptr_eq(g, &geometry));
-        if !current {
+        if !matches!(scene.meshes.get(&id), Some(MeshState::Building(b)) if *b == build) {
             continue;
         }
         let state = match result {
@@ -374,30 +375,28 @@ pub fn prepare_scene(
                 MeshState::Ready(Arc::new(blas))
             }
             Err(error) => {
-                warn!("path tracer: mesh {id} cannot be traced: {error}");
-                MeshState::Failed(error.to_string())
+                // Extraction names the entities that use it, and skips them.
+                scene.meshes_failed = true;
+                MeshState::Failed(error)
             }
         };
         scene.meshes.insert(id, state);
         scene.previous.remove(&id);
         landed = true;
     }
-    for (id, state) in &scene.meshes {
-        let MeshState::Converted(geometry) = state else {
-            continue;
-        };
-        if gpu
-            .builds
-            .get(id)
-            .is_some_and(|(g, _)| Arc::ptr_eq(g, geometry))
-        {
+    for (id, state) in scene.meshes.iter_mut() {
+        if !matches!(state, MeshState::Queued(_)) {
             continue;
         }
-        let g = geometry.clone();
-        let task = AsyncComputeTaskPool::get()
-            .spawn(async move { build_blas(&g, BvhBuildParams::medium_build()) });
+        gpu.last_build += 1;
+        let build = gpu.last_build;
+        let MeshState::Queued(source) = std::mem::replace(state, MeshState::Building(build)) else {
+            unreachable!("matched above");
+        };
+        let id = *id;
+        let task = AsyncComputeTaskPool::get().spawn(async move { convert_and_build(id, source) });
         // Replacing a build of older geometry drops (cancels) it.
-        gpu.builds.insert(*id, (geometry.clone(), task));
+        gpu.builds.insert(id, (build, task));
     }
 
     let recheck = gpu.merging.tick();
@@ -693,6 +692,20 @@ pub fn prepare_scene(
     if changed {
         gpu.generation += 1;
     }
+}
+
+/// Converts a copied mesh and builds its BLAS, off the render thread: for a mesh of millions of
+/// triangles, or one whose tangents MikkTSpace must generate, either takes a good part of a
+/// second.
+fn convert_and_build(id: AssetId<Mesh>, source: MeshSource) -> Result<Blas, String> {
+    let start = std::time::Instant::now();
+    let geometry = MeshGeometry::from_source(source).map_err(|e| e.to_string())?;
+    debug!(
+        "path tracer: mesh {id} ({} triangles) converted in {:?}",
+        geometry.triangles.len(),
+        start.elapsed()
+    );
+    build_blas(&geometry, BvhBuildParams::medium_build()).map_err(|e| e.to_string())
 }
 
 /// The `INSTANCE_*` flags traversal needs from an instance's material and transform.

@@ -85,40 +85,107 @@ impl fmt::Display for MeshError {
 
 impl std::error::Error for MeshError {}
 
-impl MeshGeometry {
-    /// Converts a Bevy mesh. Missing normals are computed (area-weighted, from the indexed
-    /// triangles); missing UVs are zero; missing tangents are generated with MikkTSpace, as
-    /// Bevy's glTF loader generates them, when there are UVs.
+/// A mesh's vertex data copied out of the main world, its layout checked: the part of the
+/// conversion that must hold the main world (extraction). Everything that reads the data
+/// (validation, computed normals, MikkTSpace tangents) runs later, off the render thread, in
+/// [`MeshGeometry::from_source`]. The copy is what Bevy's own extraction makes of every changed
+/// mesh.
+#[derive(Clone, Default)]
+pub struct MeshSource {
+    positions: Vec<[f32; 3]>,
+    normals: Option<Vec<[f32; 3]>>,
+    uvs: Option<Vec<[f32; 2]>>,
+    tangents: Option<Vec<[f32; 4]>>,
+    indices: Option<Indices>,
+}
+
+impl fmt::Debug for MeshSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("MeshSource")
+            .field("vertices", &self.positions.len())
+            .field("indices", &self.indices.as_ref().map(|i| i.len()))
+            .finish_non_exhaustive()
+    }
+}
+
+/// A `Float32xN` attribute's values, `None` if absent (or, for optional attributes, unreadable),
+/// or the error naming its format.
+macro_rules! attribute {
+    ($mesh:expr, $attribute:expr, $name:literal, $variant:ident) => {
+        match $mesh.try_attribute_option($attribute) {
+            Ok(Some(VertexAttributeValues::$variant(v))) => Ok(Some(v.clone())),
+            Ok(Some(other)) => Err(MeshError::AttributeFormat {
+                attribute: $name,
+                format: format!("{:?}", VertexFormat::from(other)),
+            }),
+            Ok(None) | Err(_) => Ok(None),
+        }
+    };
+}
+
+impl MeshSource {
+    /// Copies the attributes the tracer reads, refusing a mesh whose layout it cannot read.
     pub fn from_mesh(mesh: &Mesh) -> Result<Self, MeshError> {
         if mesh.primitive_topology() != PrimitiveTopology::TriangleList {
             return Err(MeshError::Topology(mesh.primitive_topology()));
         }
-        let positions = match mesh.try_attribute_option(Mesh::ATTRIBUTE_POSITION) {
-            Err(_) => return Err(MeshError::NotInMainWorld),
-            Ok(None) => return Err(MeshError::NoPositions),
-            Ok(Some(VertexAttributeValues::Float32x3(p))) => {
-                p.iter().map(|&v| Vec3::from(v)).collect::<Vec<_>>()
-            }
-            Ok(Some(other)) => {
-                return Err(MeshError::AttributeFormat {
-                    attribute: "POSITION",
-                    format: format!("{:?}", VertexFormat::from(other)),
-                });
-            }
+        if mesh.try_attribute_option(Mesh::ATTRIBUTE_POSITION).is_err() {
+            return Err(MeshError::NotInMainWorld);
+        }
+        let positions = attribute!(mesh, Mesh::ATTRIBUTE_POSITION, "POSITION", Float32x3)?
+            .ok_or(MeshError::NoPositions)?;
+        let vertices = positions.len();
+        let check_length = |attribute, len: Option<usize>| match len {
+            Some(len) if len != vertices => Err(MeshError::AttributeLength {
+                attribute,
+                len,
+                vertices,
+            }),
+            _ => Ok(()),
         };
+        let normals = attribute!(mesh, Mesh::ATTRIBUTE_NORMAL, "NORMAL", Float32x3)?;
+        check_length("NORMAL", normals.as_ref().map(Vec::len))?;
+        let uvs = attribute!(mesh, Mesh::ATTRIBUTE_UV_0, "UV_0", Float32x2)?;
+        check_length("UV_0", uvs.as_ref().map(Vec::len))?;
+        // Tangents in any other form are generated again rather than refused.
+        let tangents = attribute!(mesh, Mesh::ATTRIBUTE_TANGENT, "TANGENT", Float32x4)
+            .ok()
+            .flatten()
+            .filter(|t| t.len() == vertices);
+        let indices = mesh
+            .try_indices_option()
+            .map_err(|_| MeshError::NotInMainWorld)?
+            .cloned();
+        Ok(Self {
+            positions,
+            normals,
+            uvs,
+            tangents,
+            indices,
+        })
+    }
+}
+
+impl MeshGeometry {
+    /// Converts a Bevy mesh: [`MeshSource::from_mesh`], then [`MeshGeometry::from_source`].
+    pub fn from_mesh(mesh: &Mesh) -> Result<Self, MeshError> {
+        Self::from_source(MeshSource::from_mesh(mesh)?)
+    }
+
+    /// Converts a copied mesh. Missing normals are computed (area-weighted, from the indexed
+    /// triangles); missing UVs are zero; missing tangents are generated with MikkTSpace, as
+    /// Bevy's glTF loader generates them, when there are UVs.
+    pub fn from_source(source: MeshSource) -> Result<Self, MeshError> {
+        let positions: Vec<Vec3> = source.positions.into_iter().map(Vec3::from).collect();
         let vertices = positions.len();
         if let Some(vertex) = positions.iter().position(|p| !p.is_finite()) {
             return Err(MeshError::NonFinitePosition { vertex });
         }
-
-        let triangles = match mesh
-            .try_indices_option()
-            .map_err(|_| MeshError::NotInMainWorld)?
-        {
+        let triangles: Vec<[u32; 3]> = match source.indices {
             Some(indices) => {
                 let flat: Vec<u32> = match indices {
-                    Indices::U16(i) => i.iter().map(|&x| x as u32).collect(),
-                    Indices::U32(i) => i.clone(),
+                    Indices::U16(i) => i.into_iter().map(u32::from).collect(),
+                    Indices::U32(i) => i,
                 };
                 if !flat.len().is_multiple_of(3) {
                     return Err(MeshError::IndexCount(flat.len()));
@@ -126,9 +193,7 @@ impl MeshGeometry {
                 if let Some(&index) = flat.iter().find(|&&i| i as usize >= vertices) {
                     return Err(MeshError::IndexOutOfRange { index, vertices });
                 }
-                flat.chunks_exact(3)
-                    .map(|c| [c[0], c[1], c[2]])
-                    .collect::<Vec<_>>()
+                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
             }
             None => {
                 if !vertices.is_multiple_of(3) {
@@ -142,58 +207,23 @@ impl MeshGeometry {
         if triangles.is_empty() {
             return Err(MeshError::Empty);
         }
-
-        let normals = match mesh.try_attribute_option(Mesh::ATTRIBUTE_NORMAL) {
-            Ok(Some(VertexAttributeValues::Float32x3(n))) => {
-                if n.len() != vertices {
-                    return Err(MeshError::AttributeLength {
-                        attribute: "NORMAL",
-                        len: n.len(),
-                        vertices,
-                    });
-                }
-                n.iter().map(|&v| Vec3::from(v)).collect()
-            }
-            Ok(Some(other)) => {
-                return Err(MeshError::AttributeFormat {
-                    attribute: "NORMAL",
-                    format: format!("{:?}", VertexFormat::from(other)),
-                });
-            }
-            _ => compute_vertex_normals(&positions, &triangles),
+        let normals = match source.normals {
+            Some(n) => n.into_iter().map(Vec3::from).collect(),
+            None => compute_vertex_normals(&positions, &triangles),
         };
-        let uvs = match mesh.try_attribute_option(Mesh::ATTRIBUTE_UV_0) {
-            Ok(Some(VertexAttributeValues::Float32x2(uv))) => {
-                if uv.len() != vertices {
-                    return Err(MeshError::AttributeLength {
-                        attribute: "UV_0",
-                        len: uv.len(),
-                        vertices,
-                    });
-                }
-                uv.iter().map(|&v| Vec2::from(v)).collect::<Vec<_>>()
-            }
-            Ok(Some(other)) => {
-                return Err(MeshError::AttributeFormat {
-                    attribute: "UV_0",
-                    format: format!("{:?}", VertexFormat::from(other)),
-                });
-            }
-            _ => {
-                return Ok(Self {
-                    uvs: vec![Vec2::ZERO; vertices],
-                    positions,
-                    normals,
-                    tangents: Vec::new(),
-                    triangles,
-                });
-            }
+        let Some(uvs) = source.uvs else {
+            return Ok(Self {
+                uvs: vec![Vec2::ZERO; vertices],
+                positions,
+                normals,
+                tangents: Vec::new(),
+                triangles,
+            });
         };
-        let tangents = match mesh.try_attribute_option(Mesh::ATTRIBUTE_TANGENT) {
-            Ok(Some(VertexAttributeValues::Float32x4(t))) if t.len() == vertices => {
-                t.iter().map(|&v| Vec4::from(v)).collect()
-            }
-            _ => generate_tangents(&positions, &normals, &uvs, &triangles),
+        let uvs: Vec<Vec2> = uvs.into_iter().map(Vec2::from).collect();
+        let tangents = match source.tangents {
+            Some(t) => t.into_iter().map(Vec4::from).collect(),
+            None => generate_tangents(&positions, &normals, &uvs, &triangles),
         };
         Ok(Self {
             positions,
