@@ -57,8 +57,8 @@ pub struct PathTracer {
 }
 
 /// A cheaper image for frames in which the camera moves, where accumulation restarts every
-/// frame anyway: one sample per block of `pixel_size`² pixels, shown on all of them, with at
-/// most `max_bounces` bounces. The first frame the camera holds still restarts accumulation at
+/// frame anyway: one sample per block of `pixel_size`² pixels, shown interpolated between the
+/// blocks' centres, with at most `max_bounces` bounces. The first frame the camera holds still restarts accumulation at
 /// full quality, so previews never mix into the converged image.
 #[derive(Reflect, Clone, Copy, Debug, PartialEq)]
 pub struct MotionPreview {

@@ -198,6 +198,71 @@ fn panel_actions_toggle_reset_pause_and_save() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A motion preview is shown interpolated between its blocks, not as blocks: the edge of an
+/// emissive plane, on a block boundary, comes out as a ramp a block wide in every row.
+#[test]
+fn motion_preview_is_shown_interpolated_between_blocks() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(32, 16);
+    let mut t = test_app_with(
+        size,
+        Vec3::new(0.0, 0.0, 4.0),
+        Vec3::ZERO,
+        PathTracer {
+            max_bounces: 1,
+            max_samples: 0,
+            preview: MotionPreview {
+                enabled: true,
+                pixel_size: 4,
+                max_bounces: 1,
+            },
+            ..default()
+        },
+        PathTracerUiPlugin::headless(),
+    );
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    // The left half of the view, its edge at x = 0: the image's middle column, a block boundary.
+    crate::common::spawn_mesh(
+        &mut t.app,
+        Rectangle::new(20.0, 20.0).into(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            emissive: LinearRgba::rgb(300.0, 300.0, 300.0),
+            ..default()
+        },
+        Transform::from_xyz(-10.0, 0.0, 0.0),
+    );
+    run_until(&mut t, "tracing", |s| s.samples >= 1);
+    let mut previewing = false;
+    for i in 0..4 {
+        t.app
+            .world_mut()
+            .get_mut::<Transform>(t.camera)
+            .unwrap()
+            .translation
+            .y += 0.001 * (i + 1) as f32;
+        t.app.update();
+        previewing = stats(&t).previewing;
+    }
+    assert!(previewing, "{:?}", stats(&t));
+    let (got, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
+    assert_eq!(got, size);
+    for y in 0..size.y as usize {
+        let row: Vec<u8> = (0..size.x as usize)
+            .map(|x| pixels[(y * size.x as usize + x) * 4])
+            .collect();
+        let bright = row[0];
+        assert!(bright > 100 && row[31] == 0, "row {y}: {row:?}");
+        assert!(
+            row.windows(2).all(|w| w[1] <= w[0]),
+            "row {y} is not a ramp down: {row:?}"
+        );
+        // Pixels 14–17 lie between the centres of the last lit block and the first dark one.
+        let between = row.iter().filter(|&&v| v > 0 && v < bright).count();
+        assert!(between >= 3, "row {y} is blocky: {row:?}");
+    }
+}
+
 #[test]
 fn motion_preview_is_coarse_then_hands_back_to_full_accumulation() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());

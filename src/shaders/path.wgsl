@@ -428,8 +428,9 @@ fn accumulate_block(corner: vec2<u32>, block: u32, samples: vec4<f32>, rejected:
         acc.compensation = vec4((t - acc.sum.rgb) - y, acc.compensation.a + rejected);
         acc.sum = vec4(t, acc.sum.a + sum_sq);
     }
-    // A preview block shows its samples on each of its pixels (a nearest-neighbour upscale);
-    // previews never accumulate past one frame, so the copies are never read back as sums.
+    // A preview block's samples go to each of its pixels, so a readback sees a full-size image
+    // (resolve interpolates between the blocks for display); previews never accumulate past
+    // one frame, so the copies are never read back as sums.
     for (var y = 0u; y < span.y; y += 1u) {
         for (var x = 0u; x < span.x; x += 1u) {
             accumulation.pixels[pixel_index + y * view.size.x + x] = acc;

@@ -8,15 +8,32 @@ struct FullscreenVertexOutput {
     @location(0) uv: vec2<f32>,
 };
 
+/// The running sum of the pixel at `p` (relative to the view's origin); the first element of
+/// the buffer is the ray-counter header (see `path_trace.wgsl`).
+fn pixel_sum(p: vec2<u32>) -> vec3<f32> {
+    return accumulation[1u + p.y * view.size.x + p.x].sum.rgb;
+}
+
 /// Writes the running mean, times the camera's exposure, into the HDR view target, where Bevy's
 /// tonemapping takes over. Rejected samples count as zero radiance, so the estimate stays a mean
-/// over every sample taken.
+/// over every sample taken. A motion preview, one sample per block of `pixel_size`² pixels, is
+/// shown interpolated bilinearly between the blocks' centres rather than as blocks.
 @fragment
 fn resolve(in: FullscreenVertexOutput) -> @location(0) vec4<f32> {
     let p = vec2<u32>(in.position.xy) - view.origin;
-    // The first element is the ray-counter header (see `path_trace.wgsl`).
-    let index = 1u + p.y * view.size.x + p.x;
     let samples = f32(max(view.sample_base + view.sample_count, 1u));
-    let mean = accumulation[index].sum.rgb / samples;
-    return vec4(mean * view.exposure, 1.0);
+    var sum = pixel_sum(p);
+    let block = view.pixel_size;
+    if block > 1u {
+        // Every pixel of a block holds the block's sum: read one per block.
+        let blocks = (view.size + block - 1u) / block;
+        let f = max((vec2<f32>(p) + 0.5) / f32(block) - 0.5, vec2(0.0));
+        let b0 = min(vec2<u32>(f), blocks - 1u);
+        let b1 = min(b0 + 1u, blocks - 1u);
+        let w = f - floor(f);
+        let top = mix(pixel_sum(b0 * block), pixel_sum(vec2(b1.x, b0.y) * block), w.x);
+        let bottom = mix(pixel_sum(vec2(b0.x, b1.y) * block), pixel_sum(b1 * block), w.x);
+        sum = mix(top, bottom, w.y);
+    }
+    return vec4(sum / samples * view.exposure, 1.0);
 }
