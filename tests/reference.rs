@@ -215,20 +215,14 @@ pub(crate) fn means(
 }
 
 /// Renders `samples` spp and holds the image to `fixture`: relMSE within the prediction of both
-/// images' variances, raised by the fraction `slack`, plus 4σ, and the mean luminance within 4σ.
+/// images' variances plus 4σ, and the mean luminance within 4σ.
 /// Returns the relMSE bound.
-fn assert_agrees_with_reference(
-    app: &mut App,
-    camera: Entity,
-    samples: u32,
-    fixture: &str,
-    slack: f64,
-) -> f64 {
+fn assert_agrees_with_reference(app: &mut App, camera: Entity, samples: u32, fixture: &str) -> f64 {
     let (_, reference, reference_var) = reference(fixture);
     run_until_samples(app, camera, samples).unwrap();
     let image = read_accumulation(app, camera).unwrap();
     let (measured, predicted, spread) = rel_mse(&image, &reference, &reference_var);
-    let bound = predicted * (1.0 + slack) + 4.0 * spread;
+    let bound = predicted + 4.0 * spread;
     eprintln!("{fixture}: relMSE {measured:.3e}, expected {predicted:.3e}, bound {bound:.3e}");
     assert!(
         measured <= bound,
@@ -261,7 +255,7 @@ fn environment_lighting_agrees_with_mitsuba() {
     app.world_mut()
         .entity_mut(camera)
         .insert(PathTracedEnvironment { image, ..default() });
-    assert_agrees_with_reference(&mut app, camera, 512, "env_probe_64", 0.0);
+    assert_agrees_with_reference(&mut app, camera, 512, "env_probe_64");
 }
 
 /// A directional light with a sun disc 0.15 rad across lights the same floor and quad
@@ -279,7 +273,7 @@ fn sun_disc_agrees_with_mitsuba() {
         .map(|d| d.angular_diameter)
         .collect();
     assert_eq!(discs, [0.15], "the sun disc from the light's extras");
-    assert_agrees_with_reference(&mut app, camera, 256, "sun_probe_64", 0.0);
+    assert_agrees_with_reference(&mut app, camera, 256, "sun_probe_64");
 }
 
 /// The two helmets of `../shared/scenes`, lit by a white background (the files have no lights),
@@ -287,31 +281,27 @@ fn sun_disc_agrees_with_mitsuba() {
 /// with the tracer's tangent frames rebuilt in `tools/reference`. Each image without its normal
 /// maps must fall outside the bound, which shows the test sees them.
 ///
-/// The FlightHelmet carries glTF tangents, so both renderers use the same ones and the bound is
-/// the one the noise predicts. The DamagedHelmet has none: Bevy generates MikkTSpace tangents,
-/// which the reference approximates (Lengyel's per-vertex average of UV derivatives). Measured
-/// at 256 spp, that image's relMSE was 4.9e-4 against the 3.7e-4 its noise predicts, while
-/// dropping its normal maps moves the reference by 3.4e-4: the tangent frames differ by about
-/// a third of what the maps do. Its bound allows half the prediction again, which the image
-/// without normal maps still exceeds.
+/// Both renderers use the same tangents, so each bound is the one the noise predicts. The
+/// FlightHelmet carries glTF tangents. The DamagedHelmet has none: Bevy generates MikkTSpace
+/// tangents on loading, so its reference is rendered from the file as `examples/export.rs
+/// --gltf` writes it back out, tangents included (the reference tool's own per-vertex average
+/// of UV derivatives had put that image at 4.9e-4 against the 3.7e-4 its noise predicts).
 #[test]
 fn helmets_agree_with_mitsuba_normal_maps_included() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    for (file, fixture, tangent_slack) in [
+    for (file, fixture) in [
         (
             "../shared/scenes/flight-helmet/FlightHelmet.gltf",
             "flight_helmet_64",
-            0.0,
         ),
         (
             "../shared/scenes/damaged-helmet/DamagedHelmet.glb",
             "damaged_helmet_64",
-            0.5,
         ),
     ] {
         let (size, reference, reference_var) = reference(fixture);
         let (mut app, camera) = gltf_app_lit(file, size, 8, Color::WHITE);
-        let bound = assert_agrees_with_reference(&mut app, camera, 256, fixture, tangent_slack);
+        let bound = assert_agrees_with_reference(&mut app, camera, 256, fixture);
         let handles: Vec<_> = app
             .world_mut()
             .resource::<Assets<StandardMaterial>>()
