@@ -19,6 +19,9 @@
 //! summed by kernel; the timestamps themselves cost a little, so compare `GPU ms per spp` only
 //! between runs with the same setting).
 //!
+//! Each row also lists every GPU span of Bevy's render diagnostics (its raster passes, which
+//! still run under a traced view, beside the trace), median per frame.
+//!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
 //!
@@ -49,6 +52,28 @@ fn wait_for_gpu(app: &App) {
         submission_index: None,
         timeout: None,
     });
+}
+
+/// Each render diagnostic ending in `elapsed_gpu` (one per GPU span Bevy's passes and the
+/// tracer record): its path, median over the frames measured since `since`, and how many.
+fn pass_gpu_times(world: &World, since: Instant) -> Vec<(String, f64, usize)> {
+    let store = world.resource::<bevy::diagnostic::DiagnosticsStore>();
+    let mut passes: Vec<(String, f64, usize)> = store
+        .iter()
+        .filter(|d| d.path().as_str().ends_with("/elapsed_gpu"))
+        .filter_map(|d| {
+            let mut values: Vec<f64> = d
+                .measurements()
+                .filter(|m| m.time > since)
+                .map(|m| m.value)
+                .collect();
+            values.sort_by(f64::total_cmp);
+            let median = *values.get(values.len() / 2)?;
+            Some((d.path().as_str().to_string(), median, values.len()))
+        })
+        .collect();
+    passes.sort_by(|a, b| b.1.total_cmp(&a.1));
+    passes
 }
 
 fn main() {
@@ -223,6 +248,7 @@ fn main() {
     }
     let mut rows = Vec::new();
     let mut kernel_rows = Vec::new();
+    let mut pass_rows = Vec::new();
     for &spp in &spp_list {
         app.world_mut()
             .get_mut::<PathTracer>(camera)
@@ -261,6 +287,7 @@ fn main() {
         let rays_per_path =
             image.rays as f64 / (size.x as f64 * size.y as f64 * image.samples.max(1) as f64);
         rows.push((spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path));
+        pass_rows.push((spp, pass_gpu_times(app.world(), t0)));
         if dispatch.kernel_timings {
             let store = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
             // The frames timed in this row, as for the trace pass's GPU time.
@@ -285,6 +312,16 @@ fn main() {
         println!(
             "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {gpu} | {mpaths:.1} | {rays_per_path:.2} | {grays:.2} |"
         );
+    }
+    // Every GPU span Bevy's render diagnostics recorded, the trace among them: what else a
+    // traced frame costs on the GPU (the raster passes still run under a traced view).
+    for (spp, passes) in &pass_rows {
+        println!();
+        println!("| {spp} spp/frame: GPU span | ms per frame (median) | frames |");
+        println!("| --- | --- | --- |");
+        for (path, ms, n) in passes {
+            println!("| {path} | {ms:.3} | {n} |");
+        }
     }
     for (spp, kernels) in &kernel_rows {
         let total: f64 = kernels.iter().map(|(_, ms, _)| ms).sum();
