@@ -63,6 +63,19 @@ fn cornell(size: UVec2, tracer: PathTracer) -> TestApp {
     t
 }
 
+/// Moves the camera by 1, 2, 3 and 4 × `step` in four frames; returns the stats after them.
+fn move_camera_every_frame(t: &mut TestApp, step: Vec3) -> PathTracerStats {
+    for i in 0..4 {
+        t.app
+            .world_mut()
+            .get_mut::<Transform>(t.camera)
+            .unwrap()
+            .translation += step * (i + 1) as f32;
+        t.app.update();
+    }
+    stats(t)
+}
+
 fn act(t: &mut TestApp, action: PathTracerAction) {
     t.app.world_mut().write_message(action);
 }
@@ -233,18 +246,8 @@ fn motion_preview_is_shown_interpolated_between_blocks() {
         Transform::from_xyz(-10.0, 0.0, 0.0),
     );
     run_until(&mut t, "tracing", |s| s.samples >= 1);
-    let mut previewing = false;
-    for i in 0..4 {
-        t.app
-            .world_mut()
-            .get_mut::<Transform>(t.camera)
-            .unwrap()
-            .translation
-            .y += 0.001 * (i + 1) as f32;
-        t.app.update();
-        previewing = stats(&t).previewing;
-    }
-    assert!(previewing, "{:?}", stats(&t));
+    let moving = move_camera_every_frame(&mut t, Vec3::Y * 0.001);
+    assert!(moving.previewing, "{moving:?}");
     let (got, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
     assert_eq!(got, size);
     for y in 0..size.y as usize {
@@ -286,16 +289,7 @@ fn motion_preview_is_coarse_then_hands_back_to_full_accumulation() {
     assert!(!still.previewing);
 
     // Move the camera every frame: each frame is a one-sample preview.
-    for i in 0..4 {
-        t.app
-            .world_mut()
-            .get_mut::<Transform>(t.camera)
-            .unwrap()
-            .translation
-            .x += 0.01 * (i + 1) as f32;
-        t.app.update();
-    }
-    let moving = stats(&t);
+    let moving = move_camera_every_frame(&mut t, Vec3::X * 0.01);
     // Stats lag a frame: the last frame published moved too.
     assert!(moving.previewing, "{moving:?}");
     assert_eq!(moving.samples, 1);
