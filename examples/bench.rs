@@ -54,6 +54,12 @@ fn wait_for_gpu(app: &App) {
     });
 }
 
+/// The middle value (the upper one of an even count), or `None` for no values.
+fn median(mut values: Vec<f64>) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied()
+}
+
 /// Each render diagnostic ending in `elapsed_gpu` (one per GPU span Bevy's passes and the
 /// tracer record): its path, median over the frames measured since `since`, and how many.
 fn pass_gpu_times(world: &World, since: Instant) -> Vec<(String, f64, usize)> {
@@ -62,14 +68,13 @@ fn pass_gpu_times(world: &World, since: Instant) -> Vec<(String, f64, usize)> {
         .iter()
         .filter(|d| d.path().as_str().ends_with("/elapsed_gpu"))
         .filter_map(|d| {
-            let mut values: Vec<f64> = d
+            let values: Vec<f64> = d
                 .measurements()
                 .filter(|m| m.time > since)
                 .map(|m| m.value)
                 .collect();
-            values.sort_by(f64::total_cmp);
-            let median = *values.get(values.len() / 2)?;
-            Some((d.path().as_str().to_string(), median, values.len()))
+            let n = values.len();
+            Some((d.path().as_str().to_string(), median(values)?, n))
         })
         .collect();
     passes.sort_by(|a, b| b.1.total_cmp(&a.1));
@@ -275,9 +280,7 @@ fn main() {
             app.update();
             gpu_times.extend(trace_gpu_times(&app, &mut seen));
         }
-        gpu_times.sort_by(f64::total_cmp);
-        let gpu_ms_spp =
-            (!gpu_times.is_empty()).then(|| gpu_times[gpu_times.len() / 2] / spp as f64);
+        let gpu_ms_spp = median(gpu_times).map(|ms| ms / spp as f64);
         let ms_frame = elapsed * 1e3 / frames as f64;
         let ms_spp = ms_frame / spp as f64;
         let mpaths = (size.x as f64 * size.y as f64 * spp as f64 * frames as f64) / elapsed / 1e6;
@@ -293,9 +296,9 @@ fn main() {
             // The frames timed in this row, as for the trace pass's GPU time.
             let kernels: Vec<(TraceKernel, f64, usize)> = kernel_time_history(store, Some(t0))
                 .into_iter()
-                .map(|(kernel, mut values)| {
-                    values.sort_by(f64::total_cmp);
-                    (kernel, values[values.len() / 2], values.len())
+                .filter_map(|(kernel, values)| {
+                    let n = values.len();
+                    Some((kernel, median(values)?, n))
                 })
                 .collect();
             kernel_rows.push((spp, kernels));
