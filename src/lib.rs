@@ -73,7 +73,7 @@ use scene::{
 use trace::environment::EnvironmentMap;
 use trace::{
     accumulate::{ExtractedEnvironment, ViewAccumulation, prepare_accumulation},
-    pass::{init_path_trace_pipelines, path_trace},
+    pass::{init_path_trace_pipelines, path_trace, rasterizes_view, runs_prepass},
 };
 
 /// Storage buffers the trace pass binds in one stage: seven for the scene, one for accumulation.
@@ -186,6 +186,8 @@ impl Plugin for PathTracerPlugin {
                     .chain()
                     .in_set(RenderSystems::PrepareResources),
             )
+            .configure_sets(Core3d, Core3dSystems::Prepass.run_if(runs_prepass))
+            .configure_sets(Core3d, Core3dSystems::MainPass.run_if(rasterizes_view))
             .add_systems(
                 Core3d,
                 path_trace

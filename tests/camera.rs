@@ -1,11 +1,15 @@
 //! Camera rays follow the raster projection exactly: the path-traced coverage of a polygon's
 //! edges agrees with Bevy's rasteriser pixel for pixel.
 
-use crate::common::{GPU, lambert, settled_raster, spawn_mesh, test_app};
-use bevy::camera::Exposure;
+use crate::common::{GPU, TestApp, lambert, settled_raster, spawn_mesh, test_app};
+use bevy::camera::{Exposure, Viewport};
+use bevy::core_pipeline::{Core3d, Core3dSystems};
 use bevy::prelude::*;
-use bevy_path_tracer::offline::render;
+use bevy::render::RenderApp;
+use bevy_path_tracer::offline::{read_image_target, render};
 use bevy_path_tracer::prelude::*;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// For a straight edge through a pixel, the pixel centre is covered exactly when more than half
 /// the pixel is, so raster coverage (sampled at centres) and path-traced coverage (the mean over
@@ -83,4 +87,109 @@ fn path_traced_edges_land_on_raster_pixels() {
         inside > 200 && outside > 200 && edge > 40,
         "{inside} in, {outside} out, {edge} on edges"
     );
+}
+
+/// Runs of Bevy's main-pass set, counted by a system placed in it.
+#[derive(Resource, Clone, Default)]
+struct MainPassRuns(Arc<AtomicU32>);
+
+/// A traced view's image replaces the raster one, so Bevy's prepass and main pass do not run
+/// for it in the frames the trace draws; they run again as soon as the view shows raster. The
+/// target still looks as it does under raster: the clear colour around the camera's viewport,
+/// and the traced image inside it.
+#[test]
+fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(32, 24);
+    let tracer = PathTracer {
+        max_bounces: 0,
+        ..default()
+    };
+    let mut t = test_app(size, Vec3::ZERO, Vec3::NEG_Z, tracer);
+    let (corner, inner) = (UVec2::new(8, 4), UVec2::new(16, 12));
+    t.app.insert_resource(ClearColor(Color::srgb(0.0, 0.0, 1.0)));
+    t.app.world_mut().entity_mut(t.camera).insert((
+        Camera {
+            viewport: Some(Viewport {
+                physical_position: corner,
+                physical_size: inner,
+                ..default()
+            }),
+            ..default()
+        },
+        Exposure {
+            ev100: (1.0f32 / 1.2).log2(),
+        },
+    ));
+    // An emissive wall filling the view: red in the traced image.
+    spawn_mesh(
+        &mut t.app,
+        Rectangle::new(20.0, 20.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            emissive: LinearRgba::rgb(0.8, 0.0, 0.0),
+            ..lambert()
+        },
+        Transform::from_xyz(0.0, 0.0, -2.0),
+    );
+    let runs = MainPassRuns::default();
+    let render_app = t.app.sub_app_mut(RenderApp);
+    render_app.insert_resource(runs.clone());
+    render_app.add_systems(
+        Core3d,
+        (|runs: Res<MainPassRuns>| {
+            runs.0.fetch_add(1, Ordering::Relaxed);
+        })
+        .in_set(Core3dSystems::MainPass),
+    );
+    let samples = |t: &TestApp| t.app.world().get::<PathTracerStats>(t.camera).unwrap().samples;
+    let mut frames = 0;
+    while samples(&t) < 2 {
+        t.app.update();
+        frames += 1;
+        assert!(frames < 2000, "the view never traced");
+    }
+    let before = runs.0.load(Ordering::Relaxed);
+    let traced_before = samples(&t);
+    for _ in 0..5 {
+        t.app.update();
+    }
+    assert!(samples(&t) > traced_before, "tracing stopped");
+    assert_eq!(
+        runs.0.load(Ordering::Relaxed),
+        before,
+        "the main pass ran for a view the trace draws"
+    );
+    let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
+    for y in 0..size.y {
+        for x in 0..size.x {
+            let p = &pixels[4 * (y * size.x + x) as usize..][..4];
+            let inside = (corner.x..corner.x + inner.x).contains(&x)
+                && (corner.y..corner.y + inner.y).contains(&y);
+            if inside {
+                assert!(p[0] > 200 && p[2] == 0, "({x}, {y}) in the viewport shows {p:?}");
+            } else {
+                assert_eq!(p[..3], [0, 0, 255], "({x}, {y}) outside the viewport");
+            }
+        }
+    }
+    // Raster again: the main pass runs every frame, and the viewport's surroundings are the same.
+    let raster = settled_raster(&mut t, |p| p.chunks_exact(4).any(|p| p[0] > 0));
+    let outside = |p: &[u8]| {
+        p.chunks_exact(4)
+            .enumerate()
+            .filter(|(i, _)| {
+                let (x, y) = (*i as u32 % size.x, *i as u32 / size.x);
+                !((corner.x..corner.x + inner.x).contains(&x)
+                    && (corner.y..corner.y + inner.y).contains(&y))
+            })
+            .map(|(_, p)| [p[0], p[1], p[2]])
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(outside(&raster), outside(&pixels), "around the viewport");
+    let before = runs.0.load(Ordering::Relaxed);
+    for _ in 0..5 {
+        t.app.update();
+    }
+    assert_eq!(runs.0.load(Ordering::Relaxed), before + 5, "raster frames");
 }

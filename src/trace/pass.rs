@@ -15,6 +15,9 @@ use crate::gpu_types::{
 use crate::readback::{ReadbackRequest, RenderReadbacks};
 use crate::scene::gpu::{GpuScene, SceneBindGroupLayout, SceneFeatures};
 use bevy::core_pipeline::FullscreenShader;
+use bevy::core_pipeline::prepass::{
+    DeferredPrepass, DepthPrepass, MotionVectorPrepass, NormalPrepass,
+};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
@@ -23,12 +26,12 @@ use bevy::render::{
     render_resource::{
         BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
         CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
-        ComputePipeline, ComputePipelineDescriptor, FragmentState, LoadOp, Operations,
-        PipelineCache, RenderPassColorAttachment, RenderPassDescriptor, RenderPipeline,
-        RenderPipelineDescriptor, ShaderStages, StoreOp, TextureFormat, TextureSampleType,
+        BindGroup, ComputePipeline, ComputePipelineDescriptor, FragmentState, PipelineCache,
+        RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor, ShaderStages,
+        TextureFormat, TextureSampleType,
         binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
     },
-    renderer::{RenderContext, ViewQuery},
+    renderer::{CurrentView, RenderContext, ViewQuery},
     sync_world::MainEntity,
     view::ViewTarget,
 };
@@ -492,9 +495,98 @@ enum TraceKernels<'a> {
     Wavefront(WaveLayout, WaveKernels<&'a ComputePipeline>),
 }
 
+/// What [`path_trace`] needs to draw a view this frame: found by [`trace_plan`], which the
+/// raster passes' run condition calls too, so that they are skipped exactly in the frames whose
+/// image the trace writes over.
+struct TracePlan<'a> {
+    scene_bind_group: &'a BindGroup,
+    resolve: &'a RenderPipeline,
+    /// `None` in a frame that only resolves (a converged or paused view).
+    trace: Option<TraceKernels<'a>>,
+}
+
+/// The pipelines and bindings a view's trace and resolve need, or `None` while any of them is
+/// missing (no samples yet, the scene not built, shaders still compiling): then the raster
+/// image is what the view shows.
+fn trace_plan<'a>(
+    accumulation: &ViewAccumulation,
+    pipelines: &PathTracePipelines,
+    pipeline_cache: &'a PipelineCache,
+    scene: &'a GpuScene,
+) -> Option<TracePlan<'a>> {
+    if accumulation.samples == 0 {
+        return None;
+    }
+    let scene_bind_group = scene.bind_group.as_ref()?;
+    let resolve = pipelines.resolve_pipeline(pipeline_cache, accumulation.target_format)?;
+    // Only a frame that traces needs its kernels: a converged view still resolves.
+    let trace = if accumulation.dispatch_samples == 0 {
+        None
+    } else {
+        Some(match accumulation.wave_layout {
+            Some(layout) => {
+                let kernels = pipelines
+                    .wave_pipelines(scene.features)
+                    .and_then(|p| p.try_map(|id| pipeline_cache.get_compute_pipeline(id)))?;
+                TraceKernels::Wavefront(layout, kernels)
+            }
+            None => TraceKernels::Megakernel(
+                pipelines
+                    .scene_pipelines(scene.features)
+                    .and_then(|p| pipeline_cache.get_compute_pipeline(p.trace))?,
+            ),
+        })
+    };
+    Some(TracePlan {
+        scene_bind_group,
+        resolve,
+        trace,
+    })
+}
+
+/// Run condition of Bevy's prepass and main-pass sets in `Core3d`: false for a view whose image
+/// the path tracer writes over this frame, so that no raster work is spent on it (draw calls,
+/// clustering, and the GPU time of both; `docs/BENCHMARKS.md`). A view with a depth, normal,
+/// motion-vector or deferred prepass keeps its prepass, since effects the user asked for may
+/// read it.
+pub fn rasterizes_view(
+    current: Res<CurrentView>,
+    views: Query<&ViewAccumulation>,
+    pipelines: Res<PathTracePipelines>,
+    pipeline_cache: Res<PipelineCache>,
+    scene: Res<GpuScene>,
+) -> bool {
+    views
+        .get(current.0)
+        .ok()
+        .is_none_or(|a| trace_plan(a, &pipelines, &pipeline_cache, &scene).is_none())
+}
+
+/// Run condition of Bevy's prepass set: [`rasterizes_view`], or the view asked for a prepass.
+pub fn runs_prepass(
+    current: Res<CurrentView>,
+    prepasses: Query<
+        (),
+        Or<(
+            With<DepthPrepass>,
+            With<NormalPrepass>,
+            With<MotionVectorPrepass>,
+            With<DeferredPrepass>,
+        )>,
+    >,
+    views: Query<&ViewAccumulation>,
+    pipelines: Res<PathTracePipelines>,
+    pipeline_cache: Res<PipelineCache>,
+    scene: Res<GpuScene>,
+) -> bool {
+    prepasses.contains(current.0) || rasterizes_view(current, views, pipelines, pipeline_cache, scene)
+}
+
 /// The path-trace pass: adds this frame's samples, then writes the running mean (times
 /// exposure) over the view's raster colour, before tonemapping. Until the first samples exist
-/// the raster image stays, so a view never flashes black while shaders compile.
+/// the raster image stays, so a view never flashes black while shaders compile. In the frames it
+/// draws, Bevy's main pass does not run for the view ([`rasterizes_view`]), and the resolve
+/// applies the camera's clear colour to the target instead.
 pub fn path_trace(
     view: ViewQuery<(
         &ViewAccumulation,
@@ -510,39 +602,13 @@ pub fn path_trace(
     mut ctx: RenderContext,
 ) {
     let (accumulation, target, camera, main_entity, read) = view.into_inner();
-    if accumulation.samples == 0 {
+    let Some(TracePlan {
+        scene_bind_group,
+        resolve,
+        trace,
+    }) = trace_plan(accumulation, &pipelines, &pipeline_cache, &scene)
+    else {
         return;
-    }
-    let (Some(scene_bind_group), Some(resolve)) = (
-        &scene.bind_group,
-        pipelines.resolve_pipeline(&pipeline_cache, accumulation.target_format),
-    ) else {
-        return;
-    };
-    // Only a frame that traces needs its kernels: a converged view still resolves.
-    let trace = if accumulation.dispatch_samples == 0 {
-        None
-    } else {
-        match accumulation.wave_layout {
-            Some(layout) => {
-                let Some(kernels) = pipelines
-                    .wave_pipelines(scene.features)
-                    .and_then(|p| p.try_map(|id| pipeline_cache.get_compute_pipeline(id)))
-                else {
-                    return;
-                };
-                Some(TraceKernels::Wavefront(layout, kernels))
-            }
-            None => {
-                let Some(trace) = pipelines
-                    .scene_pipelines(scene.features)
-                    .and_then(|p| pipeline_cache.get_compute_pipeline(p.trace))
-                else {
-                    return;
-                };
-                Some(TraceKernels::Megakernel(trace))
-            }
-        }
     };
     // Only a frame that copies the image out needs the device beside the encoder.
     let device = read.then(|| ctx.render_device().clone());
@@ -653,18 +719,12 @@ pub fn path_trace(
     if let Some(device) = device {
         readbacks.record(&device, encoder, main_entity.id(), accumulation);
     }
+    // The target's first pass this frame clears it to the camera's clear colour, as the main
+    // pass would have: that matters outside a viewport, and where cameras share a target.
     let attachment = target.get_unsampled_color_attachment();
     let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
         label: Some("path_tracer_resolve"),
-        color_attachments: &[Some(RenderPassColorAttachment {
-            view: attachment.view,
-            depth_slice: None,
-            resolve_target: None,
-            ops: Operations {
-                load: LoadOp::Load,
-                store: StoreOp::Store,
-            },
-        })],
+        color_attachments: &[Some(attachment)],
         depth_stencil_attachment: None,
         timestamp_writes: None,
         occlusion_query_set: None,
