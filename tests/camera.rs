@@ -107,7 +107,8 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
     };
     let mut t = test_app(size, Vec3::ZERO, Vec3::NEG_Z, tracer);
     let (corner, inner) = (UVec2::new(8, 4), UVec2::new(16, 12));
-    t.app.insert_resource(ClearColor(Color::srgb(0.0, 0.0, 1.0)));
+    t.app
+        .insert_resource(ClearColor(Color::srgb(0.0, 0.0, 1.0)));
     t.app.world_mut().entity_mut(t.camera).insert((
         Camera {
             viewport: Some(Viewport {
@@ -142,7 +143,13 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         })
         .in_set(Core3dSystems::MainPass),
     );
-    let samples = |t: &TestApp| t.app.world().get::<PathTracerStats>(t.camera).unwrap().samples;
+    let samples = |t: &TestApp| {
+        t.app
+            .world()
+            .get::<PathTracerStats>(t.camera)
+            .unwrap()
+            .samples
+    };
     let mut frames = 0;
     while samples(&t) < 2 {
         t.app.update();
@@ -167,7 +174,10 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
             let inside = (corner.x..corner.x + inner.x).contains(&x)
                 && (corner.y..corner.y + inner.y).contains(&y);
             if inside {
-                assert!(p[0] > 200 && p[2] == 0, "({x}, {y}) in the viewport shows {p:?}");
+                assert!(
+                    p[0] > 200 && p[2] == 0,
+                    "({x}, {y}) in the viewport shows {p:?}"
+                );
             } else {
                 assert_eq!(p[..3], [0, 0, 255], "({x}, {y}) outside the viewport");
             }

@@ -24,9 +24,9 @@ use bevy::render::{
     camera::ExtractedCamera,
     diagnostic::RecordDiagnostics,
     render_resource::{
-        BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
+        BindGroup, BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
         CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
-        BindGroup, ComputePipeline, ComputePipelineDescriptor, FragmentState, PipelineCache,
+        ComputePipeline, ComputePipelineDescriptor, FragmentState, PipelineCache,
         RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor, ShaderStages,
         TextureFormat, TextureSampleType,
         binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
@@ -579,7 +579,8 @@ pub fn runs_prepass(
     pipeline_cache: Res<PipelineCache>,
     scene: Res<GpuScene>,
 ) -> bool {
-    prepasses.contains(current.0) || rasterizes_view(current, views, pipelines, pipeline_cache, scene)
+    prepasses.contains(current.0)
+        || rasterizes_view(current, views, pipelines, pipeline_cache, scene)
 }
 
 /// The path-trace pass: adds this frame's samples, then writes the running mean (times
