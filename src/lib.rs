@@ -73,7 +73,10 @@ use scene::{
 use trace::environment::EnvironmentMap;
 use trace::{
     accumulate::{ExtractedEnvironment, ViewAccumulation, prepare_accumulation},
-    pass::{init_path_trace_pipelines, path_trace, rasterizes_view, runs_prepass},
+    pass::{
+        init_path_trace_pipelines, path_trace, rasterizes_view, runs_prepass,
+        skip_shadow_cascades_of_traced_views,
+    },
 };
 
 /// Storage buffers the trace pass binds in one stage: seven for the scene, one for accumulation.
@@ -185,6 +188,10 @@ impl Plugin for PathTracerPlugin {
                 (prepare_scene, prepare_accumulation)
                     .chain()
                     .in_set(RenderSystems::PrepareResources),
+            )
+            .add_systems(
+                Render,
+                skip_shadow_cascades_of_traced_views.in_set(RenderSystems::PrepareBindGroups),
             )
             .configure_sets(Core3d, Core3dSystems::Prepass.run_if(runs_prepass))
             .configure_sets(Core3d, Core3dSystems::MainPass.run_if(rasterizes_view))

@@ -4,8 +4,9 @@
 use crate::common::{GPU, TestApp, lambert, settled_raster, spawn_mesh, test_app};
 use bevy::camera::{Exposure, Viewport};
 use bevy::core_pipeline::{Core3d, Core3dSystems};
+use bevy::pbr::{LightEntity, ViewLightEntities};
 use bevy::prelude::*;
-use bevy::render::RenderApp;
+use bevy::render::{RenderApp, renderer::ViewQuery};
 use bevy_path_tracer::offline::{read_image_target, render};
 use bevy_path_tracer::prelude::*;
 use std::sync::Arc;
@@ -89,14 +90,19 @@ fn path_traced_edges_land_on_raster_pixels() {
     );
 }
 
-/// Runs of Bevy's main-pass set, counted by a system placed in it.
+/// Runs of Bevy's main-pass set, counted by a system placed in it, and the sun's shadow
+/// cascades the camera's view listed in the last frame, which Bevy's shadow passes render.
 #[derive(Resource, Clone, Default)]
-struct MainPassRuns(Arc<AtomicU32>);
+struct RasterWork {
+    main_passes: Arc<AtomicU32>,
+    cascades: Arc<AtomicU32>,
+}
 
 /// A traced view's image replaces the raster one, so Bevy's prepass and main pass do not run
 /// for it in the frames the trace draws; they run again as soon as the view shows raster. The
 /// target still looks as it does under raster: the clear colour around the camera's viewport,
-/// and the traced image inside it.
+/// and the traced image inside it. The sun's shadow cascades, which only the main pass reads,
+/// are not rendered either.
 #[test]
 fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
@@ -133,16 +139,38 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         },
         Transform::from_xyz(0.0, 0.0, -2.0),
     );
-    let runs = MainPassRuns::default();
+    t.app.world_mut().spawn((
+        DirectionalLight {
+            shadow_maps_enabled: true,
+            ..default()
+        },
+        Transform::default().looking_to(Vec3::new(0.3, -1.0, -0.5), Vec3::Y),
+    ));
+    let work = RasterWork::default();
     let render_app = t.app.sub_app_mut(RenderApp);
-    render_app.insert_resource(runs.clone());
+    render_app.insert_resource(work.clone());
     render_app.add_systems(
         Core3d,
-        (|runs: Res<MainPassRuns>| {
-            runs.0.fetch_add(1, Ordering::Relaxed);
-        })
-        .in_set(Core3dSystems::MainPass),
+        (
+            (|work: Res<RasterWork>| {
+                work.main_passes.fetch_add(1, Ordering::Relaxed);
+            })
+            .in_set(Core3dSystems::MainPass),
+            (|work: Res<RasterWork>,
+              view: ViewQuery<&ViewLightEntities>,
+              lights: Query<&LightEntity>| {
+                let cascades = view
+                    .into_inner()
+                    .lights
+                    .iter()
+                    .filter(|&&e| matches!(lights.get(e), Ok(LightEntity::Directional { .. })))
+                    .count();
+                work.cascades.store(cascades as u32, Ordering::Relaxed);
+            })
+            .before(Core3dSystems::MainPass),
+        ),
     );
+    let runs = &work.main_passes;
     let samples = |t: &TestApp| {
         t.app
             .world()
@@ -156,16 +184,21 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         frames += 1;
         assert!(frames < 2000, "the view never traced");
     }
-    let before = runs.0.load(Ordering::Relaxed);
+    let before = runs.load(Ordering::Relaxed);
     let traced_before = samples(&t);
     for _ in 0..5 {
         t.app.update();
     }
     assert!(samples(&t) > traced_before, "tracing stopped");
     assert_eq!(
-        runs.0.load(Ordering::Relaxed),
+        runs.load(Ordering::Relaxed),
         before,
         "the main pass ran for a view the trace draws"
+    );
+    assert_eq!(
+        work.cascades.load(Ordering::Relaxed),
+        0,
+        "cascades of a traced view"
     );
     let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
     for y in 0..size.y {
@@ -197,9 +230,14 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
             .collect::<Vec<_>>()
     };
     assert_eq!(outside(&raster), outside(&pixels), "around the viewport");
-    let before = runs.0.load(Ordering::Relaxed);
+    let before = runs.load(Ordering::Relaxed);
     for _ in 0..5 {
         t.app.update();
     }
-    assert_eq!(runs.0.load(Ordering::Relaxed), before + 5, "raster frames");
+    assert_eq!(runs.load(Ordering::Relaxed), before + 5, "raster frames");
+    assert_eq!(
+        work.cascades.load(Ordering::Relaxed),
+        4,
+        "cascades of a raster view"
+    );
 }

@@ -18,6 +18,7 @@ use bevy::core_pipeline::FullscreenShader;
 use bevy::core_pipeline::prepass::{
     DeferredPrepass, DepthPrepass, MotionVectorPrepass, NormalPrepass,
 };
+use bevy::pbr::{LightEntity, ViewLightEntities};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
@@ -581,6 +582,27 @@ pub fn runs_prepass(
 ) -> bool {
     prepasses.contains(current.0)
         || rasterizes_view(current, views, pipelines, pipeline_cache, scene)
+}
+
+/// Takes the directional lights' shadow cascades of every view the trace draws this frame out
+/// of the view's light list, so that Bevy neither preprocesses nor renders shadow maps which only
+/// the skipped main pass would read ([`rasterizes_view`]). A sun's cascades are per view: four
+/// renders of the scene at the shadow-map size each frame. Point and spot lights' shadow maps
+/// serve every view, and stay.
+pub fn skip_shadow_cascades_of_traced_views(
+    mut views: Query<(&ViewAccumulation, &mut ViewLightEntities)>,
+    light_views: Query<&LightEntity>,
+    pipelines: Res<PathTracePipelines>,
+    pipeline_cache: Res<PipelineCache>,
+    scene: Res<GpuScene>,
+) {
+    for (accumulation, mut lights) in &mut views {
+        if trace_plan(accumulation, &pipelines, &pipeline_cache, &scene).is_some() {
+            lights
+                .lights
+                .retain(|&e| !matches!(light_views.get(e), Ok(LightEntity::Directional { .. })));
+        }
+    }
 }
 
 /// The path-trace pass: adds this frame's samples, then writes the running mean (times
