@@ -5,7 +5,10 @@
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
 //! [--schedule megakernel|wavefront] [--wave-memory BYTES] [--merge on|off] [--kernel-times]
-//! [--all-features]`
+//! [--all-features] [--wgsl NAME=FILE ...]`
+//!
+//! `--wgsl bvh.wgsl=variant.wgsl` replaces one of the crate's shaders before anything is measured
+//! (as in `examples/rays.rs`).
 //!
 //! `GPU ms per spp` is the trace pass's median time per frame from GPU timestamps (Bevy's render
 //! diagnostics), where the adapter has them: the GPU's share of a frame without Bevy's CPU side.
@@ -19,8 +22,8 @@
 //! summed by kernel; the timestamps themselves cost a little, so compare `GPU ms per spp` only
 //! between runs with the same setting).
 //!
-//! Each row also lists every GPU span of Bevy's render diagnostics (its raster passes, which
-//! still run under a traced view, beside the trace), median per frame.
+//! Each row also lists every GPU span of Bevy's render diagnostics beside the trace's (what
+//! Bevy still runs under a traced view), median per frame.
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
 //! dispatched), against the same app rendering raster.
@@ -45,6 +48,9 @@ use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::{CornellBox, spawn_in};
 use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
 use std::time::Instant;
+
+#[path = "support/shader_override.rs"]
+mod shader_override;
 
 fn wait_for_gpu(app: &App) {
     let device = app.sub_app(RenderApp).world().resource::<RenderDevice>();
@@ -90,6 +96,7 @@ fn main() {
     let mut light_sampling = LightSampling::Mis;
     let mut dispatch = PathTracerDispatch::default();
     let mut options = PathTracerSceneOptions::default();
+    let mut wgsl = Vec::new();
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
@@ -140,6 +147,7 @@ fn main() {
                     other => panic!("--merge on|off, not {other:?}"),
                 }
             }
+            "--wgsl" => wgsl.push(shader_override::parse(&value).unwrap_or_else(|e| panic!("{e}"))),
             other => {
                 eprintln!("unknown argument {other}");
                 std::process::exit(2);
@@ -149,6 +157,7 @@ fn main() {
 
     // Render diagnostics time the trace pass with GPU timestamps where the adapter has them.
     let mut app = headless_app_with(RenderDiagnosticsPlugin);
+    shader_override::apply(&mut app, &wgsl).unwrap_or_else(|e| panic!("{e}"));
     app.insert_resource(dispatch);
     app.insert_resource(options.clone());
     app.insert_resource(bevy::light::GlobalAmbientLight {

@@ -6,8 +6,11 @@
 //! ```text
 //! cargo run --release --example rays -- [--scenes tray-cornell,tray-cornell-objects,terrain,cornell-box]
 //!     [--size 1920x1080] [--iterations 200] [--warmup 20] [--terrain-res 2048]
-//!     [--tray-cornell FILE.obj] [--merge on|off] [--json OUT.json]
+//!     [--tray-cornell FILE.obj] [--merge on|off] [--json OUT.json] [--wgsl NAME=FILE ...]
 //! ```
+//!
+//! `--wgsl bvh.wgsl=variant.wgsl` replaces one of the crate's shaders before anything is measured,
+//! so that one binary times variants of a shader against each other in one run.
 //!
 //! `--merge off` traces every instance through its own BVH under the instance tree, instead of
 //! merging static single-use instances into one (`PathTracerSceneOptions`, on by default).
@@ -34,6 +37,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
+#[path = "support/shader_override.rs"]
+mod shader_override;
+
 struct Options {
     scenes: Vec<String>,
     size: UVec2,
@@ -43,6 +49,7 @@ struct Options {
     tray_cornell: PathBuf,
     json: Option<PathBuf>,
     merge: bool,
+    wgsl: Vec<(String, PathBuf)>,
 }
 
 fn parse() -> Result<Options, String> {
@@ -60,6 +67,7 @@ fn parse() -> Result<Options, String> {
         tray_cornell: PathBuf::from("../shared/scenes/tray-cornell/cornell_box.obj"),
         json: None,
         merge: true,
+        wgsl: Vec::new(),
     };
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
@@ -79,6 +87,7 @@ fn parse() -> Result<Options, String> {
             "--terrain-res" => o.terrain_res = number(&value)? as usize,
             "--tray-cornell" => o.tray_cornell = value.into(),
             "--json" => o.json = Some(value.into()),
+            "--wgsl" => o.wgsl.push(shader_override::parse(&value)?),
             "--merge" => {
                 o.merge = match value.as_str() {
                     "on" => true,
@@ -200,6 +209,7 @@ fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, PathTracerStats)
     );
 
     let mut app = headless_app();
+    shader_override::apply(&mut app, &o.wgsl)?;
     app.insert_resource(PathTracerSceneOptions {
         merge_static_instances: o.merge,
     });
