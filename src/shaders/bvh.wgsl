@@ -166,6 +166,15 @@ fn load_cwbvh_node(index: u32) -> CwbvhNode {
     return CwbvhNode(bitcast<vec3<f32>>(w0.xyz), w0.w, w1.x, w1.y, w1.zw, w2.xy, w2.zw, w3.xy, w3.zw, w4.xy, w4.zw);
 }
 
+/// The four bytes of `w` as floats, exactly: each byte becomes the low mantissa bits of 2²³, from
+/// which 2²³ is subtracted. That is one integer and one float operation a byte, where a
+/// conversion instruction (as `unpack4x8unorm` compiles to, followed by a multiply by 1/255) runs
+/// at a fraction of the float rate.
+fn byte_values(w: u32) -> vec4<f32> {
+    let bytes = (vec4(w) >> vec4(0u, 8u, 16u, 24u)) & vec4(0xffu);
+    return bitcast<vec4<f32>>(bytes | vec4(0x4b000000u)) - vec4(8388608.0);
+}
+
 /// The children of CWBVH node `n` that the ray enters within [0, t_max], as a hit mask in the
 /// layout of Ylitie, Karras and Laine (HPG 2017, section 3.2): bits 24–31 are the inner
 /// children, at 24 + (slot ^ octant) so that the highest set bit is the nearest child in the
@@ -175,22 +184,21 @@ fn intersect_cwbvh_node(n: CwbvhNode, o: vec3<f32>, inv_d: vec3<f32>, oct_inv4: 
     // The ray in the node's grid: t = q · cell/d + (p − o)/d, the padding folded into the
     // offsets of the near and the far planes.
     let cell = bitcast<vec3<f32>>(((vec3(n.e_imask) >> vec3(0u, 8u, 16u)) & vec3(0xffu)) << vec3(23u));
-    // unpack4x8unorm gives q/255.
-    let scale = cell * inv_d * 255.0;
+    let scale = cell * inv_d;
     let offset = (n.p - o) * inv_d;
-    let pad = (CWBVH_PAD / 255.0) * abs(scale);
+    let pad = CWBVH_PAD * abs(scale);
     let near_offset = offset - pad;
     let far_offset = offset + pad;
     let negative = inv_d < vec3(0.0);
     var hits = 0u;
     for (var half = 0u; half < 2u; half += 1u) {
         let child_meta = n.child_meta[half];
-        let near_x = unpack4x8unorm(select(n.min_x[half], n.max_x[half], negative.x));
-        let far_x = unpack4x8unorm(select(n.max_x[half], n.min_x[half], negative.x));
-        let near_y = unpack4x8unorm(select(n.min_y[half], n.max_y[half], negative.y));
-        let far_y = unpack4x8unorm(select(n.max_y[half], n.min_y[half], negative.y));
-        let near_z = unpack4x8unorm(select(n.min_z[half], n.max_z[half], negative.z));
-        let far_z = unpack4x8unorm(select(n.max_z[half], n.min_z[half], negative.z));
+        let near_x = byte_values(select(n.min_x[half], n.max_x[half], negative.x));
+        let far_x = byte_values(select(n.max_x[half], n.min_x[half], negative.x));
+        let near_y = byte_values(select(n.min_y[half], n.max_y[half], negative.y));
+        let far_y = byte_values(select(n.max_y[half], n.min_y[half], negative.y));
+        let near_z = byte_values(select(n.min_z[half], n.max_z[half], negative.z));
+        let far_z = byte_values(select(n.max_z[half], n.min_z[half], negative.z));
         let t_near = max(
             max(near_x * scale.x + near_offset.x, near_y * scale.y + near_offset.y),
             max(near_z * scale.z + near_offset.z, vec4(0.0)),
