@@ -212,7 +212,8 @@ fn missing_gpu_support(world: &World) -> Option<String> {
     if !flags.contains(DownlevelFlags::COMPUTE_SHADERS) {
         return Some("has no compute shaders".into());
     }
-    // The resolve pass reads the accumulation buffer in a fragment shader.
+    // The fragment resolve (for view targets without storage usage) reads the accumulation
+    // buffer in a fragment shader.
     if !flags.contains(DownlevelFlags::FRAGMENT_STORAGE) {
         return Some("cannot read storage buffers in fragment shaders".into());
     }

@@ -1,8 +1,10 @@
 //! The user-facing camera components: what to trace, and what has been traced so far.
 
-use bevy::camera::Hdr;
+use bevy::camera::{CameraMainTextureUsages, Hdr};
+use bevy::ecs::{lifecycle::HookContext, world::DeferredWorld};
 use bevy::prelude::*;
 use bevy::render::extract_resource::ExtractResource;
+use bevy::render::render_resource::TextureUsages;
 
 /// Path traces the view of the 3D camera it sits on, instead of showing the raster image.
 ///
@@ -12,9 +14,15 @@ use bevy::render::extract_resource::ExtractResource;
 /// change: the camera's transform, projection or viewport, any traced entity, mesh, material or
 /// texture, any light, the clear colour or ambient light, `max_bounces`, `firefly_clamp`, or
 /// `reset`.
+///
+/// Adding it also adds storage usage to the camera's [`CameraMainTextureUsages`], so that the
+/// traced image is written into the view target by a compute pass. A camera whose usages are set
+/// without it afterwards still works, through a fragment pass, which is slower on GPUs with
+/// little raster hardware.
 #[derive(Component, Reflect, Clone, Debug, PartialEq)]
 #[reflect(Component, Default, Clone)]
 #[require(Hdr, PathTracerStats)]
+#[component(on_add = allow_storage_resolve)]
 pub struct PathTracer {
     /// Path trace this view (`true`) or show Bevy's raster image (`false`). Turning it off
     /// drops the accumulated image; turning it on again starts from zero samples.
@@ -115,6 +123,18 @@ impl Default for PathTracer {
 
 /// What the path tracer has done for this camera, updated every frame from the render world.
 ///
+/// Adds storage usage to the main texture of a camera that gains a [`PathTracer`].
+fn allow_storage_resolve(mut world: DeferredWorld, context: HookContext) {
+    let usages = world
+        .get::<CameraMainTextureUsages>(context.entity)
+        .copied()
+        .unwrap_or_default();
+    world
+        .commands()
+        .entity(context.entity)
+        .insert(usages.with(TextureUsages::STORAGE_BINDING));
+}
+
 /// Added automatically with [`PathTracer`]. All zeros while the camera renders raster.
 #[derive(Component, Reflect, Clone, Debug, Default, PartialEq)]
 #[reflect(Component, Default, Clone)]

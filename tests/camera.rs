@@ -2,11 +2,14 @@
 //! edges agrees with Bevy's rasteriser pixel for pixel.
 
 use crate::common::{GPU, TestApp, lambert, settled_raster, spawn_mesh, test_app};
-use bevy::camera::{Exposure, Viewport};
+use bevy::camera::{CameraMainTextureUsages, Exposure, Viewport};
 use bevy::core_pipeline::{Core3d, Core3dSystems};
 use bevy::pbr::{LightEntity, ViewLightEntities};
 use bevy::prelude::*;
-use bevy::render::{RenderApp, renderer::ViewQuery};
+use bevy::render::{
+    RenderApp, render_resource::TextureUsages, renderer::ViewQuery, sync_world::MainEntity,
+    view::ViewTarget,
+};
 use bevy_path_tracer::offline::{read_image_target, render};
 use bevy_path_tracer::prelude::*;
 use std::sync::Arc;
@@ -240,4 +243,95 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         4,
         "cascades of a raster view"
     );
+}
+
+/// Whether the camera's view target in the render world has storage usage, which decides
+/// whether the traced image is written by the compute resolve or the fragment one.
+fn target_has_storage(t: &mut TestApp) -> bool {
+    let camera = t.camera;
+    let world = t.app.sub_app_mut(RenderApp).world_mut();
+    let mut views = world.query::<(&MainEntity, &ViewTarget)>();
+    let (_, target) = views
+        .iter(world)
+        .find(|(m, _)| m.id() == camera)
+        .expect("the camera has a view target");
+    target
+        .main_texture()
+        .usage()
+        .contains(TextureUsages::STORAGE_BINDING)
+}
+
+/// A traced camera gets storage usage on its main texture, and the compute pass that then
+/// writes the image into it gives exactly what the fragment pass gives where that usage was
+/// taken away again, pixel for pixel, in a converged image (so both read the same samples).
+#[test]
+fn compute_and_fragment_resolves_write_the_same_image() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(24, 16);
+    let tracer = PathTracer {
+        max_bounces: 2,
+        samples_per_frame: 4,
+        max_samples: 8,
+        ..default()
+    };
+    let mut t = test_app(size, Vec3::new(0.0, 0.5, 2.0), Vec3::ZERO, tracer);
+    // A lit floor under an emissive panel: soft gradients and a hard edge to compare.
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::default().mesh().size(4.0, 4.0).build(),
+        lambert(),
+        Transform::default(),
+    );
+    spawn_mesh(
+        &mut t.app,
+        Rectangle::new(0.6, 0.6).mesh().build(),
+        StandardMaterial {
+            emissive: LinearRgba::rgb(4.0, 3.0, 2.0),
+            ..lambert()
+        },
+        Transform::from_xyz(0.3, 0.8, 0.0).looking_to(Vec3::NEG_Y, Vec3::Z),
+    );
+    let converged = |t: &TestApp| {
+        t.app
+            .world()
+            .get::<PathTracerStats>(t.camera)
+            .unwrap()
+            .converged
+    };
+    let mut frames = 0;
+    while !converged(&t) {
+        t.app.update();
+        frames += 1;
+        assert!(frames < 2000, "the view never converged");
+    }
+    for _ in 0..2 {
+        t.app.update();
+    }
+    assert!(
+        target_has_storage(&mut t),
+        "a traced camera's main texture lacks storage usage"
+    );
+    let (_, compute) = read_image_target(&mut t.app, &t.target).unwrap();
+    assert!(
+        compute.chunks_exact(4).any(|p| p[0] > 0) && compute.chunks_exact(4).any(|p| p[0] == 0),
+        "the image shows neither the light nor the shadowless dark"
+    );
+    t.app
+        .world_mut()
+        .entity_mut(t.camera)
+        .insert(CameraMainTextureUsages::default());
+    for _ in 0..3 {
+        t.app.update();
+    }
+    assert!(
+        !target_has_storage(&mut t),
+        "the usages were not taken back"
+    );
+    let stats = t.app.world().get::<PathTracerStats>(t.camera).unwrap();
+    assert_eq!(
+        stats.samples, 8,
+        "the samples changed with the texture usages"
+    );
+    let (_, fragment) = read_image_target(&mut t.app, &t.target).unwrap();
+    assert_eq!(compute, fragment, "the two resolves differ");
 }

@@ -62,12 +62,20 @@ fn compose_all(features: SceneFeatures) {
         }
     }
     // The FullscreenShader vertex stage is Bevy's; the resolve shader only needs its output.
-    for name in ENTRY_POINTS {
+    // The resolve shader is both a fragment stage and, with `RESOLVE_TO_STORAGE`, a compute one.
+    let variants = ENTRY_POINTS
+        .iter()
+        .map(|&name| (name, None))
+        .chain([("resolve", Some("RESOLVE_TO_STORAGE"))]);
+    for (name, def) in variants {
         let (path, text) = source(name);
         let mut shader_defs = shader_defs.clone();
         // The wavefront kernels compile the shared path code with its shadow-ray queue.
-        if *name == "wavefront" {
+        if name == "wavefront" {
             shader_defs.insert("WAVEFRONT".into(), ShaderDefValue::Bool(true));
+        }
+        if let Some(def) = def {
+            shader_defs.insert(def.into(), ShaderDefValue::Bool(true));
         }
         let module = composer
             .make_naga_module(NagaModuleDescriptor {
@@ -82,7 +90,7 @@ fn compose_all(features: SceneFeatures) {
             naga::valid::Capabilities::default(),
         )
         .validate(&module)
-        .unwrap_or_else(|e| panic!("{name} with {features:?}: {e:?}"));
+        .unwrap_or_else(|e| panic!("{name} ({def:?}) with {features:?}: {e:?}"));
     }
 }
 

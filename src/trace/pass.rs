@@ -25,17 +25,27 @@ use bevy::render::{
     camera::ExtractedCamera,
     diagnostic::RecordDiagnostics,
     render_resource::{
-        BindGroup, BindGroupLayoutDescriptor, BindGroupLayoutEntries, CachedComputePipelineId,
-        CachedRenderPipelineId, ColorTargetState, ColorWrites, ComputePassDescriptor,
-        ComputePipeline, ComputePipelineDescriptor, FragmentState, PipelineCache,
-        RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor, ShaderStages,
-        TextureFormat, TextureSampleType,
-        binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
+        BindGroup, BindGroupEntries, BindGroupLayoutDescriptor, BindGroupLayoutEntries,
+        CachedComputePipelineId, CachedRenderPipelineId, ColorTargetState, ColorWrites,
+        ComputePassDescriptor, ComputePipeline, ComputePipelineDescriptor, FragmentState, LoadOp,
+        PipelineCache, RenderPassDescriptor, RenderPipeline, RenderPipelineDescriptor,
+        ShaderStages, StorageTextureAccess, TextureFormat, TextureSampleType, TextureUsages,
+        TextureViewId,
+        binding_types::{
+            storage_buffer_read_only_sized, storage_buffer_sized, texture_2d, texture_storage_2d,
+        },
     },
     renderer::{CurrentView, RenderContext, ViewQuery},
     sync_world::MainEntity,
     view::ViewTarget,
 };
+
+/// The view-target format the compute resolve writes (`texture_storage_2d<rgba16float, write>`
+/// in `resolve.wgsl`): the HDR format [`crate::PathTracer`] asks for.
+pub const STORAGE_RESOLVE_FORMAT: TextureFormat = TextureFormat::Rgba16Float;
+
+/// Side of the compute resolve's square workgroups (`@workgroup_size(8, 8, 1)`).
+const RESOLVE_WORKGROUP: u32 = 8;
 
 /// Threads per workgroup of the ray-cast dispatch (`@workgroup_size(64)`).
 pub const CAST_WORKGROUP: u32 = 64;
@@ -111,6 +121,8 @@ pub struct PathTracePipelines {
     pub wave_layout: BindGroupLayoutDescriptor,
     pub wave_args_layout: BindGroupLayoutDescriptor,
     pub resolve_layout: BindGroupLayoutDescriptor,
+    /// The view target as a storage texture, the compute resolve's second group.
+    pub resolve_target_layout: BindGroupLayoutDescriptor,
     pub cast_layout: BindGroupLayoutDescriptor,
     pub probe_layout: BindGroupLayoutDescriptor,
     pub throughput_layout: BindGroupLayoutDescriptor,
@@ -121,6 +133,8 @@ pub struct PathTracePipelines {
     scene: HashMap<SceneFeatures, ScenePipelines>,
     wave: HashMap<SceneFeatures, WavePipelines>,
     resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
+    /// The compute resolve, for [`STORAGE_RESOLVE_FORMAT`] targets with storage usage.
+    resolve_storage: Option<CachedComputePipelineId>,
     shaders: PathTracerShaders,
     fullscreen: FullscreenShader,
 }
@@ -283,8 +297,22 @@ impl PathTracePipelines {
             )
     }
 
-    /// Queues the resolve pipeline for `format` unless it already is.
+    /// Queues the resolve pipelines for `format` unless they already are: the fragment one, and
+    /// for [`STORAGE_RESOLVE_FORMAT`] the compute one.
     pub fn queue_resolve(&mut self, cache: &PipelineCache, format: TextureFormat) {
+        if format == STORAGE_RESOLVE_FORMAT && self.resolve_storage.is_none() {
+            self.resolve_storage = Some(cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some("path_tracer_resolve_storage_pipeline".into()),
+                layout: vec![
+                    self.resolve_layout.clone(),
+                    self.resolve_target_layout.clone(),
+                ],
+                shader: self.shaders.resolve.clone(),
+                shader_defs: vec!["RESOLVE_TO_STORAGE".into()],
+                entry_point: Some("resolve_to_storage".into()),
+                ..default()
+            }));
+        }
         if self.resolve.contains_key(&format) {
             return;
         }
@@ -314,6 +342,14 @@ impl PathTracePipelines {
         format: TextureFormat,
     ) -> Option<&'a RenderPipeline> {
         cache.get_render_pipeline(*self.resolve.get(&format)?)
+    }
+
+    /// The compiled compute resolve, once ready.
+    pub fn resolve_storage_pipeline<'a>(
+        &self,
+        cache: &'a PipelineCache,
+    ) -> Option<&'a ComputePipeline> {
+        cache.get_compute_pipeline(self.resolve_storage?)
     }
 }
 
@@ -373,11 +409,18 @@ pub fn init_path_trace_pipelines(
     let resolve_layout = BindGroupLayoutDescriptor::new(
         "path_tracer_resolve_bind_group_layout",
         &BindGroupLayoutEntries::sequential(
-            ShaderStages::FRAGMENT,
+            ShaderStages::FRAGMENT | ShaderStages::COMPUTE,
             (
                 uniform::<GpuView>(),
                 storage_buffer_read_only_sized(false, accumulation_min_size()),
             ),
+        ),
+    );
+    let resolve_target_layout = BindGroupLayoutDescriptor::new(
+        "path_tracer_resolve_target_bind_group_layout",
+        &BindGroupLayoutEntries::single(
+            ShaderStages::COMPUTE,
+            texture_storage_2d(STORAGE_RESOLVE_FORMAT, StorageTextureAccess::WriteOnly),
         ),
     );
     let cast_layout = BindGroupLayoutDescriptor::new(
@@ -433,6 +476,7 @@ pub fn init_path_trace_pipelines(
         wave_layout,
         wave_args_layout,
         resolve_layout,
+        resolve_target_layout,
         cast_layout,
         probe_layout,
         throughput_layout,
@@ -443,6 +487,7 @@ pub fn init_path_trace_pipelines(
         scene: HashMap::default(),
         wave: HashMap::default(),
         resolve: HashMap::default(),
+        resolve_storage: None,
         shaders: shaders.clone(),
         fullscreen: fullscreen.clone(),
     };
@@ -502,6 +547,8 @@ enum TraceKernels<'a> {
 struct TracePlan<'a> {
     scene_bind_group: &'a BindGroup,
     resolve: &'a RenderPipeline,
+    /// The compute resolve, where its pipeline is ready (used for targets with storage usage).
+    resolve_storage: Option<&'a ComputePipeline>,
     /// `None` in a frame that only resolves (a converged or paused view).
     trace: Option<TraceKernels<'a>>,
 }
@@ -541,6 +588,7 @@ fn trace_plan<'a>(
     Some(TracePlan {
         scene_bind_group,
         resolve,
+        resolve_storage: pipelines.resolve_storage_pipeline(pipeline_cache),
         trace,
     })
 }
@@ -622,19 +670,20 @@ pub fn path_trace(
     pipelines: Res<PathTracePipelines>,
     pipeline_cache: Res<PipelineCache>,
     scene: Res<GpuScene>,
+    mut target_bind_groups: Local<HashMap<Entity, (TextureViewId, BindGroup)>>,
     mut ctx: RenderContext,
 ) {
     let (accumulation, target, camera, main_entity, read) = view.into_inner();
     let Some(TracePlan {
         scene_bind_group,
         resolve,
+        resolve_storage,
         trace,
     }) = trace_plan(accumulation, &pipelines, &pipeline_cache, &scene)
     else {
         return;
     };
-    // Only a frame that copies the image out needs the device beside the encoder.
-    let device = read.then(|| ctx.render_device().clone());
+    let device = ctx.render_device().clone();
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
     // Kernel timings go to the render diagnostics: without them, nothing is timed.
@@ -739,12 +788,67 @@ pub fn path_trace(
             );
         }
     }
-    if let Some(device) = device {
+    if read {
         readbacks.record(&device, encoder, main_entity.id(), accumulation);
     }
     // The target's first pass this frame clears it to the camera's clear colour, as the main
     // pass would have: that matters outside a viewport, and where cameras share a target.
     let attachment = target.get_unsampled_color_attachment();
+    let texture = target.main_texture();
+    let storage = resolve_storage.filter(|_| {
+        texture.usage().contains(TextureUsages::STORAGE_BINDING)
+            && texture.format() == STORAGE_RESOLVE_FORMAT
+    });
+    if let Some(storage) = storage {
+        let covers_target = camera.viewport.as_ref().is_none_or(|v| {
+            v.physical_position == UVec2::ZERO
+                && v.physical_size == UVec2::new(texture.width(), texture.height())
+        });
+        if matches!(attachment.ops.load, LoadOp::Clear(_)) && !covers_target {
+            // A pass that only clears; the compute pass then writes the viewport.
+            drop(encoder.begin_render_pass(&RenderPassDescriptor {
+                label: Some("path_tracer_clear"),
+                color_attachments: &[Some(attachment)],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            }));
+        }
+        let view_id = target.main_texture_view().id();
+        let bind_group = match target_bind_groups.get(&main_entity.id()) {
+            Some((id, group)) if *id == view_id => group.clone(),
+            _ => {
+                let group = device.create_bind_group(
+                    "path_tracer_resolve_target_bind_group",
+                    &pipeline_cache.get_bind_group_layout(&pipelines.resolve_target_layout),
+                    &BindGroupEntries::single(target.main_texture_view()),
+                );
+                // Entries of despawned cameras would otherwise stay for good.
+                if target_bind_groups.len() >= 64 {
+                    target_bind_groups.clear();
+                }
+                target_bind_groups.insert(main_entity.id(), (view_id, group.clone()));
+                group
+            }
+        };
+        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+            label: Some("path_tracer_resolve"),
+            timestamp_writes: None,
+        });
+        let span = diagnostics.pass_span(&mut pass, "path_tracer/resolve");
+        pass.set_pipeline(storage);
+        pass.set_bind_group(0, &accumulation.resolve_bind_group, &[]);
+        pass.set_bind_group(1, &bind_group, &[]);
+        let size = accumulation.size;
+        pass.dispatch_workgroups(
+            size.x.div_ceil(RESOLVE_WORKGROUP),
+            size.y.div_ceil(RESOLVE_WORKGROUP),
+            1,
+        );
+        span.end(&mut pass);
+        return;
+    }
     let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
         label: Some("path_tracer_resolve"),
         color_attachments: &[Some(attachment)],
@@ -757,7 +861,9 @@ pub fn path_trace(
         let (p, s) = (viewport.physical_position, viewport.physical_size);
         pass.set_viewport(p.x as f32, p.y as f32, s.x as f32, s.y as f32, 0.0, 1.0);
     }
+    let span = diagnostics.pass_span(&mut pass, "path_tracer/resolve");
     pass.set_pipeline(resolve);
     pass.set_bind_group(0, &accumulation.resolve_bind_group, &[]);
     pass.draw(0..3, 0..1);
+    span.end(&mut pass);
 }
