@@ -5,7 +5,7 @@
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
 //! [--schedule megakernel|wavefront] [--wave-memory BYTES] [--merge on|off] [--kernel-times]
-//! [--all-features] [--wgsl NAME=FILE ...]`
+//! [--static-frames 200] [--pipelined] [--fragment-resolve] [--all-features] [--wgsl NAME=FILE ...]`
 //!
 //! `--wgsl bvh.wgsl=variant.wgsl` replaces one of the crate's shaders before anything is measured
 //! (as in `examples/rays.rs`).
@@ -26,7 +26,16 @@
 //! Bevy still runs under a traced view), median per frame.
 //!
 //! Last, it times the CPU side of a frame for the static scene once converged (nothing
-//! dispatched), against the same app rendering raster.
+//! dispatched), against the same app rendering raster, `--static-frames` frames each.
+//!
+//! `--pipelined` runs the render world on its own thread, one frame behind the main world, as
+//! Bevy's default plugins do in a windowed app (the headless default renders each frame inside
+//! its `App::update`). The frame time is then the longer of the two worlds' CPU time and the
+//! GPU's, which is what a user's app sustains. The render world cannot be read between
+//! updates then, so rays per path (from the accumulation buffer) are not printed.
+//!
+//! `--fragment-resolve` takes storage usage off the camera's main texture, so the traced image
+//! is written into it by the fragment pass instead of the compute pass.
 //!
 //! `--all-features` adds one speck far outside the box whose material uses every optional
 //! shader feature (alpha mask, texture, normal map, transmission, culling), so the same image
@@ -37,12 +46,12 @@ use bevy::camera::RenderTarget;
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;
 use bevy::render::{
-    RenderApp,
+    pipelined_rendering::PipelinedRenderingPlugin,
     render_resource::PollType,
     renderer::{RenderAdapterInfo, RenderDevice},
 };
 use bevy_path_tracer::offline::{
-    headless_app_with, image_target, read_accumulation, trace_gpu_times,
+    headless_app_with, headless_plugins, image_target, read_accumulation, trace_gpu_times,
 };
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::{CornellBox, spawn_in};
@@ -53,11 +62,63 @@ use std::time::Instant;
 mod shader_override;
 
 fn wait_for_gpu(app: &App) {
-    let device = app.sub_app(RenderApp).world().resource::<RenderDevice>();
+    // Bevy puts the device in both worlds; the main world's is there with pipelined rendering.
+    let device = app.world().resource::<RenderDevice>();
     let _ = device.poll(PollType::Wait {
         submission_index: None,
         timeout: None,
     });
+}
+
+/// CPU milliseconds of one frame's three parts: the main world's schedule, the extraction into
+/// the render world, and the render world's schedule (which records and submits the GPU work).
+#[derive(Clone, Copy, Default)]
+struct FrameParts {
+    main: f64,
+    extract: f64,
+    render: f64,
+}
+
+/// One `App::update`, its parts timed apart: the same steps in the same order as Bevy's
+/// `SubApps::update`. With pipelined rendering the render world is on its own thread, and only
+/// the whole update is timed (as `main`).
+fn timed_update(app: &mut App, pipelined: bool) -> FrameParts {
+    let t0 = Instant::now();
+    if pipelined {
+        app.update();
+        return FrameParts {
+            main: t0.elapsed().as_secs_f64() * 1e3,
+            ..default()
+        };
+    }
+    let apps = app.sub_apps_mut();
+    apps.main.run_default_schedule();
+    let t1 = Instant::now();
+    let (mut extract, mut render) = (0.0, 0.0);
+    for sub_app in apps.sub_apps.values_mut() {
+        let t = Instant::now();
+        sub_app.extract(apps.main.world_mut());
+        let t_extracted = Instant::now();
+        sub_app.update();
+        extract += (t_extracted - t).as_secs_f64() * 1e3;
+        render += t_extracted.elapsed().as_secs_f64() * 1e3;
+    }
+    apps.main.world_mut().clear_trackers();
+    FrameParts {
+        main: (t1 - t0).as_secs_f64() * 1e3,
+        extract,
+        render,
+    }
+}
+
+/// Medians of each part over `frames`.
+fn median_parts(frames: &[FrameParts]) -> FrameParts {
+    let part = |f: fn(&FrameParts) -> f64| median(frames.iter().map(f).collect()).unwrap_or(0.0);
+    FrameParts {
+        main: part(|p| p.main),
+        extract: part(|p| p.extract),
+        render: part(|p| p.render),
+    }
 }
 
 /// The middle value (the upper one of an even count), or `None` for no values.
@@ -92,6 +153,9 @@ fn main() {
     let (mut size, mut spp_list, mut frames, mut bounces) =
         (UVec2::new(1920, 1080), vec![1u32, 4, 16], 60u32, 8u32);
     let mut all_features = false;
+    let mut static_frames = 200usize;
+    let mut pipelined = false;
+    let mut fragment_resolve = false;
     let mut roulette = PathTracer::default().russian_roulette_depth;
     let mut light_sampling = LightSampling::Mis;
     let mut dispatch = PathTracerDispatch::default();
@@ -100,6 +164,14 @@ fn main() {
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
+            continue;
+        }
+        if arg == "--fragment-resolve" {
+            fragment_resolve = true;
+            continue;
+        }
+        if arg == "--pipelined" {
+            pipelined = true;
             continue;
         }
         if arg == "--kernel-times" {
@@ -119,6 +191,7 @@ fn main() {
                     .collect()
             }
             "--frames" => frames = value.parse().expect("--frames N"),
+            "--static-frames" => static_frames = value.parse().expect("--static-frames N"),
             "--bounces" => bounces = value.parse().expect("--bounces N"),
             "--rr-depth" => roulette = value.parse().expect("--rr-depth N"),
             "--light-sampling" => {
@@ -156,7 +229,19 @@ fn main() {
     }
 
     // Render diagnostics time the trace pass with GPU timestamps where the adapter has them.
-    let mut app = headless_app_with(RenderDiagnosticsPlugin);
+    let mut app = if pipelined {
+        let mut app = App::new();
+        app.add_plugins((
+            headless_plugins().enable::<PipelinedRenderingPlugin>(),
+            PathTracerPlugin,
+            RenderDiagnosticsPlugin,
+        ));
+        app.finish();
+        app.cleanup();
+        app
+    } else {
+        headless_app_with(RenderDiagnosticsPlugin)
+    };
     shader_override::apply(&mut app, &wgsl).unwrap_or_else(|e| panic!("{e}"));
     app.insert_resource(dispatch);
     app.insert_resource(options.clone());
@@ -203,6 +288,13 @@ fn main() {
             },
         ))
         .id();
+    // `PathTracer`'s hook adds storage usage through a command: let it land, then undo it.
+    app.world_mut().flush();
+    if fragment_resolve {
+        app.world_mut()
+            .entity_mut(camera)
+            .insert(bevy::camera::CameraMainTextureUsages::default());
+    }
 
     // Warm up: pipelines compile, the BVH builds, the first samples land.
     let started = Instant::now();
@@ -223,12 +315,7 @@ fn main() {
         app.update();
     }
     let stats = app.world().get::<PathTracerStats>(camera).unwrap().clone();
-    let adapter = app
-        .sub_app(RenderApp)
-        .world()
-        .resource::<RenderAdapterInfo>()
-        .0
-        .clone();
+    let adapter = app.world().resource::<RenderAdapterInfo>().0.clone();
     println!(
         "adapter: {} ({:?}, {})",
         adapter.name, adapter.backend, adapter.driver_info
@@ -263,6 +350,7 @@ fn main() {
     let mut rows = Vec::new();
     let mut kernel_rows = Vec::new();
     let mut pass_rows = Vec::new();
+    let mut cpu_rows = Vec::new();
     for &spp in &spp_list {
         app.world_mut()
             .get_mut::<PathTracer>(camera)
@@ -277,8 +365,9 @@ fn main() {
         gpu_times.extend(trace_gpu_times(&app, &mut seen));
         gpu_times.clear();
         let t0 = Instant::now();
+        let mut parts = Vec::new();
         for _ in 0..frames {
-            app.update();
+            parts.push(timed_update(&mut app, pipelined));
             gpu_times.extend(trace_gpu_times(&app, &mut seen));
         }
         wait_for_gpu(&app);
@@ -295,10 +384,12 @@ fn main() {
         let mpaths = (size.x as f64 * size.y as f64 * spp as f64 * frames as f64) / elapsed / 1e6;
         // Rays per path over everything accumulated so far (counted on the GPU), which turns
         // paths per second into rays per second.
-        let image = read_accumulation(&mut app, camera).expect("the camera traces");
-        let rays_per_path =
-            image.rays as f64 / (size.x as f64 * size.y as f64 * image.samples.max(1) as f64);
+        let rays_per_path = (!pipelined).then(|| {
+            let image = read_accumulation(&mut app, camera).expect("the camera traces");
+            image.rays as f64 / (size.x as f64 * size.y as f64 * image.samples.max(1) as f64)
+        });
         rows.push((spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path));
+        cpu_rows.push((spp, median_parts(&parts)));
         pass_rows.push((spp, pass_gpu_times(app.world(), t0)));
         if dispatch.kernel_timings {
             let store = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
@@ -319,11 +410,24 @@ fn main() {
     );
     println!("| --- | --- | --- | --- | --- | --- | --- |");
     for (spp, ms_frame, ms_spp, gpu_ms_spp, mpaths, rays_per_path) in rows {
-        let grays = mpaths * rays_per_path * 1e-3;
         let gpu = gpu_ms_spp.map_or("–".into(), |g| format!("{g:.3}"));
+        let (per_path, grays) = rays_per_path.map_or(("–".into(), "–".into()), |r| {
+            (format!("{r:.2}"), format!("{:.2}", mpaths * r * 1e-3))
+        });
         println!(
-            "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {gpu} | {mpaths:.1} | {rays_per_path:.2} | {grays:.2} |"
+            "| {spp} | {ms_frame:.2} | {ms_spp:.3} | {gpu} | {mpaths:.1} | {per_path} | {grays} |"
         );
+    }
+    if !pipelined {
+        println!();
+        println!("| spp/frame | CPU ms per frame (median): main | extract | render |");
+        println!("| --- | --- | --- | --- |");
+        for (spp, p) in &cpu_rows {
+            println!(
+                "| {spp} | {:.3} | {:.3} | {:.3} |",
+                p.main, p.extract, p.render
+            );
+        }
     }
     // Every GPU span Bevy's render diagnostics recorded, the trace among them: what else a
     // traced frame costs on the GPU (the raster passes still run under a traced view).
@@ -371,15 +475,16 @@ fn main() {
     }
     wait_for_gpu(&app);
     let frame_times = |app: &mut App| {
-        let mut times: Vec<f64> = (0..200)
-            .map(|_| {
-                let t0 = Instant::now();
-                app.update();
-                t0.elapsed().as_secs_f64() * 1e3
-            })
+        let parts: Vec<FrameParts> = (0..static_frames.max(1))
+            .map(|_| timed_update(app, pipelined))
+            .collect();
+        let mut times: Vec<f64> = parts
+            .iter()
+            .map(|p| p.main + p.extract + p.render)
             .collect();
         times.sort_by(f64::total_cmp);
-        (times[100], times[20], times[180])
+        let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+        (at(0.5), at(0.1), at(0.9), median_parts(&parts))
     };
     let traced = frame_times(&mut app);
     // The same app rendering raster, for what Bevy's frame costs without the tracer's work.
@@ -392,9 +497,14 @@ fn main() {
     }
     let raster = frame_times(&mut app);
     println!();
-    println!("| static scene, 200 frames | median ms/frame | 10th–90th percentile |");
-    println!("| --- | --- | --- |");
-    for (name, (median, low, high)) in [("path traced, converged", traced), ("raster", raster)] {
-        println!("| {name} | {median:.3} | {low:.3}–{high:.3} |");
+    println!(
+        "| static scene, {static_frames} frames | median ms/frame | 10th–90th percentile | main | extract | render |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- |");
+    for (name, (median, low, high, p)) in [("path traced, converged", traced), ("raster", raster)] {
+        println!(
+            "| {name} | {median:.3} | {low:.3}–{high:.3} | {:.3} | {:.3} | {:.3} |",
+            p.main, p.extract, p.render
+        );
     }
 }
