@@ -18,6 +18,7 @@ use bevy::core_pipeline::FullscreenShader;
 use bevy::core_pipeline::prepass::{
     DeferredPrepass, DepthPrepass, MotionVectorPrepass, NormalPrepass,
 };
+use bevy::ecs::system::SystemParam;
 use bevy::pbr::{LightEntity, ViewLightEntities};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -593,6 +594,30 @@ fn trace_plan<'a>(
     })
 }
 
+/// What [`trace_plan`] reads besides the view: one parameter for the pass and the run conditions
+/// that must agree with it.
+#[derive(SystemParam)]
+pub struct TracePlanner<'w> {
+    pipelines: Res<'w, PathTracePipelines>,
+    pipeline_cache: Res<'w, PipelineCache>,
+    scene: Res<'w, GpuScene>,
+}
+
+impl TracePlanner<'_> {
+    fn plan(&self, accumulation: &ViewAccumulation) -> Option<TracePlan<'_>> {
+        trace_plan(
+            accumulation,
+            &self.pipelines,
+            &self.pipeline_cache,
+            &self.scene,
+        )
+    }
+
+    fn traces(&self, accumulation: &ViewAccumulation) -> bool {
+        self.plan(accumulation).is_some()
+    }
+}
+
 /// Run condition of Bevy's prepass and main-pass sets in `Core3d`: false for a view whose image
 /// the path tracer writes over this frame, so that no raster work is spent on it (draw calls,
 /// clustering, and the GPU time of both; `docs/BENCHMARKS.md`). A view with a depth, normal,
@@ -601,14 +626,9 @@ fn trace_plan<'a>(
 pub fn rasterizes_view(
     current: Res<CurrentView>,
     views: Query<&ViewAccumulation>,
-    pipelines: Res<PathTracePipelines>,
-    pipeline_cache: Res<PipelineCache>,
-    scene: Res<GpuScene>,
+    planner: TracePlanner,
 ) -> bool {
-    views
-        .get(current.0)
-        .ok()
-        .is_none_or(|a| trace_plan(a, &pipelines, &pipeline_cache, &scene).is_none())
+    views.get(current.0).ok().is_none_or(|a| !planner.traces(a))
 }
 
 /// Run condition of Bevy's prepass set: [`rasterizes_view`], or the view asked for a prepass.
@@ -624,12 +644,9 @@ pub fn runs_prepass(
         )>,
     >,
     views: Query<&ViewAccumulation>,
-    pipelines: Res<PathTracePipelines>,
-    pipeline_cache: Res<PipelineCache>,
-    scene: Res<GpuScene>,
+    planner: TracePlanner,
 ) -> bool {
-    prepasses.contains(current.0)
-        || rasterizes_view(current, views, pipelines, pipeline_cache, scene)
+    prepasses.contains(current.0) || rasterizes_view(current, views, planner)
 }
 
 /// Takes the directional lights' shadow cascades of every view the trace draws this frame out
@@ -640,12 +657,10 @@ pub fn runs_prepass(
 pub fn skip_shadow_cascades_of_traced_views(
     mut views: Query<(&ViewAccumulation, &mut ViewLightEntities)>,
     light_views: Query<&LightEntity>,
-    pipelines: Res<PathTracePipelines>,
-    pipeline_cache: Res<PipelineCache>,
-    scene: Res<GpuScene>,
+    planner: TracePlanner,
 ) {
     for (accumulation, mut lights) in &mut views {
-        if trace_plan(accumulation, &pipelines, &pipeline_cache, &scene).is_some() {
+        if planner.traces(accumulation) {
             lights
                 .lights
                 .retain(|&e| !matches!(light_views.get(e), Ok(LightEntity::Directional { .. })));
@@ -667,19 +682,18 @@ pub fn path_trace(
         Has<ReadbackRequest>,
     )>,
     readbacks: Res<RenderReadbacks>,
-    pipelines: Res<PathTracePipelines>,
-    pipeline_cache: Res<PipelineCache>,
-    scene: Res<GpuScene>,
+    planner: TracePlanner,
     mut target_bind_groups: Local<HashMap<Entity, (TextureViewId, BindGroup)>>,
     mut ctx: RenderContext,
 ) {
     let (accumulation, target, camera, main_entity, read) = view.into_inner();
+    let (pipelines, pipeline_cache) = (&planner.pipelines, &planner.pipeline_cache);
     let Some(TracePlan {
         scene_bind_group,
         resolve,
         resolve_storage,
         trace,
-    }) = trace_plan(accumulation, &pipelines, &pipeline_cache, &scene)
+    }) = planner.plan(accumulation)
     else {
         return;
     };
@@ -687,7 +701,7 @@ pub fn path_trace(
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
     // Kernel timings go to the render diagnostics: without them, nothing is timed.
-    let kernel_sum = pipelines.kernel_times_pipeline(&pipeline_cache);
+    let kernel_sum = pipelines.kernel_times_pipeline(pipeline_cache);
     let kernel_timer = accumulation
         .kernel_timer
         .as_ref()
