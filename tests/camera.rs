@@ -264,9 +264,16 @@ fn target_has_storage(t: &mut TestApp) -> bool {
 /// A traced camera gets storage usage on its main texture, and the compute pass that then
 /// writes the image into it gives exactly what the fragment pass gives where that usage was
 /// taken away again, pixel for pixel, in a converged image (so both read the same samples).
+/// With MSAA too, where the view target has a multisampled texture beside the one written.
 #[test]
 fn compute_and_fragment_resolves_write_the_same_image() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    for msaa in [Msaa::Off, Msaa::Sample4] {
+        resolves_agree(msaa);
+    }
+}
+
+fn resolves_agree(msaa: Msaa) {
     let size = UVec2::new(24, 16);
     let tracer = PathTracer {
         max_bounces: 2,
@@ -275,6 +282,7 @@ fn compute_and_fragment_resolves_write_the_same_image() {
         ..default()
     };
     let mut t = test_app(size, Vec3::new(0.0, 0.5, 2.0), Vec3::ZERO, tracer);
+    t.app.world_mut().entity_mut(t.camera).insert(msaa);
     // A lit floor under an emissive panel: soft gradients and a hard edge to compare.
     spawn_mesh(
         &mut t.app,
@@ -333,5 +341,5 @@ fn compute_and_fragment_resolves_write_the_same_image() {
         "the samples changed with the texture usages"
     );
     let (_, fragment) = read_image_target(&mut t.app, &t.target).unwrap();
-    assert_eq!(compute, fragment, "the two resolves differ");
+    assert_eq!(compute, fragment, "{msaa:?}: the two resolves differ");
 }
