@@ -5,7 +5,8 @@
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
 //! [--schedule megakernel|wavefront] [--wave-memory BYTES] [--merge on|off] [--kernel-times]
-//! [--static-frames 200] [--pipelined] [--fragment-resolve] [--all-features] [--wgsl NAME=FILE ...]`
+//! [--static-frames 200] [--pipelined] [--fragment-resolve] [--sun] [--all-features]
+//! [--wgsl NAME=FILE ...]`
 //!
 //! `--wgsl bvh.wgsl=variant.wgsl` replaces one of the crate's shaders before anything is measured
 //! (as in `examples/rays.rs`).
@@ -36,6 +37,10 @@
 //!
 //! `--fragment-resolve` takes storage usage off the camera's main texture, so the traced image
 //! is written into it by the fragment pass instead of the compute pass.
+//!
+//! `--sun` adds a directional light with shadow maps above the box (its roof keeps the light
+//! out), whose four shadow cascades Bevy renders for a raster view and not for a traced one; the
+//! GPU spans of the static scene's raster frames are printed as well, to show what they cost.
 //!
 //! `--all-features` adds one speck far outside the box whose material uses every optional
 //! shader feature (alpha mask, texture, normal map, transmission, culling), so the same image
@@ -156,6 +161,7 @@ fn main() {
     let mut static_frames = 200usize;
     let mut pipelined = false;
     let mut fragment_resolve = false;
+    let mut sun = false;
     let mut roulette = PathTracer::default().russian_roulette_depth;
     let mut light_sampling = LightSampling::Mis;
     let mut dispatch = PathTracerDispatch::default();
@@ -164,6 +170,10 @@ fn main() {
     while let Some(arg) = args.next() {
         if arg == "--all-features" {
             all_features = true;
+            continue;
+        }
+        if arg == "--sun" {
+            sun = true;
             continue;
         }
         if arg == "--fragment-resolve" {
@@ -257,6 +267,15 @@ fn main() {
         .add(Image::default());
     spawn_in(app.world_mut(), |commands, meshes, materials| {
         CornellBox::spawn(commands, meshes, materials);
+        if sun {
+            commands.spawn((
+                DirectionalLight {
+                    shadow_maps_enabled: true,
+                    ..default()
+                },
+                Transform::default().looking_to(Vec3::new(0.3, -1.0, 0.4), Vec3::Y),
+            ));
+        }
         if all_features {
             commands.spawn((
                 Mesh3d(meshes.add(Sphere::new(1e-3).mesh().uv(8, 4))),
@@ -486,7 +505,9 @@ fn main() {
         let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
         (at(0.5), at(0.1), at(0.9), median_parts(&parts))
     };
+    let traced_since = Instant::now();
     let traced = frame_times(&mut app);
+    let traced_passes = pass_gpu_times(app.world(), traced_since);
     // The same app rendering raster, for what Bevy's frame costs without the tracer's work.
     app.world_mut()
         .get_mut::<PathTracer>(camera)
@@ -495,7 +516,9 @@ fn main() {
     for _ in 0..20 {
         app.update();
     }
+    let raster_since = Instant::now();
     let raster = frame_times(&mut app);
+    let raster_passes = pass_gpu_times(app.world(), raster_since);
     println!();
     println!(
         "| static scene, {static_frames} frames | median ms/frame | 10th–90th percentile | main | extract | render |"
@@ -506,5 +529,16 @@ fn main() {
             "| {name} | {median:.3} | {low:.3}–{high:.3} | {:.3} | {:.3} | {:.3} |",
             p.main, p.extract, p.render
         );
+    }
+    for (name, passes) in [
+        ("path traced, converged", traced_passes),
+        ("raster", raster_passes),
+    ] {
+        println!();
+        println!("| static scene, {name}: GPU span | ms per frame (median) | frames |");
+        println!("| --- | --- | --- |");
+        for (path, ms, n) in passes {
+            println!("| {path} | {ms:.3} | {n} |");
+        }
     }
 }
