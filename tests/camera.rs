@@ -243,6 +243,66 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         4,
         "cascades of a raster view"
     );
+
+    // Traced again, then the viewport moves: accumulation restarts and the trace draws the very
+    // next frame, with no raster pass in between; the old viewport's pixels show the clear colour
+    // and the new ones the traced image at once.
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .enabled = true;
+    let mut frames = 0;
+    while samples(&t) < 2 {
+        t.app.update();
+        frames += 1;
+        assert!(frames < 2000, "the view never traced again");
+    }
+    let moved = UVec2::new(16, 12);
+    t.app
+        .world_mut()
+        .get_mut::<Camera>(t.camera)
+        .unwrap()
+        .viewport
+        .as_mut()
+        .unwrap()
+        .physical_position = moved;
+    let resets = |t: &TestApp| {
+        t.app
+            .world()
+            .get::<PathTracerStats>(t.camera)
+            .unwrap()
+            .resets
+    };
+    let (resets_before, runs_before) = (resets(&t), runs.load(Ordering::Relaxed));
+    for _ in 0..5 {
+        t.app.update();
+    }
+    assert!(
+        resets(&t) > resets_before,
+        "moving the viewport restarted nothing"
+    );
+    assert_eq!(
+        runs.load(Ordering::Relaxed),
+        runs_before,
+        "the main pass ran when the viewport moved"
+    );
+    let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
+    for y in 0..size.y {
+        for x in 0..size.x {
+            let p = &pixels[4 * (y * size.x + x) as usize..][..4];
+            let inside = (moved.x..moved.x + inner.x).contains(&x)
+                && (moved.y..moved.y + inner.y).contains(&y);
+            if inside {
+                assert!(
+                    p[0] > 200 && p[2] == 0,
+                    "({x}, {y}) in the moved viewport shows {p:?}"
+                );
+            } else {
+                assert_eq!(p[..3], [0, 0, 255], "({x}, {y}) outside the moved viewport");
+            }
+        }
+    }
 }
 
 /// Whether the camera's view target in the render world has storage usage, which decides

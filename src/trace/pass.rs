@@ -806,7 +806,8 @@ pub fn path_trace(
         readbacks.record(&device, encoder, main_entity.id(), accumulation);
     }
     // The target's first pass this frame clears it to the camera's clear colour, as the main
-    // pass would have: that matters outside a viewport, and where cameras share a target.
+    // pass would have. Bevy's upscaling copies only the viewport to the output, but effects that
+    // read the main texture beyond it (bloom's mips, say) then see what they see under raster.
     let attachment = target.get_unsampled_color_attachment();
     let texture = target.main_texture();
     let storage = resolve_storage.filter(|_| {
