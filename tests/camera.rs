@@ -204,21 +204,7 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         "cascades of a traced view"
     );
     let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
-    for y in 0..size.y {
-        for x in 0..size.x {
-            let p = &pixels[4 * (y * size.x + x) as usize..][..4];
-            let inside = (corner.x..corner.x + inner.x).contains(&x)
-                && (corner.y..corner.y + inner.y).contains(&y);
-            if inside {
-                assert!(
-                    p[0] > 200 && p[2] == 0,
-                    "({x}, {y}) in the viewport shows {p:?}"
-                );
-            } else {
-                assert_eq!(p[..3], [0, 0, 255], "({x}, {y}) outside the viewport");
-            }
-        }
-    }
+    assert_red_in_blue(&pixels, size, corner, inner);
     // Raster again: the main pass runs every frame, and the viewport's surroundings are the same.
     let raster = settled_raster(&mut t, |p| p.chunks_exact(4).any(|p| p[0] > 0));
     let outside = |p: &[u8]| {
@@ -288,18 +274,28 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         "the main pass ran when the viewport moved"
     );
     let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
+    assert_red_in_blue(&pixels, size, moved, inner);
+}
+
+/// Asserts that the RGBA8 image of `size` shows the red traced wall inside the viewport at
+/// `corner` of `inner` pixels, and the blue clear colour everywhere else.
+fn assert_red_in_blue(pixels: &[u8], size: UVec2, corner: UVec2, inner: UVec2) {
     for y in 0..size.y {
         for x in 0..size.x {
             let p = &pixels[4 * (y * size.x + x) as usize..][..4];
-            let inside = (moved.x..moved.x + inner.x).contains(&x)
-                && (moved.y..moved.y + inner.y).contains(&y);
+            let inside = (corner.x..corner.x + inner.x).contains(&x)
+                && (corner.y..corner.y + inner.y).contains(&y);
             if inside {
                 assert!(
                     p[0] > 200 && p[2] == 0,
-                    "({x}, {y}) in the moved viewport shows {p:?}"
+                    "({x}, {y}) in the viewport at {corner} shows {p:?}"
                 );
             } else {
-                assert_eq!(p[..3], [0, 0, 255], "({x}, {y}) outside the moved viewport");
+                assert_eq!(
+                    p[..3],
+                    [0, 0, 255],
+                    "({x}, {y}) outside the viewport at {corner}"
+                );
             }
         }
     }
