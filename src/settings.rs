@@ -121,8 +121,6 @@ impl Default for PathTracer {
     }
 }
 
-/// What the path tracer has done for this camera, updated every frame from the render world.
-///
 /// Adds storage usage to the main texture of a camera that gains a [`PathTracer`].
 fn allow_storage_resolve(mut world: DeferredWorld, context: HookContext) {
     let usages = world
@@ -135,6 +133,8 @@ fn allow_storage_resolve(mut world: DeferredWorld, context: HookContext) {
         .insert(usages.with(TextureUsages::STORAGE_BINDING));
 }
 
+/// What the path tracer has done for this camera, updated every frame from the render world.
+///
 /// Added automatically with [`PathTracer`]. All zeros while the camera renders raster.
 #[derive(Component, Reflect, Clone, Debug, Default, PartialEq)]
 #[reflect(Component, Default, Clone)]
