@@ -3,7 +3,10 @@
 //! each primary hit one cosine-distributed ray about the facing geometric normal, both
 //! closest-hit and unbounded. `ray_bench.wgsl` traces it three ways: both rays in one dispatch
 //! (tray_racing's), and primary and secondary rays in two dispatches, so that each kind is
-//! timed on its own. Rays are counted in the shader, not estimated.
+//! timed on its own. Rays are counted in the shader, not estimated: by a build of it with
+//! counters, run untimed on the same rays, since counting costs the timed dispatches time (as
+//! tray_racing counts with a separate build). [`measure`] checks that both builds trace the same
+//! rays.
 
 use crate::gpu_types::{GpuThroughputHit, GpuThroughputView};
 use crate::offline::{OfflineError, read_buffer, wait_for_batch_pipeline};
@@ -107,10 +110,14 @@ pub struct ThroughputImage {
 }
 
 struct Resources {
-    pipelines: [ComputePipeline; 3],
+    /// Combined, primary, secondary: without the ray counters, for timing.
+    timed: [ComputePipeline; 3],
+    /// The same with the counters.
+    counted: [ComputePipeline; 3],
     bind_group: BindGroup,
     counts: Buffer,
     distances: Buffer,
+    pixels: u64,
     groups: UVec2,
 }
 
@@ -126,28 +133,30 @@ fn prepare(
             size.x, size.y
         )));
     }
-    let queue = |p: &mut PathTracePipelines, cache: &PipelineCache, scene: &GpuScene| {
-        p.queue_throughput(cache, scene.features)
-    };
-    let ids = ThroughputPipelines {
-        combined: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).combined)?,
-        primary: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).primary)?,
-        secondary: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).secondary)?,
-    };
+    let mut ids = Vec::new();
+    for counted in [false, true] {
+        let queue = |p: &mut PathTracePipelines, cache: &PipelineCache, scene: &GpuScene| {
+            p.queue_throughput(cache, scene.features, counted)
+        };
+        ids.push(ThroughputPipelines {
+            combined: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).combined)?,
+            primary: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).primary)?,
+            secondary: wait_for_batch_pipeline(app, |p, c, s| queue(p, c, s).secondary)?,
+        });
+    }
     let world = app.sub_app(RenderApp).world();
     let device = world.resource::<RenderDevice>();
     let cache = world.resource::<PipelineCache>();
-    let pipeline = |id| {
-        cache
-            .get_compute_pipeline(id)
-            .cloned()
-            .ok_or_else(|| OfflineError::Gpu("the throughput pipeline is not ready".into()))
+    let pipelines = |ids: &ThroughputPipelines| -> Result<[ComputePipeline; 3], OfflineError> {
+        let get = |id| {
+            cache
+                .get_compute_pipeline(id)
+                .cloned()
+                .ok_or_else(|| OfflineError::Gpu("the throughput pipeline is not ready".into()))
+        };
+        Ok([get(ids.combined)?, get(ids.primary)?, get(ids.secondary)?])
     };
-    let pipelines = [
-        pipeline(ids.combined)?,
-        pipeline(ids.primary)?,
-        pipeline(ids.secondary)?,
-    ];
+    let (timed, counted) = (pipelines(&ids[0])?, pipelines(&ids[1])?);
     let pixels = size.x as u64 * size.y as u64;
     let view = device.create_buffer_with_data(&BufferInitDescriptor {
         label: Some("path_tracer_throughput_view"),
@@ -184,21 +193,25 @@ fn prepare(
         )),
     );
     Ok(Resources {
-        pipelines,
+        timed,
+        counted,
         bind_group,
         counts,
         distances,
+        pixels,
         groups: UVec2::new(size.x.div_ceil(WORKGROUP), size.y.div_ceil(WORKGROUP)),
     })
 }
 
-/// Records one dispatch of pipeline `which` (0 combined, 1 primary, 2 secondary), with
-/// timestamps at `query` and `query + 1` when a query set is given.
+/// Records one dispatch of pipeline `which` (0 combined, 1 primary, 2 secondary), from the build
+/// with ray counters when `counted`, with timestamps at `query` and `query + 1` when a query set
+/// is given.
 fn dispatch(
     encoder: &mut CommandEncoder,
     world: &World,
     r: &Resources,
     which: usize,
+    counted: bool,
     timestamps: Option<(&wgpu::QuerySet, u32)>,
 ) {
     let scene = world.resource::<GpuScene>();
@@ -210,7 +223,11 @@ fn dispatch(
             end_of_pass_write_index: Some(q + 1),
         }),
     });
-    pass.set_pipeline(&r.pipelines[which]);
+    pass.set_pipeline(if counted {
+        &r.counted[which]
+    } else {
+        &r.timed[which]
+    });
     pass.set_bind_group(
         0,
         scene.bind_group.as_ref().expect("checked by prepare"),
@@ -218,6 +235,14 @@ fn dispatch(
     );
     pass.set_bind_group(1, &r.bind_group, &[]);
     pass.dispatch_workgroups(r.groups.x, r.groups.y, 1);
+}
+
+fn read_distances(world: &World, r: &Resources) -> Result<Vec<Vec2>, OfflineError> {
+    let data = read_buffer(world, &r.distances, r.pixels * 8)?;
+    Ok(bytemuck::cast_slice::<u8, [f32; 2]>(&data)
+        .iter()
+        .map(|d| Vec2::from(*d))
+        .collect())
 }
 
 fn read_counts(world: &World, r: &Resources) -> Result<[u64; 2], OfflineError> {
@@ -241,18 +266,14 @@ pub fn trace_distances(
     let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
     encoder.clear_buffer(&r.counts, 0, None);
     if split {
-        dispatch(&mut encoder, world, &r, 1, None);
-        dispatch(&mut encoder, world, &r, 2, None);
+        dispatch(&mut encoder, world, &r, 1, true, None);
+        dispatch(&mut encoder, world, &r, 2, true, None);
     } else {
-        dispatch(&mut encoder, world, &r, 0, None);
+        dispatch(&mut encoder, world, &r, 0, true, None);
     }
     world.resource::<RenderQueue>().submit([encoder.finish()]);
     let [primary_rays, secondary_rays] = read_counts(world, &r)?;
-    let data = read_buffer(world, &r.distances, size.x as u64 * size.y as u64 * 8)?;
-    let distances = bytemuck::cast_slice::<u8, [f32; 2]>(&data)
-        .iter()
-        .map(|d| Vec2::from(*d))
-        .collect();
+    let distances = read_distances(world, &r)?;
     Ok(ThroughputImage {
         distances,
         primary_rays,
@@ -304,19 +325,15 @@ pub fn measure(
     for _ in 0..warmup {
         let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
         for which in 0..3 {
-            dispatch(&mut encoder, world, &r, which, None);
+            dispatch(&mut encoder, world, &r, which, false, None);
         }
         queue.submit([encoder.finish()]);
         wait();
     }
 
-    // times[which][k]; the counters sum over every timed dispatch of each kind.
+    // times[which][k]
     let mut times: [Vec<f64>; 3] = Default::default();
-    let mut counts = [[0u64; 2]; 2];
-    for (round, kinds) in [[0usize].as_slice(), &[1, 2]].into_iter().enumerate() {
-        let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
-        encoder.clear_buffer(&r.counts, 0, None);
-        queue.submit([encoder.finish()]);
+    for kinds in [[0usize].as_slice(), &[1, 2]] {
         if timestamps {
             let per_round = 2 * kinds.len() as u32;
             let batch = (MAX_QUERIES / per_round).min(iterations);
@@ -341,7 +358,7 @@ pub fn measure(
                 for k in 0..n {
                     for (j, &which) in kinds.iter().enumerate() {
                         let q = k * per_round + 2 * j as u32;
-                        dispatch(&mut encoder, world, &r, which, Some((&set, q)));
+                        dispatch(&mut encoder, world, &r, which, false, Some((&set, q)));
                     }
                 }
                 encoder.resolve_query_set(&set, 0..n * per_round, &resolved, 0);
@@ -362,7 +379,7 @@ pub fn measure(
                 for &which in kinds {
                     let mut encoder =
                         device.create_command_encoder(&CommandEncoderDescriptor::default());
-                    dispatch(&mut encoder, world, &r, which, None);
+                    dispatch(&mut encoder, world, &r, which, false, None);
                     let start = Instant::now();
                     queue.submit([encoder.finish()]);
                     wait();
@@ -370,17 +387,36 @@ pub fn measure(
                 }
             }
         }
-        counts[round] = read_counts(world, &r)?;
     }
 
-    let per_dispatch = |total: u64| -> Result<u64, OfflineError> {
-        if !total.is_multiple_of(iterations as u64) {
-            return Err(OfflineError::Gpu(format!(
-                "{total} rays over {iterations} identical dispatches: the ray counter is wrong"
-            )));
+    // The rays, counted by the build with counters, untimed; the timed build's own output (the
+    // last split dispatches wrote every pixel) says how many secondary rays it traced, which
+    // must be the same.
+    let pixels = r.pixels;
+    let timed_secondary = read_distances(world, &r)?
+        .iter()
+        .filter(|d| d.y != -2.0)
+        .count() as u64;
+    let count = |kinds: &[usize]| -> Result<[u64; 2], OfflineError> {
+        let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+        encoder.clear_buffer(&r.counts, 0, None);
+        for &which in kinds {
+            dispatch(&mut encoder, world, &r, which, true, None);
         }
-        Ok(total / iterations as u64)
+        queue.submit([encoder.finish()]);
+        read_counts(world, &r)
     };
+    let [combined_primary, combined_secondary] = count(&[0])?;
+    let [primary_rays, secondary_rays] = count(&[1, 2])?;
+    let combined_rays = combined_primary + combined_secondary;
+    // A ray that grazes an edge may land differently in two compilations of the same test.
+    let tolerance = pixels / 10_000;
+    if primary_rays != pixels || secondary_rays.abs_diff(timed_secondary) > tolerance {
+        return Err(OfflineError::Gpu(format!(
+            "the counting build traced {primary_rays} primary and {secondary_rays} secondary rays \
+             over {pixels} pixels, the timed build {timed_secondary} secondary rays"
+        )));
+    }
     let timing = |which: usize, rays: u64| {
         let (median_seconds, min_seconds, max_seconds) = median(times[which].clone());
         DispatchTiming {
@@ -390,8 +426,6 @@ pub fn measure(
             max_seconds,
         }
     };
-    let combined_rays = per_dispatch(counts[0][0])? + per_dispatch(counts[0][1])?;
-    let (primary_rays, secondary_rays) = (per_dispatch(counts[1][0])?, per_dispatch(counts[1][1])?);
     if combined_rays != primary_rays + secondary_rays {
         return Err(OfflineError::Gpu(format!(
             "the combined dispatch traced {combined_rays} rays, the split ones {primary_rays} + \

@@ -62,11 +62,12 @@ fn compose_all(features: SceneFeatures) {
         }
     }
     // The FullscreenShader vertex stage is Bevy's; the resolve shader only needs its output.
-    // The resolve shader is both a fragment stage and, with `RESOLVE_TO_STORAGE`, a compute one.
-    let variants = ENTRY_POINTS
-        .iter()
-        .map(|&name| (name, None))
-        .chain([("resolve", Some("RESOLVE_TO_STORAGE"))]);
+    // The resolve shader is both a fragment stage and, with `RESOLVE_TO_STORAGE`, a compute one;
+    // the ray benchmark is compiled with and without its ray counters.
+    let variants = ENTRY_POINTS.iter().map(|&name| (name, None)).chain([
+        ("resolve", Some("RESOLVE_TO_STORAGE")),
+        ("ray_bench", Some("COUNT_RAYS")),
+    ]);
     for (name, def) in variants {
         let (path, text) = source(name);
         let mut shader_defs = shader_defs.clone();

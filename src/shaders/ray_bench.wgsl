@@ -10,14 +10,18 @@
 #import bevy_path_tracer::rng::{rng_seed, rand_vec2}
 
 @group(1) @binding(0) var<uniform> view: ThroughputView;
-/// Rays traced, primary then secondary, summed over every dispatch since the last clear.
+/// Rays traced, primary then secondary, summed over every dispatch since the last clear; only
+/// written with `COUNT_RAYS`, which the timed dispatches leave out (two atomics and two barriers
+/// per workgroup cost them 1.4 % on an H100), as tray_racing counts in a separate build.
 @group(1) @binding(1) var<storage, read_write> ray_counts: array<atomic<u32>, 2>;
 /// Per pixel: primary t and secondary t (−1 for a miss, −2 where no secondary ray was traced).
 @group(1) @binding(2) var<storage, read_write> distances: array<vec2<f32>>;
 /// Per pixel: the primary hit, written by `primary_rays` and read by `secondary_rays`.
 @group(1) @binding(3) var<storage, read_write> primary_hits: array<ThroughputHit>;
 
+#ifdef COUNT_RAYS
 var<workgroup> group_counts: array<atomic<u32>, 2>;
+#endif
 
 fn encode_octahedral(n: vec3<f32>) -> u32 {
     var p = n.xy / (abs(n.x) + abs(n.y) + abs(n.z));
@@ -60,6 +64,7 @@ fn trace_secondary(origin: vec3<f32>, n: vec3<f32>, pixel_index: u32) -> f32 {
 }
 
 fn count_rays(local_index: u32, primary: u32, secondary: u32) {
+#ifdef COUNT_RAYS
     if local_index == 0u {
         atomicStore(&group_counts[0], 0u);
         atomicStore(&group_counts[1], 0u);
@@ -76,6 +81,7 @@ fn count_rays(local_index: u32, primary: u32, secondary: u32) {
         atomicAdd(&ray_counts[0], atomicLoad(&group_counts[0]));
         atomicAdd(&ray_counts[1], atomicLoad(&group_counts[1]));
     }
+#endif
 }
 
 /// Both rays in one thread: tray_racing's dispatch.

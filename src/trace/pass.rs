@@ -105,7 +105,8 @@ impl WavePipelines {
     }
 }
 
-/// The ray-throughput benchmark's three dispatches (`ray_bench.wgsl`).
+/// The ray-throughput benchmark's three dispatches (`ray_bench.wgsl`), compiled with or without
+/// the ray counters.
 #[derive(Clone, Copy, Debug)]
 pub struct ThroughputPipelines {
     pub combined: CachedComputePipelineId,
@@ -130,7 +131,7 @@ pub struct PathTracePipelines {
     pub kernel_times_layout: BindGroupLayoutDescriptor,
     probe: Option<CachedComputePipelineId>,
     kernel_times: Option<CachedComputePipelineId>,
-    throughput: HashMap<SceneFeatures, ThroughputPipelines>,
+    throughput: HashMap<(SceneFeatures, bool), ThroughputPipelines>,
     scene: HashMap<SceneFeatures, ScenePipelines>,
     wave: HashMap<SceneFeatures, WavePipelines>,
     resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
@@ -250,21 +251,27 @@ impl PathTracePipelines {
     }
 
     /// Queues the ray-throughput benchmark's pipelines for `features` on first use
-    /// (`throughput::measure`).
+    /// (`throughput::measure`); `counted` compiles in the ray counters (`COUNT_RAYS`), which
+    /// the timed dispatches leave out.
     pub fn queue_throughput(
         &mut self,
         cache: &PipelineCache,
         features: SceneFeatures,
+        counted: bool,
     ) -> ThroughputPipelines {
-        if let Some(p) = self.throughput.get(&features) {
+        if let Some(p) = self.throughput.get(&(features, counted)) {
             return *p;
+        }
+        let mut shader_defs = features.shader_defs();
+        if counted {
+            shader_defs.push("COUNT_RAYS".into());
         }
         let queue = |entry_point: &'static str| {
             cache.queue_compute_pipeline(ComputePipelineDescriptor {
                 label: Some(format!("path_tracer_{entry_point}_pipeline").into()),
                 layout: vec![self.scene_layout.clone(), self.throughput_layout.clone()],
                 shader: self.shaders.ray_bench.clone(),
-                shader_defs: features.shader_defs(),
+                shader_defs: shader_defs.clone(),
                 entry_point: Some(entry_point.into()),
                 ..default()
             })
@@ -274,7 +281,7 @@ impl PathTracePipelines {
             primary: queue("primary_rays"),
             secondary: queue("secondary_rays"),
         };
-        self.throughput.insert(features, p);
+        self.throughput.insert((features, counted), p);
         p
     }
 
