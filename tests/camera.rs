@@ -2,7 +2,7 @@
 //! edges agrees with Bevy's rasteriser pixel for pixel.
 
 use crate::common::{GPU, TestApp, lambert, settled_raster, spawn_mesh, test_app};
-use bevy::camera::{CameraMainTextureUsages, Exposure, Viewport};
+use bevy::camera::{CameraMainTextureUsages, Exposure, RenderTarget, Viewport};
 use bevy::core_pipeline::{Core3d, Core3dSystems};
 use bevy::pbr::{LightEntity, ViewLightEntities};
 use bevy::prelude::*;
@@ -398,4 +398,103 @@ fn resolves_agree(msaa: Msaa) {
     );
     let (_, fragment) = read_image_target(&mut t.app, &t.target).unwrap();
     assert_eq!(compute, fragment, "{msaa:?}: the two resolves differ");
+}
+
+/// Split screen: a raster camera and a traced camera draw the two halves of one target, whichever
+/// of them draws first. The traced camera's main texture has storage usage and is HDR, the raster
+/// camera's is neither, so the two share no main texture; each half must still reach the target,
+/// the trace must leave the raster half alone and the raster camera the traced half. The halves
+/// are told apart by exposure: the raster camera's is 2 EV lower.
+#[test]
+fn a_raster_camera_and_a_traced_camera_draw_their_halves_of_one_target() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let size = UVec2::new(32, 16);
+    let bright = (1.0f32 / 1.2).log2();
+    let viewport = |x: u32| {
+        Some(Viewport {
+            physical_position: UVec2::new(x, 0),
+            physical_size: UVec2::new(16, 16),
+            ..default()
+        })
+    };
+    for raster_order in [-1, 1] {
+        let tracer = PathTracer {
+            max_bounces: 0,
+            ..default()
+        };
+        let mut t = test_app(size, Vec3::ZERO, Vec3::NEG_Z, tracer);
+        t.app
+            .insert_resource(ClearColor(Color::srgb(0.0, 0.0, 1.0)));
+        t.app.world_mut().entity_mut(t.camera).insert((
+            Camera {
+                viewport: viewport(16),
+                ..default()
+            },
+            Exposure { ev100: bright },
+        ));
+        t.app.world_mut().spawn((
+            Camera3d::default(),
+            Camera {
+                viewport: viewport(0),
+                order: raster_order,
+                ..default()
+            },
+            RenderTarget::Image(t.target.clone().into()),
+            Transform::default().looking_at(Vec3::NEG_Z, Vec3::Y),
+            bevy::core_pipeline::tonemapping::Tonemapping::None,
+            Msaa::Off,
+            Exposure {
+                ev100: bright + 2.0,
+            },
+        ));
+        spawn_mesh(
+            &mut t.app,
+            Rectangle::new(20.0, 20.0).mesh().build(),
+            StandardMaterial {
+                base_color: Color::BLACK,
+                emissive: LinearRgba::rgb(0.8, 0.0, 0.0),
+                // Raster leaves emissive unexposed by default; the trace always exposes it.
+                emissive_exposure_weight: 1.0,
+                ..lambert()
+            },
+            Transform::from_xyz(0.0, 0.0, -2.0),
+        );
+        let samples = |t: &TestApp| {
+            t.app
+                .world()
+                .get::<PathTracerStats>(t.camera)
+                .unwrap()
+                .samples
+        };
+        // Until the trace has samples and the raster camera's pipelines have compiled.
+        let mut frames = 0;
+        loop {
+            t.app.update();
+            let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
+            if samples(&t) >= 2 && pixels[0] > 0 {
+                break;
+            }
+            frames += 1;
+            assert!(frames < 3000, "the two cameras never both drew");
+        }
+        for _ in 0..3 {
+            t.app.update();
+        }
+        let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
+        for y in 0..size.y {
+            for x in 0..size.x {
+                let p = &pixels[4 * (y * size.x + x) as usize..][..4];
+                // Linear 0.8 and 0.2: sRGB 231 and 124.
+                let (range, what) = if x >= 16 {
+                    (215..=245, "traced")
+                } else {
+                    (105..=140, "raster")
+                };
+                assert!(
+                    range.contains(&p[0]) && p[1] == 0 && p[2] == 0,
+                    "raster camera's order {raster_order}: ({x}, {y}) in the {what} half shows {p:?}"
+                );
+            }
+        }
+    }
 }
