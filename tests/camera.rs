@@ -132,16 +132,7 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         },
     ));
     // An emissive wall filling the view: red in the traced image.
-    spawn_mesh(
-        &mut t.app,
-        Rectangle::new(20.0, 20.0).mesh().build(),
-        StandardMaterial {
-            base_color: Color::BLACK,
-            emissive: LinearRgba::rgb(0.8, 0.0, 0.0),
-            ..lambert()
-        },
-        Transform::from_xyz(0.0, 0.0, -2.0),
-    );
+    spawn_red_wall(&mut t.app);
     t.app.world_mut().spawn((
         DirectionalLight {
             shadow_maps_enabled: true,
@@ -174,25 +165,18 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         ),
     );
     let runs = &work.main_passes;
-    let samples = |t: &TestApp| {
-        t.app
-            .world()
-            .get::<PathTracerStats>(t.camera)
-            .unwrap()
-            .samples
-    };
     let mut frames = 0;
-    while samples(&t) < 2 {
+    while stats(&t).samples < 2 {
         t.app.update();
         frames += 1;
         assert!(frames < 2000, "the view never traced");
     }
     let before = runs.load(Ordering::Relaxed);
-    let traced_before = samples(&t);
+    let traced_before = stats(&t).samples;
     for _ in 0..5 {
         t.app.update();
     }
-    assert!(samples(&t) > traced_before, "tracing stopped");
+    assert!(stats(&t).samples > traced_before, "tracing stopped");
     assert_eq!(
         runs.load(Ordering::Relaxed),
         before,
@@ -239,7 +223,7 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         .unwrap()
         .enabled = true;
     let mut frames = 0;
-    while samples(&t) < 2 {
+    while stats(&t).samples < 2 {
         t.app.update();
         frames += 1;
         assert!(frames < 2000, "the view never traced again");
@@ -253,19 +237,12 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
         .as_mut()
         .unwrap()
         .physical_position = moved;
-    let resets = |t: &TestApp| {
-        t.app
-            .world()
-            .get::<PathTracerStats>(t.camera)
-            .unwrap()
-            .resets
-    };
-    let (resets_before, runs_before) = (resets(&t), runs.load(Ordering::Relaxed));
+    let (resets_before, runs_before) = (stats(&t).resets, runs.load(Ordering::Relaxed));
     for _ in 0..5 {
         t.app.update();
     }
     assert!(
-        resets(&t) > resets_before,
+        stats(&t).resets > resets_before,
         "moving the viewport restarted nothing"
     );
     assert_eq!(
@@ -275,6 +252,32 @@ fn traced_views_skip_the_raster_passes_and_still_clear_around_their_viewport() {
     );
     let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
     assert_red_in_blue(&pixels, size, moved, inner);
+}
+
+/// The camera's accumulation statistics, as the main world last received them.
+fn stats(t: &TestApp) -> PathTracerStats {
+    t.app
+        .world()
+        .get::<PathTracerStats>(t.camera)
+        .unwrap()
+        .clone()
+}
+
+/// An emissive wall filling the view of a camera at the origin looking down −z: red at linear
+/// 0.8 times the camera's exposure, in the traced image and in raster alike.
+fn spawn_red_wall(app: &mut App) {
+    spawn_mesh(
+        app,
+        Rectangle::new(20.0, 20.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            emissive: LinearRgba::rgb(0.8, 0.0, 0.0),
+            // Raster leaves emissive unexposed by default; the trace always exposes it.
+            emissive_exposure_weight: 1.0,
+            ..lambert()
+        },
+        Transform::from_xyz(0.0, 0.0, -2.0),
+    );
 }
 
 /// Asserts that the RGBA8 image of `size` shows the red traced wall inside the viewport at
@@ -355,15 +358,8 @@ fn resolves_agree(msaa: Msaa) {
         },
         Transform::from_xyz(0.3, 0.8, 0.0).looking_to(Vec3::NEG_Y, Vec3::Z),
     );
-    let converged = |t: &TestApp| {
-        t.app
-            .world()
-            .get::<PathTracerStats>(t.camera)
-            .unwrap()
-            .converged
-    };
     let mut frames = 0;
-    while !converged(&t) {
+    while !stats(&t).converged {
         t.app.update();
         frames += 1;
         assert!(frames < 2000, "the view never converged");
@@ -447,31 +443,13 @@ fn a_raster_camera_and_a_traced_camera_draw_their_halves_of_one_target() {
                 ev100: bright + 2.0,
             },
         ));
-        spawn_mesh(
-            &mut t.app,
-            Rectangle::new(20.0, 20.0).mesh().build(),
-            StandardMaterial {
-                base_color: Color::BLACK,
-                emissive: LinearRgba::rgb(0.8, 0.0, 0.0),
-                // Raster leaves emissive unexposed by default; the trace always exposes it.
-                emissive_exposure_weight: 1.0,
-                ..lambert()
-            },
-            Transform::from_xyz(0.0, 0.0, -2.0),
-        );
-        let samples = |t: &TestApp| {
-            t.app
-                .world()
-                .get::<PathTracerStats>(t.camera)
-                .unwrap()
-                .samples
-        };
+        spawn_red_wall(&mut t.app);
         // Until the trace has samples and the raster camera's pipelines have compiled.
         let mut frames = 0;
         loop {
             t.app.update();
             let (_, pixels) = read_image_target(&mut t.app, &t.target).unwrap();
-            if samples(&t) >= 2 && pixels[0] > 0 {
+            if stats(&t).samples >= 2 && pixels[0] > 0 {
                 break;
             }
             frames += 1;
