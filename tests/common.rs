@@ -101,6 +101,14 @@ pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
     panic!("{last} instances merged after 120 s, not {merged}");
 }
 
+/// The scene features the render world's pipelines are compiled for now.
+pub fn scene_features(app: &App) -> bevy_path_tracer::scene::gpu::SceneFeatures {
+    app.sub_app(bevy::render::RenderApp)
+        .world()
+        .resource::<bevy_path_tracer::scene::gpu::GpuScene>()
+        .features
+}
+
 /// Sets the camera's light-sampling strategy and renders `samples` samples per pixel.
 pub fn render_with(
     t: &mut TestApp,

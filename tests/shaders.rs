@@ -108,6 +108,14 @@ fn every_shader_composes_and_validates_with_every_feature_set() {
             ..SceneFeatures::default()
         });
     }
+    // One instance, without the instance tree, with and without hit filters.
+    for alpha in [false, true] {
+        compose_all(SceneFeatures {
+            alpha,
+            single_instance: true,
+            ..SceneFeatures::default()
+        });
+    }
     // Every stack size a scene can ask for.
     for &blas in &bevy_path_tracer::scene::gpu::STACK_SIZES {
         compose_all(SceneFeatures::default().with_stacks(blas as usize, blas as usize));

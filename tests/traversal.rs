@@ -2,7 +2,7 @@
 //! two-level scene of rotated, scaled instances, including rays through shared edges and
 //! vertices, which a watertight test must never let through.
 
-use crate::common::{GPU, Rng, merge_static, spawn_mesh, test_app};
+use crate::common::{GPU, Rng, merge_static, scene_features, spawn_mesh, test_app};
 use bevy::math::DVec3;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{RayHit, cast_rays};
@@ -119,6 +119,8 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
         rays.push((o, rng.unit_vector(), 1e30));
     }
     let hits = cast_rays(&mut t.app, &rays).unwrap();
+    // One mesh: rays walk its BLAS without the instance tree.
+    assert!(scene_features(&t.app).single_instance);
     check(&scene, &rays, &hits, true);
 
     // Through every vertex and every edge midpoint from the centre: the shared edges and
@@ -272,6 +274,8 @@ fn two_level_scene_matches_brute_force() {
         }
         merge_static(&mut t.app, merging, merged);
         let hits = cast_rays(&mut t.app, &rays).unwrap();
+        // All merged, the tree has one leaf and is skipped; otherwise it is walked.
+        assert_eq!(scene_features(&t.app).single_instance, merged == 15);
         check(&scene, &rays, &hits, false);
         let hit_count = hits.iter().filter(|h| h.is_some()).count();
         assert!(

@@ -91,6 +91,10 @@ pub struct SceneFeatures {
     pub blas_stack: u32,
     /// Entries of the TLAS traversal stack, likewise.
     pub tlas_stack: u32,
+    /// The instance tree has exactly one leaf (one mesh, or every instance merged into one
+    /// BLAS): rays walk that BLAS without the tree, whose state would otherwise stay live
+    /// through the whole BLAS walk.
+    pub single_instance: bool,
 }
 
 /// The stack sizes pipelines are compiled for, so that a scene whose BVH depth changes by a
@@ -119,6 +123,7 @@ impl Default for SceneFeatures {
             transmission: false,
             blas_stack: 16,
             tlas_stack: 8,
+            single_instance: false,
         }
     }
 }
@@ -133,6 +138,7 @@ impl SceneFeatures {
         transmission: true,
         blas_stack: BLAS_STACK_SIZE as u32,
         tlas_stack: TLAS_STACK_SIZE as u32,
+        single_instance: false,
     };
 
     /// What `materials` use.
@@ -182,6 +188,7 @@ impl SceneFeatures {
         add(self.textures, "TEXTURES");
         add(self.normal_maps, "NORMAL_MAPS");
         add(self.transmission, "TRANSMISSION");
+        add(self.single_instance, "SINGLE_INSTANCE");
         defs.push(ShaderDefVal::UInt(
             "BLAS_STACK_SIZE".into(),
             self.blas_stack,
@@ -612,7 +619,10 @@ pub fn prepare_scene(
             .chain(merged_blas.map(|b| b.depth))
             .max()
             .unwrap_or(1);
-        gpu.features = SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth);
+        gpu.features = SceneFeatures {
+            single_instance: leaves.len() == 1,
+            ..SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth)
+        };
 
         // In the extracted order, so that the light list (and with it which light a random
         // number picks) does not depend on how the instances are laid out.

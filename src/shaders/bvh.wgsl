@@ -76,30 +76,25 @@ struct WatertightRay {
 }
 
 fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
+    // The axes as one-hot masks rather than run-time indices, so that no vector is indexed
+    // dynamically. kz is the axis of largest |d|; kx and ky follow it cyclically, swapped when
+    // d[kz] < 0 to keep the sheared triangle's winding.
     let a = abs(d);
-    var kz = 2u;
-    if a.x > a.y && a.x > a.z {
-        kz = 0u;
-    } else if a.y > a.z {
-        kz = 1u;
-    }
-    var kx = (kz + 1u) % 3u;
-    var ky = (kx + 1u) % 3u;
-    // Keep the winding of the sheared triangle independent of the sign of d[kz].
-    if d[kz] < 0.0 {
-        let tmp = kx;
-        kx = ky;
-        ky = tmp;
-    }
-    let axis = vec3(0u, 1u, 2u);
-    let ex = select(vec3(0.0), vec3(1.0), axis == vec3(kx));
-    let ey = select(vec3(0.0), vec3(1.0), axis == vec3(ky));
-    let ez = select(vec3(0.0), vec3(1.0), axis == vec3(kz));
+    let z_is_x = a.x > a.y && a.x > a.z;
+    let z_is_y = !z_is_x && a.y > a.z;
+    let ez = select(select(vec3(0.0, 0.0, 1.0), vec3(0.0, 1.0, 0.0), z_is_y), vec3(1.0, 0.0, 0.0), z_is_x);
+    let next = ez.zxy;
+    let after = next.zxy;
+    // With one-hot masks these dot products are exact: one component, the others times zero.
+    let dz = dot(d, ez);
+    let flip = dz < 0.0;
+    let ex = select(next, after, flip);
+    let ey = select(after, next, flip);
     var r: WatertightRay;
     r.origin = o;
-    r.row_x = ex - (d[kx] / d[kz]) * ez;
-    r.row_y = ey - (d[ky] / d[kz]) * ez;
-    r.row_z = (1.0 / d[kz]) * ez;
+    r.row_x = ex - (dot(d, ex) / dz) * ez;
+    r.row_y = ey - (dot(d, ey) / dz) * ez;
+    r.row_z = (1.0 / dz) * ez;
     return r;
 }
 
@@ -375,9 +370,15 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
     var hit: RayHit;
     hit.t = t_max;
     hit.instance = NO_HIT;
+    var blas_stack: array<vec2<u32>, BLAS_STACK_SIZE>;
+#ifdef SINGLE_INSTANCE
+    // The instance tree has one leaf, so there is nothing to choose: walk its BLAS directly.
+    // Nothing of the tree (its stack, the far child, the world-space ray) then stays live while
+    // the BLAS is walked, which is most of a ray's time (docs/BENCHMARKS.md).
+    intersect_instances(o, d, 0u, 1u, flags, seed, &hit, &blas_stack);
+#else
     let inv_d = safe_inverse(d);
     var stack: array<u32, TLAS_STACK_SIZE>;
-    var blas_stack: array<vec2<u32>, BLAS_STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -414,5 +415,6 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
             node = stack[sp];
         }
     }
+#endif
     return hit;
 }
