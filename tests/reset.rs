@@ -1,7 +1,9 @@
 //! Accumulation restarts on every change that alters the image, and only then; toggling the
 //! component returns the raster image exactly.
 
-use crate::common::{GPU, assert_finite, lambert, merge_static, spawn_mesh, test_app};
+use crate::common::{
+    GPU, assert_finite, lambert, merge_static, scene_features, spawn_mesh, test_app,
+};
 use bevy::prelude::*;
 use bevy::render::render_resource::Extent3d;
 use bevy_path_tracer::offline::{cast_rays, read_accumulation, read_image_target};
@@ -193,6 +195,43 @@ fn merged_static_instances_change_no_image_and_a_moved_one_leaves_at_once() {
         "merging restarted accumulation"
     );
     assert_moved(&mut t, "merged again");
+}
+
+/// When a scene's instances merge into one, its kernels for a single instance compile, and until
+/// they have the view goes on accumulating with those that walk the instance tree: no frame
+/// goes without its sample.
+#[test]
+fn accumulation_goes_on_while_the_single_instance_kernels_compile() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let tracer = PathTracer {
+        max_bounces: 1,
+        samples_per_frame: 1,
+        max_samples: 0,
+        ..default()
+    };
+    let (mut t, _, _) = cube_on_plane(UVec2::new(8, 8), tracer);
+    merge_static(&mut t.app, false, 0);
+    let mut last = run_to(&mut t.app, t.camera, 2);
+    assert!(!scene_features(&t.app).single_instance);
+    t.app
+        .world_mut()
+        .resource_mut::<PathTracerSceneOptions>()
+        .merge_static_instances = true;
+    let start = std::time::Instant::now();
+    let mut single_frames = 0;
+    while single_frames < 5 {
+        assert!(start.elapsed().as_secs() < 120, "never merged: {last:?}");
+        t.app.update();
+        let s = stats(&t.app, t.camera);
+        assert_eq!(
+            (s.samples, s.resets),
+            (last.samples + 1, last.resets),
+            "a frame without its sample: {last:?} → {s:?}"
+        );
+        last = s;
+        single_frames += u32::from(scene_features(&t.app).single_instance);
+    }
+    assert_eq!(last.merged_instances, 2, "{last:?}");
 }
 
 #[test]

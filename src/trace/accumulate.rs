@@ -12,7 +12,7 @@ use super::pass::PathTracePipelines;
 use crate::gpu_types::{
     GpuAccumulatedPixel, GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS,
 };
-use crate::scene::gpu::GpuScene;
+use crate::scene::gpu::{GpuScene, SceneFeatures};
 use crate::settings::{LightSampling, PathTracer};
 use bevy::camera::{ClearColor, ClearColorConfig};
 use bevy::light::{AmbientLight, GlobalAmbientLight};
@@ -314,6 +314,9 @@ pub struct ViewAccumulation {
     pub samples: u32,
     /// Samples this frame's dispatch adds; 0 when nothing is traced this frame.
     pub dispatch_samples: u32,
+    /// The scene features of the kernels this frame's dispatch runs
+    /// (`PathTracePipelines::trace_features`).
+    pub trace_features: SceneFeatures,
     /// Restarts since this view started path tracing.
     pub resets: u32,
     pub converged: bool,
@@ -544,15 +547,8 @@ pub fn prepare_accumulation(
         }
         state.target_format = target_format;
 
-        let trace_ready = if wavefront {
-            pipelines
-                .queue_wave(&pipeline_cache, scene.features)
-                .ready(&pipeline_cache)
-        } else {
-            let trace = pipelines.queue_scene(&pipeline_cache, scene.features).trace;
-            pipeline_cache.get_compute_pipeline(trace).is_some()
-        };
-        let ready = trace_ready
+        let trace_features = pipelines.trace_features(&pipeline_cache, scene.features, wavefront);
+        let ready = trace_features.is_some()
             && !scene.waiting_for_first_build()
             && pipelines
                 .resolve_pipeline(&pipeline_cache, target_format)
@@ -649,6 +645,7 @@ pub fn prepare_accumulation(
             timer.plan = None;
         }
         state.dispatch_samples = dispatch;
+        state.trace_features = trace_features.unwrap_or(scene.features);
         state.previewing = previewing;
         state.workgroups = layout.workgroups(blocks);
         state.wave_layout = wave_layout;
@@ -723,6 +720,7 @@ fn create_accumulation(
         size,
         samples: 0,
         dispatch_samples: 0,
+        trace_features: SceneFeatures::default(),
         resets,
         converged: false,
         previewing: false,

@@ -208,6 +208,37 @@ impl PathTracePipelines {
         p
     }
 
+    /// The scene features whose trace kernels a frame can dispatch now, queuing `features`' own
+    /// if need be: those once they have compiled; until then, for a scene of one instance, the
+    /// kernels that walk the instance tree, which trace it as well, if they have compiled
+    /// already. A scene whose static instances merge into one thus goes on accumulating while
+    /// its single-instance kernels compile, as it does across the merge itself.
+    pub fn trace_features(
+        &mut self,
+        cache: &PipelineCache,
+        features: SceneFeatures,
+        wavefront: bool,
+    ) -> Option<SceneFeatures> {
+        if wavefront {
+            self.queue_wave(cache, features);
+        } else {
+            self.queue_scene(cache, features);
+        }
+        let ready = |f: SceneFeatures| {
+            if wavefront {
+                self.wave_pipelines(f).is_some_and(|p| p.ready(cache))
+            } else {
+                self.scene_pipelines(f)
+                    .is_some_and(|p| cache.get_compute_pipeline(p.trace).is_some())
+            }
+        };
+        let tree = SceneFeatures {
+            single_instance: false,
+            ..features
+        };
+        [features, tree].into_iter().find(|&f| ready(f))
+    }
+
     /// The wavefront kernels queued for `features`, if any.
     pub fn wave_pipelines(&self, features: SceneFeatures) -> Option<WavePipelines> {
         self.wave.get(&features).copied()
@@ -582,13 +613,13 @@ fn trace_plan<'a>(
         Some(match accumulation.wave_layout {
             Some(layout) => {
                 let kernels = pipelines
-                    .wave_pipelines(scene.features)
+                    .wave_pipelines(accumulation.trace_features)
                     .and_then(|p| p.try_map(|id| pipeline_cache.get_compute_pipeline(id)))?;
                 TraceKernels::Wavefront(layout, kernels)
             }
             None => TraceKernels::Megakernel(
                 pipelines
-                    .scene_pipelines(scene.features)
+                    .scene_pipelines(accumulation.trace_features)
                     .and_then(|p| pipeline_cache.get_compute_pipeline(p.trace))?,
             ),
         })
