@@ -202,29 +202,8 @@ fn run(o: &Options) -> Result<(), String> {
     }
     let camera = camera.id();
     if let Some(env) = &o.env {
-        let path = std::path::absolute(env).unwrap_or(env.clone());
-        if !path.is_file() {
-            return Err(format!("--env {}: no such file", env.display()));
-        }
-        let image: Handle<Image> = app
-            .world()
-            .resource::<AssetServer>()
-            .load_builder()
-            .override_unapproved()
-            .load(path.to_string_lossy().into_owned());
-        loop {
-            match app
-                .world()
-                .resource::<AssetServer>()
-                .get_load_state(image.id())
-            {
-                Some(bevy::asset::LoadState::Loaded) => break,
-                Some(bevy::asset::LoadState::Failed(e)) => {
-                    return Err(format!("--env {}: {e}", env.display()));
-                }
-                _ => app.update(),
-            }
-        }
+        let image = bevy_path_tracer::offline::load_environment(&mut app, env)
+            .map_err(|e| format!("--env {e}"))?;
         app.world_mut()
             .entity_mut(camera)
             .insert(PathTracedEnvironment { image, ..default() });
@@ -303,26 +282,22 @@ fn run(o: &Options) -> Result<(), String> {
             .world()
             .get_resource::<RenderAdapterInfo>();
         let adapter = info.map_or("unknown".to_string(), |a| a.name.clone());
-        // A CPU adapter's timestamps (lavapipe's) do not time its work: report none.
-        let cpu = info.is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu);
-        let gpu_seconds = gpu_seconds.filter(|_| !cpu);
-        let json = format!(
-            "{{\n  \"scene\": {:?},\n  \"size\": [{}, {}],\n  \"samples\": {},\n  \"max_bounces\": {},\n  \
-             \"wall_seconds\": {wall:.6},\n  \"trace_seconds\": {:.6},\n  \"gpu_seconds\": {},\n  \"rays\": {},\n  \
-             \"triangles\": {},\n  \"instances\": {},\n  \"blas_build_seconds\": {:.6},\n  \"adapter\": {:?}\n}}\n",
-            o.scene.display().to_string(),
-            o.size.x,
-            o.size.y,
-            image.samples,
-            o.max_bounces,
-            trace_started.elapsed().as_secs_f64(),
-            gpu_seconds.map_or("null".to_string(), |s| format!("{s:.6}")),
-            image.rays,
-            stats.triangles,
-            stats.instances,
-            stats.blas_build_seconds,
-            adapter,
-        );
+        // `trace_gpu_times` gives none on a CPU adapter, whose timestamps do not time its work.
+        let json = serde_json::json!({
+            "scene": o.scene.display().to_string(),
+            "size": [o.size.x, o.size.y],
+            "samples": image.samples,
+            "max_bounces": o.max_bounces,
+            "wall_seconds": wall,
+            "trace_seconds": trace_started.elapsed().as_secs_f64(),
+            "gpu_seconds": gpu_seconds,
+            "rays": image.rays,
+            "triangles": stats.triangles,
+            "instances": stats.instances,
+            "blas_build_seconds": stats.blas_build_seconds,
+            "adapter": adapter,
+        });
+        let json = serde_json::to_string_pretty(&json).expect("plain values") + "\n";
         std::fs::write(path, json).map_err(|e| format!("writing {}: {e}", path.display()))?;
         eprintln!("render: wrote {}", path.display());
     }

@@ -30,7 +30,7 @@ use bevy::render::{
         CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode, PipelineCache,
         PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat, TextureUsages,
     },
-    renderer::{RenderDevice, RenderQueue},
+    renderer::{RenderAdapterInfo, RenderDevice, RenderQueue},
     sync_world::MainEntity,
     texture::GpuImage,
 };
@@ -235,9 +235,17 @@ impl std::error::Error for OfflineError {}
 
 /// The trace pass's GPU times in milliseconds, one per traced frame, that Bevy's render
 /// diagnostics have read back since `seen` (which moves past them). Empty unless the app has
-/// `RenderDiagnosticsPlugin` and the adapter has timestamp queries. Readbacks lag a frame or
-/// two behind the frame they time.
+/// `RenderDiagnosticsPlugin` and the adapter has timestamp queries, and always empty on a CPU
+/// adapter, whose timestamps (lavapipe's) do not time its work. Readbacks lag a frame or two
+/// behind the frame they time.
 pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
+    let cpu = app
+        .get_sub_app(RenderApp)
+        .and_then(|r| r.world().get_resource::<RenderAdapterInfo>())
+        .is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu);
+    if cpu {
+        return Vec::new();
+    }
     let Some(d) = app
         .world()
         .get_resource::<bevy::diagnostic::DiagnosticsStore>()
@@ -257,6 +265,41 @@ pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
         }
     }
     times
+}
+
+/// Loads an equirectangular HDR image (or any image Bevy reads) from `path`, anywhere on disk,
+/// for [`crate::PathTracedEnvironment`], running frames until it has loaded.
+pub fn load_environment(app: &mut App, path: &Path) -> Result<Handle<Image>, String> {
+    let absolute = std::path::absolute(path).unwrap_or(path.to_path_buf());
+    if !absolute.is_file() {
+        return Err(format!("{}: no such file", path.display()));
+    }
+    let image: Handle<Image> = app
+        .world()
+        .resource::<AssetServer>()
+        .load_builder()
+        .override_unapproved()
+        .load(absolute.to_string_lossy().into_owned());
+    let started = Instant::now();
+    loop {
+        match app
+            .world()
+            .resource::<AssetServer>()
+            .get_load_state(image.id())
+        {
+            Some(bevy::asset::LoadState::Loaded) => return Ok(image),
+            Some(bevy::asset::LoadState::Failed(e)) => {
+                return Err(format!("{}: {e}", path.display()));
+            }
+            _ if started.elapsed() > STALL_TIMEOUT => {
+                return Err(format!(
+                    "{}: still loading after {STALL_TIMEOUT:?}",
+                    path.display()
+                ));
+            }
+            _ => app.update(),
+        }
+    }
 }
 
 /// Samples per frame for an offline render of `size` pixels under `dispatch`, so that a small

@@ -424,15 +424,23 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
     let png = image::open(&png).unwrap();
     assert_eq!((png.width(), png.height()), (40, 30));
     let json = std::fs::read_to_string(&stats).unwrap();
-    for key in [
-        "\"samples\": 4",
-        "\"rays\": 4800",
-        "\"adapter\"",
-        "\"gpu_seconds\"",
-        "\"wall_seconds\"",
-    ] {
-        assert!(json.contains(key), "{key} missing from {json}");
-    }
+    let v: serde_json::Value =
+        serde_json::from_str(&json).unwrap_or_else(|e| panic!("{e}: {json}"));
+    assert_eq!(v["samples"], 4, "{json}");
+    assert_eq!(v["rays"], 4800, "{json}");
+    assert!(
+        v["adapter"].as_str().is_some_and(|a| !a.is_empty()),
+        "{json}"
+    );
+    assert!(
+        v["wall_seconds"].as_f64().is_some_and(|s| s > 0.0),
+        "{json}"
+    );
+    // None on a CPU adapter, whose timestamps do not time its work.
+    assert!(
+        v["gpu_seconds"].is_null() || v["gpu_seconds"].as_f64().is_some_and(|s| s > 0.0),
+        "{json}"
+    );
 
     // Another seed, another random sequence: the jittered coverage of the edge pixels changes.
     let reseeded = dir.join("seed.exr");
@@ -449,6 +457,54 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
     );
     let (_, other) = read_exr(&reseeded).unwrap();
     assert_ne!(pixels, other, "--seed 9 rendered the same samples");
+
+    // Rays that miss the triangle see the background radiance, or the environment map.
+    let lit = dir.join("background.exr");
+    let out = render_triangle(&[
+        "--background".as_ref(),
+        "0.5,0.25,0.125".as_ref(),
+        "--out".as_ref(),
+        lit.as_os_str(),
+    ]);
+    assert!(
+        out.status.success(),
+        "render --background failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (_, background) = read_exr(&lit).unwrap();
+    assert_eq!(background[0], Vec3::new(0.5, 0.25, 0.125), "a missed pixel");
+    let sky = format!(
+        "{}/../shared/scenes/envmaps/spiaggia_di_mondello_1k.hdr",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    if Path::new(&sky).exists() {
+        let out = render_triangle(&[
+            "--env".as_ref(),
+            sky.as_ref(),
+            "--out".as_ref(),
+            lit.as_os_str(),
+        ]);
+        assert!(
+            out.status.success(),
+            "render --env failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let (_, env) = read_exr(&lit).unwrap();
+        let missed: Vec<Vec3> = env
+            .iter()
+            .zip(&pixels)
+            .filter(|(_, p)| **p == Vec3::ZERO)
+            .map(|(e, _)| *e)
+            .collect();
+        assert!(missed.len() > 100, "{} missed pixels", missed.len());
+        assert!(
+            missed
+                .iter()
+                .all(|c| c.is_finite() && c.min_element() > 0.0),
+            "the sky is not seen"
+        );
+        assert!(missed.iter().any(|c| *c != missed[0]), "a uniform sky");
+    }
 
     let corrupt = dir.join("corrupt.glb");
     std::fs::write(&corrupt, b"glTF\x02\x00\x00\x00 not really").unwrap();
@@ -486,6 +542,20 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
             ".exr or .png",
         ),
         (vec![triangle.as_str()], "nothing to write"),
+        (
+            vec![triangle.as_str(), "--background", "1,2", "--out", &exr],
+            "is not r,g,b",
+        ),
+        (
+            vec![
+                triangle.as_str(),
+                "--env",
+                "/nowhere/sky.hdr",
+                "--out",
+                &exr,
+            ],
+            "no such file",
+        ),
     ] {
         let os_args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
         let out = run(&os_args);
