@@ -1,26 +1,33 @@
-//! Speed against error: renders a glTF scene at 1, 2, 4, … samples per pixel against a Mitsuba 3
-//! reference (`tools/reference`) and records wall time, GPU time, relMSE and FLIP at each,
-//! then writes a CSV, a log–log plot and a table, with the time to relMSE 1e-2 and 1e-3.
+//! Speed against error: renders glTF scenes at 1, 2, 4, … samples per pixel against Mitsuba 3
+//! references (`tools/reference`) and records wall time, GPU time, relMSE and FLIP at each,
+//! then writes a CSV, a log–log plot and a table per scene, with the time to relMSE 1e-2 and
+//! 1e-3, and a table over all scenes.
 //!
 //! ```text
-//! cargo run --release --example convergence -- [--scene FILE.glb] [--reference REF.exr]
+//! cargo run --release --example convergence -- [--fixture REF.exr]... | [--scene FILE.glb --reference REF.exr]
 //!     [--max-bounces B] [--max-spp N] [--rr-depth D] [--label NAME] [--out-dir DIR]
-//!     [--mitsuba MITSUBA.csv] [--spp-per-frame N] [--target-threads N]
+//!     [--mitsuba MITSUBA.csv | --mitsuba-dir DIR] [--spp-per-frame N] [--target-threads N]
 //!     [--schedule megakernel|wavefront] [--independent]
 //! ```
 //!
-//! Defaults: the glTF Cornell box of `../shared/scenes` against
-//! `tests/fixtures/reference/cornell_box_64.exr`, depth 8, up to 1024 spp, output in
-//! `docs/data/`, and as many samples per frame as `offline::batch_samples` gives the image and
+//! `--fixture` (repeatable) takes a reference of `tests/fixtures/reference` and, from the JSON
+//! beside it, the scene and how the reference was rendered: its depth, background radiance and
+//! environment map. `--scene` with `--reference` measures one scene against any reference, at
+//! `--max-bounces` (default 8) with a black background. Without either, the glTF Cornell box of
+//! `../shared/scenes` against `tests/fixtures/reference/cornell_box_64.exr`. Defaults: up to 1024
+//! spp, output in `docs/data/`, and as many samples per frame as `offline::batch_samples` gives the image and
 //! the schedule (1024 at 64² with the wavefront schedule, 64 with the megakernel, whose lanes
 //! share them). The plot's labels use DejaVuSans, or the TTF that `CONVERGENCE_FONT` names.
 //! By default the spp levels are one progressive render, read back at each level, with the
 //! clock summing the frames so far. `--independent` renders each level from scratch instead
 //! (with its own seed) and times it alone: the protocol of `tools/reference/convergence.py`,
 //! so that the two renderers' times to an error compare like for like.
-//! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the
-//! plot and the table. The clock runs only while frames render: readbacks and metrics are not
-//! counted. relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
+//! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the plot and the
+//! table; `--mitsuba-dir` does so for each scene from `DIR/mitsuba_<reference stem>.csv`, the
+//! name `tools/convergence_fixtures.sh` gives them. The clock runs only while frames render:
+//! readbacks and metrics are not counted, nor the frames that wait for a level's last GPU
+//! times. GPU time is the trace pass's timestamps, on adapters whose timestamps time their
+//! work (none on a CPU adapter). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
 //! reference's mean luminance at 0.18, then sRGB.
 
@@ -28,8 +35,8 @@ use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
-    RenderedImage, batch_samples, gltf_camera, headless_app_with, luminance, read_accumulation,
-    spawn_gltf, trace_gpu_times,
+    RenderedImage, batch_samples, gltf_camera, headless_app_with, load_environment, luminance,
+    read_accumulation, spawn_gltf, trace_gpu_times,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
@@ -96,91 +103,317 @@ fn time_to(rows: &[&Row], target: f64) -> Option<f64> {
         .map(|r| r.seconds)
 }
 
-fn main() {
+/// `s` as one CSV field: quoted where it holds a comma or a quote (adapter names do).
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// One scene to measure: the glTF file, its reference, and how the reference was rendered.
+struct SceneSpec {
+    scene: PathBuf,
+    reference: PathBuf,
+    max_bounces: u32,
+    /// Radiance of rays that escape.
+    background: Vec3,
+    /// An equirectangular environment and its intensity.
+    environment: Option<(PathBuf, f32)>,
+}
+
+/// What a fixture's JSON (beside its EXR, from `tools/reference/reference.py`) says of how it was
+/// rendered, as the scene to measure against it. Paths in it are relative to the repository root,
+/// where the fixtures are made; a reference rendered from an exported copy of a file names the
+/// original as "(from FILE)", which the crate loads as the copy was written.
+fn fixture_spec(reference: &Path) -> Result<SceneSpec, String> {
+    let json_path = reference.with_extension("json");
+    let text =
+        std::fs::read_to_string(&json_path).map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let field = |k: &str| {
+        meta.get(k)
+            .ok_or_else(|| format!("{}: no {k:?}", json_path.display()))
+    };
+    let rgb = |k: &str| -> Result<Vec3, String> {
+        let v = field(k)?
+            .as_array()
+            .filter(|a| a.len() == 3)
+            .ok_or_else(|| format!("{}: {k:?} is not an RGB triple", json_path.display()))?;
+        let c = |i: usize| v[i].as_f64().unwrap_or(f64::NAN) as f32;
+        Ok(Vec3::new(c(0), c(1), c(2)))
+    };
+    let scene = field("scene")?
+        .as_str()
+        .ok_or_else(|| format!("{}: \"scene\" is not a path", json_path.display()))?;
+    let scene = match scene.split_once(" (from ") {
+        Some((_, original)) => original.trim_end_matches(')'),
+        None => scene,
+    };
+    if rgb("ambient")? != Vec3::ZERO {
+        return Err(format!(
+            "{}: rendered with ambient light, which the tracer has no equivalent of",
+            json_path.display()
+        ));
+    }
+    let environment = match field("environment").ok().filter(|e| !e.is_null()) {
+        None => None,
+        Some(e) => {
+            if e.get("rotation").and_then(|r| r.as_str()) != Some("identity") {
+                return Err(format!(
+                    "{}: a rotated environment is not supported here",
+                    json_path.display()
+                ));
+            }
+            let file = e
+                .get("file")
+                .and_then(|f| f.as_str())
+                .ok_or_else(|| format!("{}: the environment names no file", json_path.display()))?;
+            let intensity = e.get("intensity").and_then(|i| i.as_f64()).unwrap_or(1.0);
+            Some((PathBuf::from(file), intensity as f32))
+        }
+    };
+    Ok(SceneSpec {
+        scene: scene.into(),
+        reference: reference.into(),
+        max_bounces: field("max_bounces")?
+            .as_u64()
+            .ok_or_else(|| format!("{}: \"max_bounces\" is not a count", json_path.display()))?
+            as u32,
+        background: rgb("background")?,
+        environment,
+    })
+}
+
+/// Everything but the scenes.
+struct Options {
+    max_spp: u32,
+    roulette: u32,
+    label: String,
+    out_dir: PathBuf,
+    mitsuba: Option<PathBuf>,
+    mitsuba_dir: Option<PathBuf>,
+    batch: Option<u32>,
+    dispatch: PathTracerDispatch,
+    independent: bool,
+}
+
+fn fail(message: impl std::fmt::Display, code: i32) -> ! {
+    eprintln!("convergence: {message}");
+    std::process::exit(code)
+}
+
+fn parse() -> (Vec<SceneSpec>, Options) {
     let mut args = std::env::args().skip(1);
-    let mut scene = PathBuf::from("../shared/scenes/cornell-box-gltf/CornellBox.glb");
-    let mut reference = PathBuf::from("tests/fixtures/reference/cornell_box_64.exr");
-    let (mut max_bounces, mut max_spp) = (8u32, 1024u32);
-    let mut roulette = PathTracer::default().russian_roulette_depth;
-    let mut label = "bevy_path_tracer".to_string();
-    let mut out_dir = PathBuf::from("docs/data");
-    let mut mitsuba = None;
-    let mut batch = None;
-    let mut dispatch = PathTracerDispatch::default();
-    let mut independent = false;
+    let (mut scene, mut reference, mut max_bounces) = (None, None, None);
+    let mut fixtures = Vec::new();
+    let mut o = Options {
+        max_spp: 1024,
+        roulette: PathTracer::default().russian_roulette_depth,
+        label: "bevy_path_tracer".into(),
+        out_dir: "docs/data".into(),
+        mitsuba: None,
+        mitsuba_dir: None,
+        batch: None,
+        dispatch: PathTracerDispatch::default(),
+        independent: false,
+    };
     while let Some(arg) = args.next() {
         if arg == "--independent" {
-            independent = true;
+            o.independent = true;
             continue;
         }
-        let value = args.next().unwrap_or_else(|| {
-            eprintln!("convergence: {arg} needs a value");
-            std::process::exit(2)
-        });
+        let value = args
+            .next()
+            .unwrap_or_else(|| fail(format!("{arg} needs a value"), 2));
         let number = |v: &str| {
-            v.parse::<u32>().unwrap_or_else(|_| {
-                eprintln!("convergence: {arg}: {v:?} is not a number");
-                std::process::exit(2)
-            })
+            v.parse::<u32>()
+                .unwrap_or_else(|_| fail(format!("{arg}: {v:?} is not a number"), 2))
         };
         match arg.as_str() {
-            "--scene" => scene = value.into(),
-            "--reference" => reference = value.into(),
-            "--max-bounces" => max_bounces = number(&value),
-            "--max-spp" => max_spp = number(&value).max(1),
-            "--out-dir" => out_dir = value.into(),
-            "--mitsuba" => mitsuba = Some(PathBuf::from(value)),
-            "--spp-per-frame" => batch = Some(number(&value).max(1)),
-            "--target-threads" => dispatch.target_threads = number(&value).max(1),
+            "--fixture" => fixtures.push(PathBuf::from(value)),
+            "--scene" => scene = Some(PathBuf::from(value)),
+            "--reference" => reference = Some(PathBuf::from(value)),
+            "--max-bounces" => max_bounces = Some(number(&value)),
+            "--max-spp" => o.max_spp = number(&value).max(1),
+            "--out-dir" => o.out_dir = value.into(),
+            "--mitsuba" => o.mitsuba = Some(value.into()),
+            "--mitsuba-dir" => o.mitsuba_dir = Some(value.into()),
+            "--spp-per-frame" => o.batch = Some(number(&value).max(1)),
+            "--target-threads" => o.dispatch.target_threads = number(&value).max(1),
             "--schedule" => {
-                dispatch.schedule = match value.as_str() {
+                o.dispatch.schedule = match value.as_str() {
                     "megakernel" => TraceSchedule::Megakernel,
                     "wavefront" => TraceSchedule::Wavefront,
-                    other => {
-                        eprintln!("convergence: --schedule megakernel|wavefront, not {other:?}");
-                        std::process::exit(2)
-                    }
+                    other => fail(format!("--schedule megakernel|wavefront, not {other:?}"), 2),
                 }
             }
-            "--rr-depth" => roulette = number(&value),
-            "--label" => label = value,
-            other => {
-                eprintln!("convergence: unknown option {other}");
-                std::process::exit(2);
-            }
+            "--rr-depth" => o.roulette = number(&value),
+            "--label" => o.label = value,
+            other => fail(format!("unknown option {other}"), 2),
         }
     }
-    let (size, reference_image) = read_exr(&reference).unwrap_or_else(|e| {
-        eprintln!("convergence: {e}");
-        std::process::exit(1)
-    });
-    let name = reference
+    let mut specs = Vec::new();
+    if scene.is_some() || reference.is_some() {
+        if !fixtures.is_empty() {
+            fail("--scene/--reference and --fixture exclude each other", 2);
+        }
+        specs.push(SceneSpec {
+            scene: scene.unwrap_or_else(|| DEFAULT_SCENE.into()),
+            reference: reference.unwrap_or_else(|| DEFAULT_FIXTURE.into()),
+            max_bounces: max_bounces.unwrap_or(8),
+            background: Vec3::ZERO,
+            environment: None,
+        });
+    } else {
+        if fixtures.is_empty() {
+            fixtures.push(DEFAULT_FIXTURE.into());
+        }
+        for f in fixtures {
+            let mut spec = fixture_spec(&f).unwrap_or_else(|e| fail(e, 1));
+            if let Some(b) = max_bounces {
+                spec.max_bounces = b;
+            }
+            specs.push(spec);
+        }
+    }
+    if o.mitsuba.is_some() && specs.len() > 1 {
+        fail(
+            "--mitsuba names one scene's CSV; with several, use --mitsuba-dir",
+            2,
+        );
+    }
+    (specs, o)
+}
+
+const DEFAULT_SCENE: &str = "../shared/scenes/cornell-box-gltf/CornellBox.glb";
+const DEFAULT_FIXTURE: &str = "tests/fixtures/reference/cornell_box_64.exr";
+
+fn main() {
+    let (specs, o) = parse();
+    let mut summary = Vec::new();
+    for spec in &specs {
+        summary.push(run_scene(spec, &o));
+    }
+    println!();
+    println!(
+        "| scene | size | depth | adapter | spp | ours: to relMSE 1e-2 | to 1e-3 | M rays/s | Mitsuba: to 1e-2 | to 1e-3 | Mitsuba's time to 1e-3 / ours |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut csv = String::from(
+        "scene,width,height,max_bounces,adapter,max_spp,rays_per_second,to_1e-2,to_1e-3,mitsuba,mitsuba_to_1e-2,mitsuba_to_1e-3\n",
+    );
+    let fmt = |t: Option<f64>| t.map_or("not reached".into(), |t| format!("{t:.3} s"));
+    let opt = |t: Option<f64>| t.map_or(String::new(), |t| format!("{t:.6}"));
+    for s in &summary {
+        let ratio = match (s.mitsuba_to_1e3, s.to_1e3) {
+            (Some(m), Some(ours)) => format!("{:.2}", m / ours),
+            _ => "–".into(),
+        };
+        println!(
+            "| {} | {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {ratio} |",
+            s.name,
+            s.size.x,
+            s.size.y,
+            s.max_bounces,
+            s.adapter,
+            s.max_spp,
+            fmt(s.to_1e2),
+            fmt(s.to_1e3),
+            s.rays_per_second
+                .map_or("–".into(), |r| format!("{:.1}", r * 1e-6)),
+            s.mitsuba
+                .as_ref()
+                .map_or("–".into(), |_| fmt(s.mitsuba_to_1e2)),
+            s.mitsuba
+                .as_ref()
+                .map_or("–".into(), |_| fmt(s.mitsuba_to_1e3)),
+        );
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.name,
+            s.size.x,
+            s.size.y,
+            s.max_bounces,
+            csv_field(&s.adapter),
+            s.max_spp,
+            opt(s.rays_per_second),
+            opt(s.to_1e2),
+            opt(s.to_1e3),
+            s.mitsuba.as_deref().unwrap_or(""),
+            opt(s.mitsuba_to_1e2),
+            opt(s.mitsuba_to_1e3),
+        )
+        .unwrap();
+    }
+    if specs.len() > 1 {
+        let path = o.out_dir.join("convergence_summary.csv");
+        std::fs::write(&path, csv).unwrap_or_else(|e| fail(format!("{}: {e}", path.display()), 1));
+        println!("wrote {}", path.display());
+    }
+}
+
+/// One scene's outcome, for the table over all scenes.
+struct SceneSummary {
+    name: String,
+    size: UVec2,
+    max_bounces: u32,
+    adapter: String,
+    max_spp: u32,
+    /// Over the whole render (the last row).
+    rays_per_second: Option<f64>,
+    to_1e2: Option<f64>,
+    to_1e3: Option<f64>,
+    /// The Mitsuba renderer whose CSV was read, if any.
+    mitsuba: Option<String>,
+    mitsuba_to_1e2: Option<f64>,
+    mitsuba_to_1e3: Option<f64>,
+}
+
+/// Frames to wait, off the clock, for the GPU times of a level's last frames.
+const GPU_TIME_WAIT_FRAMES: u32 = 8;
+
+fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
+    let (size, reference_image) = read_exr(&spec.reference).unwrap_or_else(|e| fail(e, 1));
+    let name = spec
+        .reference
         .file_stem()
         .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
+    let label = &o.label;
+    let max_bounces = spec.max_bounces;
 
     let mut app = headless_app_with(RenderDiagnosticsPlugin);
+    let b = spec.background;
     app.insert_resource(GlobalAmbientLight {
         brightness: 0.0,
         ..default()
     })
-    .insert_resource(ClearColor(Color::BLACK))
-    .insert_resource(dispatch);
-    let root = spawn_gltf(&mut app, &scene).unwrap_or_else(|e| {
-        eprintln!("convergence: {e}");
-        std::process::exit(1)
-    });
+    .insert_resource(ClearColor(Color::linear_rgb(b.x, b.y, b.z)))
+    .insert_resource(o.dispatch);
+    let root = spawn_gltf(&mut app, &spec.scene).unwrap_or_else(|e| fail(e, 1));
     let tracer = PathTracer {
         max_bounces,
         max_samples: 1,
-        samples_per_frame: batch.unwrap_or_else(|| batch_samples(size, &dispatch)),
-        russian_roulette_depth: roulette,
+        samples_per_frame: o.batch.unwrap_or_else(|| batch_samples(size, &o.dispatch)),
+        russian_roulette_depth: o.roulette,
         seed: 7,
         ..default()
     };
-    let (camera, _, _) = gltf_camera(&mut app, root, None, size, tracer).unwrap_or_else(|e| {
-        eprintln!("convergence: {e}");
-        std::process::exit(1)
-    });
+    let (camera, _, _) =
+        gltf_camera(&mut app, root, None, size, tracer).unwrap_or_else(|e| fail(e, 1));
+    if let Some((file, intensity)) = &spec.environment {
+        let image = load_environment(&mut app, file).unwrap_or_else(|e| fail(e, 1));
+        app.world_mut()
+            .entity_mut(camera)
+            .insert(PathTracedEnvironment {
+                image,
+                intensity: *intensity,
+                ..default()
+            });
+    }
     let adapter = app
         .sub_app(RenderApp)
         .world()
@@ -189,13 +422,13 @@ fn main() {
         .clone();
     eprintln!(
         "convergence: {} on {adapter}, {}x{}, depth {max_bounces}",
-        scene.display(),
+        spec.scene.display(),
         size.x,
         size.y
     );
 
     // Warm up: pipelines compile and the scene uploads before the clock starts.
-    bevy_path_tracer::offline::render(&mut app, camera, 1).unwrap();
+    bevy_path_tracer::offline::render(&mut app, camera, 1).unwrap_or_else(|e| fail(e, 1));
     // Start over, paused, so that no sample is traced before the clock runs.
     {
         let mut tracer = app.world_mut().get_mut::<PathTracer>(camera).unwrap();
@@ -211,51 +444,68 @@ fn main() {
             .max(1e-6);
     let reference_ldr = tonemapped(&reference_image, exposure);
     let mut rows = Vec::new();
-    let (mut clock, mut gpu) = (Duration::ZERO, 0.0f64);
+    let (mut clock, mut gpu) = (Duration::ZERO, Some(0.0f64));
     let mut seen: Option<Instant> = None;
-    let mut gpu_measured = false;
+    // The warm-up's GPU times are not this render's.
+    trace_gpu_times(&app, &mut seen);
     let mut spp = 1;
-    while spp <= max_spp {
+    while spp <= o.max_spp {
         {
             let mut tracer = app.world_mut().get_mut::<PathTracer>(camera).unwrap();
             tracer.max_samples = spp;
             tracer.paused = false;
-            if independent {
+            if o.independent {
                 tracer.reset = true;
                 tracer.seed = 1000 + spp.trailing_zeros();
                 clock = Duration::ZERO;
-                gpu = 0.0;
+                gpu = Some(0.0);
             }
         }
         let started = Instant::now();
+        let (mut traced_frames, mut timed_frames) = (0u32, 0u32);
+        let mut last_samples = app
+            .world()
+            .get::<PathTracerStats>(camera)
+            .map_or(0, |s| s.samples);
+        let mut level_gpu = 0.0;
         let image: RenderedImage = loop {
             app.update();
             for ms in trace_gpu_times(&app, &mut seen) {
-                gpu += ms * 1e-3;
-                gpu_measured = true;
+                level_gpu += ms * 1e-3;
+                timed_frames += 1;
             }
-            let done = app
+            let samples = app
                 .world()
                 .get::<PathTracerStats>(camera)
-                .is_some_and(|s| s.samples >= spp);
-            if done {
+                .map_or(0, |s| s.samples);
+            // A restarted render counts from zero again.
+            traced_frames += u32::from(samples != last_samples);
+            last_samples = samples;
+            if samples >= spp {
                 clock += started.elapsed();
-                if independent {
-                    // Off the clock: the GPU times of this render's last frames arrive late.
-                    app.world_mut()
-                        .get_mut::<PathTracer>(camera)
-                        .unwrap()
-                        .paused = true;
-                    for _ in 0..3 {
-                        app.update();
-                        for ms in trace_gpu_times(&app, &mut seen) {
-                            gpu += ms * 1e-3;
-                        }
+                // Off the clock: the GPU times of the level's last frames arrive a frame or two
+                // late, and belong to this level, not the next.
+                app.world_mut()
+                    .get_mut::<PathTracer>(camera)
+                    .unwrap()
+                    .paused = true;
+                for _ in 0..GPU_TIME_WAIT_FRAMES {
+                    if timed_frames >= traced_frames {
+                        break;
+                    }
+                    app.update();
+                    for ms in trace_gpu_times(&app, &mut seen) {
+                        level_gpu += ms * 1e-3;
+                        timed_frames += 1;
                     }
                 }
                 break read_accumulation(&mut app, camera).expect("the camera traces");
             }
         };
+        // A level whose frames were not all timed (no timestamps, a CPU adapter, or readbacks
+        // lost) has no GPU time, nor has any level after it in a progressive render.
+        gpu = gpu.filter(|_| timed_frames == traced_frames && timed_frames > 0);
+        gpu = gpu.map(|g| g + level_gpu);
         let flip = nv_flip::flip(
             nv_flip::FlipImageRgb8::with_data(size.x, size.y, &reference_ldr),
             nv_flip::FlipImageRgb8::with_data(
@@ -269,21 +519,27 @@ fn main() {
             renderer: label.clone(),
             spp: image.samples,
             seconds: clock.as_secs_f64(),
-            gpu_seconds: gpu_measured.then_some(gpu),
+            gpu_seconds: gpu,
             rel_mse: rel_mse(&image.radiance, &reference_image),
             flip: Some(nv_flip::FlipPool::from_image(&flip).mean() as f64),
             rays: Some(image.rays),
         });
         spp *= 2;
     }
-    if let Some(path) = &mitsuba {
+    let mitsuba_csv = o.mitsuba.clone().or_else(|| {
+        o.mitsuba_dir
+            .as_ref()
+            .map(|d| d.join(format!("mitsuba_{name}.csv")))
+    });
+    if let Some(path) = &mitsuba_csv {
         match std::fs::read_to_string(path) {
             Ok(csv) => rows.extend(read_mitsuba(&csv)),
             Err(e) => eprintln!("convergence: {}: {e}", path.display()),
         }
     }
 
-    std::fs::create_dir_all(&out_dir).unwrap();
+    std::fs::create_dir_all(&o.out_dir)
+        .unwrap_or_else(|e| fail(format!("{}: {e}", o.out_dir.display()), 1));
     let mut csv = String::from("renderer,scene,adapter,spp,seconds,gpu_seconds,relmse,flip,rays\n");
     for r in &rows {
         let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6e}"));
@@ -291,10 +547,10 @@ fn main() {
             csv,
             "{},{name},{},{},{:.6},{},{:.6e},{},{}",
             r.renderer,
-            if r.renderer == label {
-                adapter.as_str()
+            if r.renderer == *label {
+                csv_field(&adapter)
             } else {
-                ""
+                String::new()
             },
             r.spp,
             r.seconds,
@@ -305,13 +561,16 @@ fn main() {
         )
         .unwrap();
     }
-    let csv_path = out_dir.join(format!("convergence_{name}.csv"));
-    std::fs::write(&csv_path, csv).unwrap();
-    let plot_path = out_dir.join(format!("convergence_{name}.png"));
+    let csv_path = o.out_dir.join(format!("convergence_{name}.csv"));
+    std::fs::write(&csv_path, csv)
+        .unwrap_or_else(|e| fail(format!("{}: {e}", csv_path.display()), 1));
+    let plot_path = o.out_dir.join(format!("convergence_{name}.png"));
     if let Err(e) = plot(&plot_path, &rows, &format!("{name} on {adapter}")) {
         eprintln!("convergence: no plot: {e}");
     }
 
+    println!("## {name}: {}", spec.scene.display());
+    println!();
     println!("| renderer | spp | seconds | GPU seconds | relMSE | FLIP | M rays/s |");
     println!("| --- | --- | --- | --- | --- | --- | --- |");
     for r in &rows {
@@ -331,16 +590,46 @@ fn main() {
     }
     let mut renderers: Vec<&str> = rows.iter().map(|r| r.renderer.as_str()).collect();
     renderers.dedup();
+    let mut summary = SceneSummary {
+        name: name.clone(),
+        size,
+        max_bounces,
+        adapter: adapter.clone(),
+        max_spp: rows
+            .iter()
+            .filter(|r| r.renderer == *label)
+            .map(|r| r.spp)
+            .max()
+            .unwrap_or(0),
+        rays_per_second: rows
+            .iter()
+            .rfind(|r| r.renderer == *label)
+            .and_then(|r| r.rays.map(|n| n as f64 / r.seconds.max(1e-9))),
+        to_1e2: None,
+        to_1e3: None,
+        mitsuba: None,
+        mitsuba_to_1e2: None,
+        mitsuba_to_1e3: None,
+    };
     for renderer in renderers {
         let mine: Vec<&Row> = rows.iter().filter(|r| r.renderer == renderer).collect();
         let fmt = |t: Option<f64>| t.map_or("not reached".into(), |t| format!("{t:.3} s"));
+        let (to_1e2, to_1e3) = (time_to(&mine, 1e-2), time_to(&mine, 1e-3));
         println!(
             "{renderer}: time to relMSE 1e-2 {}, to 1e-3 {}",
-            fmt(time_to(&mine, 1e-2)),
-            fmt(time_to(&mine, 1e-3))
+            fmt(to_1e2),
+            fmt(to_1e3)
         );
+        if renderer == label {
+            (summary.to_1e2, summary.to_1e3) = (to_1e2, to_1e3);
+        } else {
+            summary.mitsuba = Some(renderer.to_string());
+            (summary.mitsuba_to_1e2, summary.mitsuba_to_1e3) = (to_1e2, to_1e3);
+        }
     }
     println!("wrote {} and {}", csv_path.display(), plot_path.display());
+    println!();
+    summary
 }
 
 /// Rows of `tools/reference/convergence.py`'s CSV (renderer,variant,scene,size,spp,seconds,relmse).
