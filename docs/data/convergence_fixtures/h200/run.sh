@@ -1,0 +1,22 @@
+#!/bin/bash
+# Speed against error on every fixture scene on the H100: Mitsuba cuda_ad_rgb, then ours
+# (tools/convergence_fixtures.sh), one call.
+set -u
+S=$(date +%s)
+for f in .gl/*.deb; do dpkg -x $f /; done; ldconfig
+export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json XDG_RUNTIME_DIR=/tmp
+export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+T=/tmp/pt; mkdir -p $T; C=.bench_c
+xz -T4 -dc $C/convergence.xz > $T/convergence & 
+M=$(mktemp -d); tar -xJf $C/mitsuba.tar.xz -C $M &
+mkdir -p ../shared/scenes && tar -xf $C/scenes.tar -C ../shared/scenes &
+wait; chmod +x $T/*
+{ nvidia-smi --query-gpu=name,driver_version --format=csv; nproc; date -u; python3 --version; } > $C/machine.txt 2>&1
+export PYTHONPATH=$M CONVERGENCE_FONT=$PWD/$C/DejaVuSans.ttf
+O=/tmp/conv; mkdir -p $O
+FIXTURES='cornell_box_64 measured_cornell_box_64 veach_mis_96x64 veach_mis_sphere_lights_96x64 env_probe_64 sun_probe_64 flight_helmet_64' BIN=$T PYTHON=python3 VARIANT=cuda_ad_rgb timeout ${1:-420} bash tools/convergence_fixtures.sh $O ${2:-8192} > $O/run.md 2> $O/run.err
+echo "rc=$? $(( $(date +%s) - S )) s"
+cp $C/machine.txt $O/
+(cd $O && tar czf $OUT/results.tgz .)
+cat $O/machine.txt; grep "==" $O/run.err; grep -i "error\|panic" $O/run.err | head -5
+sed -n '/^| scene |/,$p' $O/convergence.md
