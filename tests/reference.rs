@@ -355,16 +355,97 @@ fn one_triangle_lands_on_the_same_pixels_as_in_mitsuba() {
 }
 
 /// The `render` example, built by `cargo test` beside this binary.
-fn render_cli() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap().join("examples");
-    let cli = dir.join("render");
+/// The glass demo scene as `examples/export.rs --scene glass` writes it (clear, frosted, thin and
+/// coloured glass, water and a high-IOR ball over a checkered floor) against Mitsuba's render of
+/// the file: transmission, IOR, rough refraction, total internal reflection, thin walls and
+/// Beer–Lambert absorption through `KHR_materials_transmission`, `_ior` and `_volume`. Both
+/// renderers light it by a white sky alone, without the file's sun (`--no-punctual-lights`):
+/// the sun's 0.5° disc seen through glass and in its caustics is found by so few paths that the
+/// mean of 256 samples falls short of it by many of its own standard errors, in both renderers
+/// alike. With its glass made opaque the image must fall outside the bound, which shows the test
+/// sees the transmission.
+#[test]
+fn glass_agrees_with_mitsuba() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let fixture = format!("{FIXTURES}/glass.glb");
+    // The committed file (what Mitsuba rendered) is the exporter's output for the scene.
+    let exported = std::env::temp_dir().join(format!("bpt_glass_{}.glb", std::process::id()));
+    let out = Command::new(example_binary("export"))
+        .args(["--scene", "glass", "--size", "64x64", "--out"])
+        .arg(&exported)
+        .env("XDG_RUNTIME_DIR", "/tmp")
+        .output()
+        .unwrap();
     assert!(
-        cli.exists(),
-        "{} is missing (cargo test builds it)",
-        cli.display()
+        out.status.success(),
+        "export failed: {}",
+        String::from_utf8_lossy(&out.stderr)
     );
-    cli
+    assert!(
+        std::fs::read(&exported).unwrap() == std::fs::read(&fixture).unwrap(),
+        "{fixture} is stale: regenerate it with `cargo run --release --example export -- --scene glass --size 64x64 --out {fixture}` and its reference (tools/reference/README.md)"
+    );
+    std::fs::remove_file(&exported).ok();
+
+    let (size, reference, reference_var) = reference("glass_64");
+    let (mut app, camera) = gltf_app_lit(&fixture, size, 8, Color::WHITE);
+    let mut suns = app
+        .world_mut()
+        .query_filtered::<Entity, With<DirectionalLight>>();
+    let suns: Vec<Entity> = suns.iter(app.world()).collect();
+    assert_eq!(suns.len(), 1, "the glass scene's sun");
+    for sun in suns {
+        app.world_mut().despawn(sun);
+    }
+    let bound = assert_agrees_with_reference(&mut app, camera, 256, "glass_64");
+    let ids: Vec<_> = app
+        .world()
+        .resource::<Assets<StandardMaterial>>()
+        .ids()
+        .collect();
+    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+    let mut glass = 0;
+    for id in ids {
+        let mut m = materials.get_mut(id).unwrap();
+        if m.specular_transmission > 0.0 {
+            m.specular_transmission = 0.0;
+            glass += 1;
+        }
+    }
+    assert!(glass >= 2, "{glass} transmissive materials in {fixture}");
+    app.world_mut().get_mut::<PathTracer>(camera).unwrap().reset = true;
+    app.update();
+    run_until_samples(&mut app, camera, 256).unwrap();
+    let opaque = read_accumulation(&mut app, camera).unwrap();
+    let (measured, _, _) = rel_mse(&opaque, &reference, &reference_var);
+    eprintln!("glass_64 with opaque glass: relMSE {measured:.3e}");
+    assert!(
+        measured > bound,
+        "glass_64 with its glass made opaque: relMSE {measured:.3e}, within the bound {bound:.3e}, \
+         so the test cannot see the transmission"
+    );
+}
+
+/// An example binary that `cargo test` built beside the test binary.
+fn example_binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let path = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join(name);
+    assert!(
+        path.exists(),
+        "{} is missing (cargo test builds it)",
+        path.display()
+    );
+    path
+}
+
+fn render_cli() -> PathBuf {
+    example_binary("render")
 }
 
 #[test]

@@ -83,6 +83,9 @@ def build_parser():
                         "framing_transform (src/scene_file.rs). See README.md")
     p.add_argument("--rr-depth", type=int, default=0,
                    help="Russian roulette from this bounce on (0, the default: never)")
+    p.add_argument("--no-punctual-lights", action="store_true",
+                   help="leave out the file's KHR_lights_punctual lights (a scene lit by --background "
+                        "or --env alone; the test despawns the same lights on its side)")
     p.add_argument("--one-sided-emission", action="store_true",
                    help="debugging: emit from front faces only, as Mitsuba's area emitter does")
     return p
@@ -111,6 +114,8 @@ def build_scene(args):
 
     t_load = time.time()
     scene_desc = gltf_scene.load(args.scene, exposure=exposure)
+    if args.no_punctual_lights:
+        scene_desc.lights = []
     if not scene_desc.primitives:
         sys.exit("error: the scene has no triangles")
 
@@ -357,6 +362,7 @@ def main(argv=None):
             "rotation": "identity",
         },
         "ambient": args.ambient,
+        "punctual_lights": not args.no_punctual_lights,
         "exposure_ev100": args.exposure_ev100,
         "camera": {
             "source": f"fallback ({args.fallback_camera})" if cam.fallback else f"glTF camera {args.camera} ({cam.name})",
