@@ -121,6 +121,8 @@ struct SceneSpec {
     background: Vec3,
     /// An equirectangular environment and its intensity.
     environment: Option<(PathBuf, f32)>,
+    /// Whether the file's punctual lights light it (a reference may leave them out).
+    punctual_lights: bool,
 }
 
 /// What a fixture's JSON (beside its EXR, from `tools/reference/reference.py`) says of how it was
@@ -184,6 +186,10 @@ fn fixture_spec(reference: &Path) -> Result<SceneSpec, String> {
             as u32,
         background: rgb("background")?,
         environment,
+        punctual_lights: meta
+            .get("punctual_lights")
+            .and_then(|p| p.as_bool())
+            .unwrap_or(true),
     })
 }
 
@@ -266,6 +272,7 @@ fn parse() -> (Vec<SceneSpec>, Options) {
             max_bounces: max_bounces.unwrap_or(8),
             background: Vec3::ZERO,
             environment: None,
+            punctual_lights: true,
         });
     } else {
         if fixtures.is_empty() {
@@ -404,6 +411,17 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
     };
     let (camera, _, _) =
         gltf_camera(&mut app, root, None, size, tracer).unwrap_or_else(|e| fail(e, 1));
+    if !spec.punctual_lights {
+        let mut lights = app.world_mut().query_filtered::<Entity, Or<(
+            With<DirectionalLight>,
+            With<PointLight>,
+            With<SpotLight>,
+        )>>();
+        let lights: Vec<Entity> = lights.iter(app.world()).collect();
+        for light in lights {
+            app.world_mut().despawn(light);
+        }
+    }
     if let Some((file, intensity)) = &spec.environment {
         let image = load_environment(&mut app, file).unwrap_or_else(|e| fail(e, 1));
         app.world_mut()

@@ -19,7 +19,7 @@ shift $(( $# >= 2 ? 2 : 1 ))
 [ "${1:-}" = -- ] && shift
 PYTHON=${PYTHON:-$HOME/.cache/bevy_path_tracer/mitsuba-venv/bin/python}
 VARIANT=${VARIANT:-llvm_ad_rgb}
-FIXTURES=${FIXTURES:-cornell_box_64 measured_cornell_box_64 veach_mis_96x64 veach_mis_sphere_lights_96x64 env_probe_64 sun_probe_64 flight_helmet_64 damaged_helmet_64}
+FIXTURES=${FIXTURES:-cornell_box_64 measured_cornell_box_64 glass_64 veach_mis_96x64 veach_mis_sphere_lights_96x64 env_probe_64 sun_probe_64 flight_helmet_64 damaged_helmet_64}
 example() {
   local name=$1; shift
   if [ -n "${BIN:-}" ]; then "$BIN/$name" "$@"; else cargo run --release --quiet --example "$name" -- "$@"; fi
