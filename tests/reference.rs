@@ -302,22 +302,9 @@ fn helmets_agree_with_mitsuba_normal_maps_included() {
         let (size, reference, reference_var) = reference(fixture);
         let (mut app, camera) = gltf_app_lit(file, size, 8, Color::WHITE);
         let bound = assert_agrees_with_reference(&mut app, camera, 256, fixture);
-        let handles: Vec<_> = app
-            .world_mut()
-            .resource::<Assets<StandardMaterial>>()
-            .ids()
-            .collect();
-        let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
-        let mut mapped = 0;
-        for id in handles {
-            let mut m = materials.get_mut(id).unwrap();
-            mapped += m.normal_map_texture.take().is_some() as u32;
-        }
+        let mapped = edit_materials(&mut app, |m| m.normal_map_texture.take().is_some());
         assert!(mapped > 0, "{fixture} has no normal maps");
-        app.world_mut().get_mut::<PathTracer>(camera).unwrap().reset = true;
-        app.update();
-        run_until_samples(&mut app, camera, 256).unwrap();
-        let flat = read_accumulation(&mut app, camera).unwrap();
+        let flat = render_again(&mut app, camera, 256);
         let (measured_flat, _, _) = rel_mse(&flat, &reference, &reference_var);
         eprintln!("{fixture} without normal maps: relMSE {measured_flat:.3e}");
         assert!(
@@ -398,25 +385,13 @@ fn glass_agrees_with_mitsuba() {
         app.world_mut().despawn(sun);
     }
     let bound = assert_agrees_with_reference(&mut app, camera, 256, "glass_64");
-    let ids: Vec<_> = app
-        .world()
-        .resource::<Assets<StandardMaterial>>()
-        .ids()
-        .collect();
-    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
-    let mut glass = 0;
-    for id in ids {
-        let mut m = materials.get_mut(id).unwrap();
-        if m.specular_transmission > 0.0 {
-            m.specular_transmission = 0.0;
-            glass += 1;
-        }
-    }
+    let glass = edit_materials(&mut app, |m| {
+        let transmissive = m.specular_transmission > 0.0;
+        m.specular_transmission = 0.0;
+        transmissive
+    });
     assert!(glass >= 2, "{glass} transmissive materials in {fixture}");
-    app.world_mut().get_mut::<PathTracer>(camera).unwrap().reset = true;
-    app.update();
-    run_until_samples(&mut app, camera, 256).unwrap();
-    let opaque = read_accumulation(&mut app, camera).unwrap();
+    let opaque = render_again(&mut app, camera, 256);
     let (measured, _, _) = rel_mse(&opaque, &reference, &reference_var);
     eprintln!("glass_64 with opaque glass: relMSE {measured:.3e}");
     assert!(
@@ -424,6 +399,27 @@ fn glass_agrees_with_mitsuba() {
         "glass_64 with its glass made opaque: relMSE {measured:.3e}, within the bound {bound:.3e}, \
          so the test cannot see the transmission"
     );
+}
+
+/// Applies `edit` to every material and returns how many it changed (`edit` says).
+fn edit_materials(app: &mut App, mut edit: impl FnMut(&mut StandardMaterial) -> bool) -> u32 {
+    let ids: Vec<_> = app
+        .world()
+        .resource::<Assets<StandardMaterial>>()
+        .ids()
+        .collect();
+    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+    ids.into_iter()
+        .map(|id| u32::from(edit(&mut materials.get_mut(id).unwrap())))
+        .sum()
+}
+
+/// Restarts `camera`'s accumulation and renders `samples` samples again.
+fn render_again(app: &mut App, camera: Entity, samples: u32) -> RenderedImage {
+    app.world_mut().get_mut::<PathTracer>(camera).unwrap().reset = true;
+    app.update();
+    run_until_samples(app, camera, samples).unwrap();
+    read_accumulation(app, camera).unwrap()
 }
 
 /// An example binary that `cargo test` built beside the test binary.
