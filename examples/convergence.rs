@@ -89,6 +89,11 @@ fn tonemapped(image: &[Vec3], exposure: f32) -> Vec<u8> {
         .collect()
 }
 
+/// A time to an error for the tables.
+fn time_or_not_reached(t: Option<f64>) -> String {
+    t.map_or("not reached".into(), |t| format!("{t:.3} s"))
+}
+
 /// The seconds at which a log–log interpolation of `rows` first reaches `target`.
 fn time_to(rows: &[&Row], target: f64) -> Option<f64> {
     for w in rows.windows(2) {
@@ -312,7 +317,7 @@ fn main() {
     let mut csv = String::from(
         "scene,width,height,max_bounces,adapter,max_spp,rays_per_second,to_1e-2,to_1e-3,mitsuba,mitsuba_to_1e-2,mitsuba_to_1e-3\n",
     );
-    let fmt = |t: Option<f64>| t.map_or("not reached".into(), |t| format!("{t:.3} s"));
+    let fmt = time_or_not_reached;
     let opt = |t: Option<f64>| t.map_or(String::new(), |t| format!("{t:.6}"));
     for s in &summary {
         let ratio = match (s.mitsuba_to_1e3, s.to_1e3) {
@@ -631,7 +636,7 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
     };
     for renderer in renderers {
         let mine: Vec<&Row> = rows.iter().filter(|r| r.renderer == renderer).collect();
-        let fmt = |t: Option<f64>| t.map_or("not reached".into(), |t| format!("{t:.3} s"));
+        let fmt = time_or_not_reached;
         let (to_1e2, to_1e3) = (time_to(&mine, 1e-2), time_to(&mine, 1e-3));
         println!(
             "{renderer}: time to relMSE 1e-2 {}, to 1e-3 {}",
