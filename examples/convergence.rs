@@ -25,18 +25,18 @@
 //! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the plot and the
 //! table; `--mitsuba-dir` does so for each scene from `DIR/mitsuba_<reference stem>.csv`, the
 //! name `tools/convergence_fixtures.sh` gives them. The clock runs only while frames render:
-//! readbacks and metrics are not counted, nor the frames that wait for a level's last GPU
-//! times. GPU time is the trace pass's timestamps, on adapters whose timestamps time their
-//! work (none on a CPU adapter). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
+//! readbacks and metrics are not counted. GPU time is the trace passes' timestamps, summed on
+//! the GPU and read with the image (`PathTracerDispatch::gpu_time`), so no frame is missed (on
+//! lavapipe, the time its threads ran the trace work). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
 //! reference's mean luminance at 0.18, then sRGB.
 
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
-use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
+use bevy::render::{RenderApp, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
-    RenderedImage, batch_samples, gltf_camera, headless_app_with, load_environment, luminance,
-    read_accumulation, spawn_gltf, trace_gpu_times,
+    RenderedImage, batch_samples, gltf_camera, headless_app, load_environment, luminance,
+    read_accumulation, spawn_gltf,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
@@ -50,6 +50,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+#[derive(Clone)]
 struct Row {
     renderer: String,
     spp: u32,
@@ -311,11 +312,11 @@ fn main() {
     }
     println!();
     println!(
-        "| scene | size | depth | adapter | spp | ours: to relMSE 1e-2 | to 1e-3 | M rays/s | Mitsuba: to 1e-2 | to 1e-3 | Mitsuba's time to 1e-3 / ours |"
+        "| scene | size | depth | adapter | spp | ours: to relMSE 1e-2 | to 1e-3 | GPU time to 1e-3 | M rays/s | Mitsuba: to 1e-2 | to 1e-3 | Mitsuba's time to 1e-3 / ours |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut csv = String::from(
-        "scene,width,height,max_bounces,adapter,max_spp,rays_per_second,to_1e-2,to_1e-3,mitsuba,mitsuba_to_1e-2,mitsuba_to_1e-3\n",
+        "scene,width,height,max_bounces,adapter,max_spp,rays_per_second,to_1e-2,to_1e-3,gpu_to_1e-3,mitsuba,mitsuba_to_1e-2,mitsuba_to_1e-3\n",
     );
     let fmt = time_or_not_reached;
     let opt = |t: Option<f64>| t.map_or(String::new(), |t| format!("{t:.6}"));
@@ -325,7 +326,7 @@ fn main() {
             _ => "–".into(),
         };
         println!(
-            "| {} | {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {ratio} |",
+            "| {} | {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {ratio} |",
             s.name,
             s.size.x,
             s.size.y,
@@ -334,6 +335,7 @@ fn main() {
             s.max_spp,
             fmt(s.to_1e2),
             fmt(s.to_1e3),
+            s.gpu_to_1e3.map_or("–".into(), |t| format!("{t:.4} s")),
             s.rays_per_second
                 .map_or("–".into(), |r| format!("{:.1}", r * 1e-6)),
             s.mitsuba
@@ -345,7 +347,7 @@ fn main() {
         );
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.name,
             s.size.x,
             s.size.y,
@@ -355,6 +357,7 @@ fn main() {
             opt(s.rays_per_second),
             opt(s.to_1e2),
             opt(s.to_1e3),
+            opt(s.gpu_to_1e3),
             s.mitsuba.as_deref().unwrap_or(""),
             opt(s.mitsuba_to_1e2),
             opt(s.mitsuba_to_1e3),
@@ -379,14 +382,13 @@ struct SceneSummary {
     rays_per_second: Option<f64>,
     to_1e2: Option<f64>,
     to_1e3: Option<f64>,
+    /// The time to relMSE 1e-3 by the GPU's clock, where every level has a GPU time.
+    gpu_to_1e3: Option<f64>,
     /// The Mitsuba renderer whose CSV was read, if any.
     mitsuba: Option<String>,
     mitsuba_to_1e2: Option<f64>,
     mitsuba_to_1e3: Option<f64>,
 }
-
-/// Frames to wait, off the clock, for the GPU times of a level's last frames.
-const GPU_TIME_WAIT_FRAMES: u32 = 8;
 
 fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
     let (size, reference_image) = read_exr(&spec.reference).unwrap_or_else(|e| fail(e, 1));
@@ -397,14 +399,17 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
     let label = &o.label;
     let max_bounces = spec.max_bounces;
 
-    let mut app = headless_app_with(RenderDiagnosticsPlugin);
+    let mut app = headless_app();
     let b = spec.background;
     app.insert_resource(GlobalAmbientLight {
         brightness: 0.0,
         ..default()
     })
     .insert_resource(ClearColor(Color::linear_rgb(b.x, b.y, b.z)))
-    .insert_resource(o.dispatch);
+    .insert_resource(PathTracerDispatch {
+        gpu_time: true,
+        ..o.dispatch
+    });
     let root = spawn_gltf(&mut app, &spec.scene).unwrap_or_else(|e| fail(e, 1));
     let tracer = PathTracer {
         max_bounces,
@@ -467,10 +472,7 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
             .max(1e-6);
     let reference_ldr = tonemapped(&reference_image, exposure);
     let mut rows = Vec::new();
-    let (mut clock, mut gpu) = (Duration::ZERO, Some(0.0f64));
-    let mut seen: Option<Instant> = None;
-    // The warm-up's GPU times are not this render's.
-    trace_gpu_times(&app, &mut seen);
+    let mut clock = Duration::ZERO;
     let mut spp = 1;
     while spp <= o.max_spp {
         {
@@ -481,54 +483,27 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
                 tracer.reset = true;
                 tracer.seed = 1000 + spp.trailing_zeros();
                 clock = Duration::ZERO;
-                gpu = Some(0.0);
             }
         }
         let started = Instant::now();
-        let (mut traced_frames, mut timed_frames) = (0u32, 0u32);
-        let mut last_samples = app
-            .world()
-            .get::<PathTracerStats>(camera)
-            .map_or(0, |s| s.samples);
-        let mut level_gpu = 0.0;
         let image: RenderedImage = loop {
             app.update();
-            for ms in trace_gpu_times(&app, &mut seen) {
-                level_gpu += ms * 1e-3;
-                timed_frames += 1;
-            }
             let samples = app
                 .world()
                 .get::<PathTracerStats>(camera)
                 .map_or(0, |s| s.samples);
-            // A restarted render counts from zero again.
-            traced_frames += u32::from(samples != last_samples);
-            last_samples = samples;
             if samples >= spp {
                 clock += started.elapsed();
-                // Off the clock: the GPU times of the level's last frames arrive a frame or two
-                // late, and belong to this level, not the next.
                 app.world_mut()
                     .get_mut::<PathTracer>(camera)
                     .unwrap()
                     .paused = true;
-                for _ in 0..GPU_TIME_WAIT_FRAMES {
-                    if timed_frames >= traced_frames {
-                        break;
-                    }
-                    app.update();
-                    for ms in trace_gpu_times(&app, &mut seen) {
-                        level_gpu += ms * 1e-3;
-                        timed_frames += 1;
-                    }
-                }
                 break read_accumulation(&mut app, camera).expect("the camera traces");
             }
         };
-        // A level whose frames were not all timed (no timestamps, a CPU adapter, or readbacks
-        // lost) has no GPU time, nor has any level after it in a progressive render.
-        gpu = gpu.filter(|_| timed_frames == traced_frames && timed_frames > 0);
-        gpu = gpu.map(|g| g + level_gpu);
+        // The GPU's own total since the image restarted: every level's frames so far in a
+        // progressive render, this level's alone in an independent one, as the clock.
+        let gpu = image.gpu_seconds;
         let flip = nv_flip::flip(
             nv_flip::FlipImageRgb8::with_data(size.x, size.y, &reference_ldr),
             nv_flip::FlipImageRgb8::with_data(
@@ -630,6 +605,7 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
             .and_then(|r| r.rays.map(|n| n as f64 / r.seconds.max(1e-9))),
         to_1e2: None,
         to_1e3: None,
+        gpu_to_1e3: None,
         mitsuba: None,
         mitsuba_to_1e2: None,
         mitsuba_to_1e3: None,
@@ -645,6 +621,18 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
         );
         if renderer == label {
             (summary.to_1e2, summary.to_1e3) = (to_1e2, to_1e3);
+            // The same curve on the GPU's clock, which leaves out the CPU side of each frame.
+            let by_gpu: Option<Vec<Row>> = mine
+                .iter()
+                .map(|r| {
+                    r.gpu_seconds.map(|g| Row {
+                        seconds: g,
+                        ..(*r).clone()
+                    })
+                })
+                .collect();
+            summary.gpu_to_1e3 =
+                by_gpu.and_then(|rows| time_to(&rows.iter().collect::<Vec<_>>(), 1e-3));
         } else {
             summary.mitsuba = Some(renderer.to_string());
             (summary.mitsuba_to_1e2, summary.mitsuba_to_1e3) = (to_1e2, to_1e3);

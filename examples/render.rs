@@ -11,18 +11,18 @@
 //! `--exposure`), Bevy's default tonemapping, sRGB. `--camera K` picks the file's K-th
 //! perspective camera in node order (default 0); a file without cameras is seen from
 //! `scene_file::fallback_camera`. `--seed` picks the random sequence (`PathTracer::seed`):
-//! renders with different seeds are independent. Bevy's ambient light is off. `--stats` gives `gpu_seconds`
-//! from timestamp queries, or `null` where the adapter has none or is a CPU driver, with the
-//! exact ray count, the triangle and instance counts and the BLAS build time. Bad input exits non-zero with a
-//! message, never a panic.
+//! renders with different seeds are independent. Bevy's ambient light is off. `--stats` gives
+//! `gpu_seconds`, the trace passes' time from timestamp queries (`PathTracerDispatch::gpu_time`;
+//! on lavapipe, the time its threads ran the trace work), or `null` where the adapter has none,
+//! with the exact ray count, the triangle and instance counts and the BLAS build time. Bad input exits non-zero with a message,
+//! never a panic.
 
 use bevy::camera::Exposure;
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
-use bevy::render::{RenderApp, diagnostic::RenderDiagnosticsPlugin, renderer::RenderAdapterInfo};
+use bevy::render::{RenderApp, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
-    gltf_camera, headless_app_with, read_accumulation, read_image_target, spawn_gltf,
-    trace_gpu_times,
+    gltf_camera, headless_app, read_accumulation, read_image_target, spawn_gltf,
 };
 use bevy_path_tracer::output::write_exr;
 use bevy_path_tracer::prelude::*;
@@ -172,7 +172,11 @@ fn main() -> ExitCode {
 fn run(o: &Options) -> Result<(), String> {
     check_scene_path(&o.scene).map_err(|e| e.to_string())?;
     let started = Instant::now();
-    let mut app = headless_app_with(RenderDiagnosticsPlugin);
+    let mut app = headless_app();
+    app.insert_resource(PathTracerDispatch {
+        gpu_time: true,
+        ..default()
+    });
     app.insert_resource(GlobalAmbientLight {
         brightness: 0.0,
         ..default()
@@ -188,7 +192,7 @@ fn run(o: &Options) -> Result<(), String> {
         max_samples: o.spp,
         samples_per_frame: bevy_path_tracer::offline::batch_samples(
             o.size,
-            &bevy_path_tracer::PathTracerDispatch::default(),
+            &PathTracerDispatch::default(),
         ),
         seed: o.seed,
         ..default()
@@ -217,8 +221,7 @@ fn run(o: &Options) -> Result<(), String> {
         ),
     }
 
-    // Frames until the image has every sample, with progress and GPU time.
-    let (mut seen, mut gpu_seconds) = (None, None);
+    // Frames until the image has every sample, with progress.
     let (mut last_sample, mut last_progress) = (Instant::now(), Instant::now());
     let mut samples = 0;
     let trace_started = Instant::now();
@@ -229,9 +232,6 @@ fn run(o: &Options) -> Result<(), String> {
             .get::<PathTracerStats>(camera)
             .cloned()
             .unwrap_or_default();
-        for ms in trace_gpu_times(&app, &mut seen) {
-            gpu_seconds = Some(gpu_seconds.unwrap_or(0.0) + ms * 1e-3);
-        }
         if stats.samples > samples {
             samples = stats.samples;
             last_sample = Instant::now();
@@ -282,7 +282,6 @@ fn run(o: &Options) -> Result<(), String> {
             .world()
             .get_resource::<RenderAdapterInfo>();
         let adapter = info.map_or("unknown".to_string(), |a| a.name.clone());
-        // `trace_gpu_times` gives none on a CPU adapter, whose timestamps do not time its work.
         let json = serde_json::json!({
             "scene": o.scene.display().to_string(),
             "size": [o.size.x, o.size.y],
@@ -290,7 +289,7 @@ fn run(o: &Options) -> Result<(), String> {
             "max_bounces": o.max_bounces,
             "wall_seconds": wall,
             "trace_seconds": trace_started.elapsed().as_secs_f64(),
-            "gpu_seconds": gpu_seconds,
+            "gpu_seconds": image.gpu_seconds,
             "rays": image.rays,
             "triangles": stats.triangles,
             "instances": stats.instances,

@@ -13,6 +13,7 @@ use crate::scene_file::{
 };
 use crate::trace::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation, accumulation_bytes};
 use crate::trace::dispatch::{PathTracerDispatch, TraceSchedule};
+use crate::trace::kernel_times::{TOTALS_BYTES, TraceTimeTotal};
 use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
 use crate::{MotionPreview, PathTracer, PathTracerPlugin, PathTracerStats};
 use bevy::app::{PluginGroupBuilder, Plugins};
@@ -175,6 +176,11 @@ pub struct RenderedImage {
     pub rejected: Vec<u32>,
     /// Rays traced for this image (camera, bounce and shadow rays), counted on the GPU.
     pub rays: u64,
+    /// GPU seconds the trace passes took for this image, from the adapter's timestamps: `None`
+    /// unless [`PathTracerDispatch::gpu_time`] (or `kernel_timings`) was on for every frame
+    /// since the image last restarted. On a CPU adapter (lavapipe) it is the time the driver's
+    /// threads ran the trace work.
+    pub gpu_seconds: Option<f64>,
 }
 
 impl RenderedImage {
@@ -236,14 +242,12 @@ impl std::error::Error for OfflineError {}
 /// The trace pass's GPU times in milliseconds, one per traced frame, that Bevy's render
 /// diagnostics have read back since `seen` (which moves past them). Empty unless the app has
 /// `RenderDiagnosticsPlugin` and the adapter has timestamp queries, and always empty on a CPU
-/// adapter, whose timestamps (lavapipe's) do not time its work. Readbacks lag a frame or two
-/// behind the frame they time.
+/// adapter, where Bevy's pass timestamps (lavapipe's) do not time its work. Readbacks lag a frame or two
+/// behind the frame they time, and Bevy keeps only the newest frame that has reached the CPU, so
+/// some frames' times never arrive: fine for a median per frame, not for a total, which
+/// [`RenderedImage::gpu_seconds`] gives instead.
 pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
-    let cpu = app
-        .get_sub_app(RenderApp)
-        .and_then(|r| r.world().get_resource::<RenderAdapterInfo>())
-        .is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu);
-    if cpu {
+    if is_cpu_adapter(app) {
         return Vec::new();
     }
     let Some(d) = app
@@ -265,6 +269,13 @@ pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
         }
     }
     times
+}
+
+/// Whether the app renders on a CPU adapter (lavapipe, say), or has no adapter.
+fn is_cpu_adapter(app: &App) -> bool {
+    app.get_sub_app(RenderApp)
+        .and_then(|r| r.world().get_resource::<RenderAdapterInfo>())
+        .is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu)
 }
 
 /// Loads an equirectangular HDR image (or any image Bevy reads) from `path`, anywhere on disk,
@@ -596,7 +607,17 @@ pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage>
     let (_, acc) = views.iter(world).find(|(m, _)| m.id() == camera)?;
     let (size, samples) = (acc.size, acc.samples);
     let data = read_buffer(world, &acc.buffer, accumulation_bytes(size)).ok()?;
-    Some(decode_accumulation(size, samples, &data))
+    let mut image = decode_accumulation(size, samples, &data);
+    if let Some(timer) = &acc.kernel_timer
+        && acc.traced_frames > 0
+        && let Ok(bytes) = read_buffer(world, timer.totals(), TOTALS_BYTES)
+    {
+        let total = TraceTimeTotal::decode(&bytes);
+        let period_ns = world.resource::<RenderQueue>().get_timestamp_period() as f64;
+        image.gpu_seconds =
+            (total.frames == acc.traced_frames).then_some(total.ticks as f64 * period_ns * 1e-9);
+    }
+    Some(image)
 }
 
 /// The image in the bytes of an accumulation buffer (header included) holding `samples`
@@ -617,6 +638,7 @@ pub(crate) fn decode_accumulation(size: UVec2, samples: u32, data: &[u8]) -> Ren
         luminance_second_moment: pixels.iter().map(|p| p.sum[3] / n).collect(),
         rejected: pixels.iter().map(|p| p.compensation[3] as u32).collect(),
         rays,
+        gpu_seconds: None,
     }
 }
 

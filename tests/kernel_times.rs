@@ -1,14 +1,34 @@
 //! Kernel timings (`trace::kernel_times`): with them on, the trace pass reports a GPU time for
 //! each kernel its schedule dispatches and for no other, every time finite, not negative and
-//! within the trace pass's own; the image is the same with them off (up to rounding).
+//! within the trace pass's own; the image is the same with them off (up to rounding). The GPU
+//! time read with an image covers exactly the frames since it restarted.
 
-use crate::common::{GPU, lambert, spawn_mesh, test_app_with};
+use crate::common::{GPU, TestApp, lambert, spawn_mesh, test_app, test_app_with};
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;
-use bevy_path_tracer::offline::render;
+use bevy_path_tracer::offline::{read_accumulation, render, run_until_samples};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
+
+/// A lit floor and an emissive sphere.
+fn spawn_scene(app: &mut App) {
+    spawn_mesh(
+        app,
+        Plane3d::new(Vec3::Y, Vec2::splat(2.0)).mesh().build(),
+        lambert(),
+        Transform::default(),
+    );
+    spawn_mesh(
+        app,
+        Sphere::new(0.4).mesh().ico(2).unwrap(),
+        StandardMaterial {
+            emissive: LinearRgba::rgb(4.0, 4.0, 4.0),
+            ..lambert()
+        },
+        Transform::from_xyz(0.0, 0.6, 0.0),
+    );
+}
 
 fn traced(schedule: TraceSchedule, kernel_timings: bool) -> (Vec<Vec3>, App) {
     let tracer = PathTracer {
@@ -28,21 +48,7 @@ fn traced(schedule: TraceSchedule, kernel_timings: bool) -> (Vec<Vec3>, App) {
         kernel_timings,
         ..default()
     });
-    spawn_mesh(
-        &mut t.app,
-        Plane3d::new(Vec3::Y, Vec2::splat(2.0)).mesh().build(),
-        lambert(),
-        Transform::default(),
-    );
-    spawn_mesh(
-        &mut t.app,
-        Sphere::new(0.4).mesh().ico(2).unwrap(),
-        StandardMaterial {
-            emissive: LinearRgba::rgb(4.0, 4.0, 4.0),
-            ..lambert()
-        },
-        Transform::from_xyz(0.0, 0.6, 0.0),
-    );
+    spawn_scene(&mut t.app);
     let image = render(&mut t.app, t.camera, 32).unwrap();
     // Then trace on until diagnostics (which read back a frame or two late) hold some frames
     // of each kernel: the summing kernel compiles only once timings are asked for.
@@ -124,5 +130,77 @@ fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
                 "{schedule:?}, frame {i}: kernels sum to {sum} ms in a pass of {pass_ms} ms"
             );
         }
+    }
+}
+
+/// With `PathTracerDispatch::gpu_time`, an image carries the GPU time of exactly the frames that
+/// made it: none while the time is off, none when it was turned on partway (the first frames went
+/// untimed), a positive time within the wall clock from its first frame on, one that restarts
+/// with the image (a total kept across the restart would count more frames than the image has)
+/// and grows as it goes on.
+#[test]
+fn the_gpu_time_covers_every_frame_since_the_image_restarted() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    for schedule in [TraceSchedule::Wavefront, TraceSchedule::Megakernel] {
+        let tracer = PathTracer {
+            samples_per_frame: 2,
+            max_bounces: 3,
+            ..default()
+        };
+        let TestApp {
+            mut app, camera, ..
+        } = test_app(UVec2::new(16, 12), Vec3::new(0.0, 1.0, 3.0), Vec3::ZERO, tracer);
+        let dispatch = |gpu_time| PathTracerDispatch {
+            schedule,
+            gpu_time,
+            ..default()
+        };
+        app.insert_resource(dispatch(false));
+        spawn_scene(&mut app);
+        let off = render(&mut app, camera, 8).unwrap();
+        assert_eq!(off.gpu_seconds, None, "{schedule:?}: timed while off");
+
+        app.insert_resource(dispatch(true));
+        app.world_mut()
+            .get_mut::<PathTracer>(camera)
+            .unwrap()
+            .max_samples = 16;
+        run_until_samples(&mut app, camera, 16).unwrap();
+        let partly = read_accumulation(&mut app, camera).unwrap();
+        assert_eq!(partly.samples, 16);
+        assert_eq!(
+            partly.gpu_seconds, None,
+            "{schedule:?}: a time for an image whose first frames went untimed"
+        );
+
+        let started = std::time::Instant::now();
+        let timed = render(&mut app, camera, 16).unwrap();
+        let wall = started.elapsed().as_secs_f64();
+        let seconds = timed
+            .gpu_seconds
+            .unwrap_or_else(|| panic!("{schedule:?}: no time for an image timed throughout"));
+        assert!(
+            seconds.is_finite() && seconds > 0.0 && seconds <= wall,
+            "{schedule:?}: {seconds} s of GPU time in {wall} s"
+        );
+
+        let restarted = render(&mut app, camera, 4).unwrap();
+        let first = restarted
+            .gpu_seconds
+            .unwrap_or_else(|| panic!("{schedule:?}: the total did not restart with the image"));
+        app.world_mut()
+            .get_mut::<PathTracer>(camera)
+            .unwrap()
+            .max_samples = 8;
+        run_until_samples(&mut app, camera, 8).unwrap();
+        let more = read_accumulation(&mut app, camera).unwrap();
+        assert_eq!(more.samples, 8);
+        let later = more
+            .gpu_seconds
+            .unwrap_or_else(|| panic!("{schedule:?}: no time after going on"));
+        assert!(
+            later > first,
+            "{schedule:?}: {later} s at 8 spp against {first} s at 4"
+        );
     }
 }

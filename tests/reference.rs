@@ -513,9 +513,13 @@ fn cli_renders_exr_and_png_and_rejects_bad_input() {
         v["wall_seconds"].as_f64().is_some_and(|s| s > 0.0),
         "{json}"
     );
-    // None on a CPU adapter, whose timestamps do not time its work.
+    // Every adapter the tests run on has timestamps inside passes, lavapipe too, whose figure is
+    // the time its threads ran the trace work: within the trace's own wall time.
+    let trace = v["trace_seconds"].as_f64().unwrap_or(0.0);
     assert!(
-        v["gpu_seconds"].is_null() || v["gpu_seconds"].as_f64().is_some_and(|s| s > 0.0),
+        v["gpu_seconds"]
+            .as_f64()
+            .is_some_and(|s| s > 0.0 && s <= trace),
         "{json}"
     );
 

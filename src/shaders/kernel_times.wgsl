@@ -1,5 +1,6 @@
-// Sums a trace pass's per-dispatch GPU timestamps by kernel (`trace::kernel_times`). One thread:
-// a frame has at most a few thousand dispatches, and this runs only while kernel timings are on.
+// Sums a trace pass's per-dispatch GPU timestamps by kernel, and adds the whole pass to a running
+// total (`trace::kernel_times`). One thread: a frame has at most a few thousand dispatches, and
+// this runs only while kernel timings or the GPU time are on.
 
 #import bevy_path_tracer::types::KernelTimeParams
 
@@ -12,6 +13,8 @@ const KERNELS: u32 = 9u;
 /// The kernel of each timed dispatch, as the CPU recorded them.
 @group(0) @binding(2) var<storage, read> kernels: array<u32>;
 @group(0) @binding(3) var<storage, read_write> times: array<f32, KERNELS>;
+/// Since the image restarted: ticks (low, high word), frames timed, 0 (`TraceTimeTotal`).
+@group(0) @binding(4) var<storage, read_write> totals: array<u32, 4>;
 
 /// Ticks from `a` to `b`; 0 if a driver reports them out of order.
 fn ticks(a: vec2<u32>, b: vec2<u32>) -> f32 {
@@ -34,4 +37,17 @@ fn sum_kernel_times() {
     for (var k = 0u; k < KERNELS; k += 1u) {
         times[k] = sums[k] * params.period_ms;
     }
+    // The pass from its opening stamp to its last, in exact 64-bit ticks: an f32 total would
+    // stop growing once a long render's ticks outnumber its mantissa.
+    let a = stamps[0];
+    let b = stamps[params.timed + params.tail];
+    if b.y > a.y || (b.y == a.y && b.x >= a.x) {
+        let borrow = select(0u, 1u, b.x < a.x);
+        let low = b.x - a.x;
+        let high = b.y - a.y - borrow;
+        let sum_low = totals[0] + low;
+        totals[1] += high + select(0u, 1u, sum_low < low);
+        totals[0] = sum_low;
+    }
+    totals[2] += 1u;
 }

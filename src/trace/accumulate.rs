@@ -319,6 +319,9 @@ pub struct ViewAccumulation {
     pub trace_features: SceneFeatures,
     /// Restarts since this view started path tracing.
     pub resets: u32,
+    /// Frames that traced samples since the image last restarted, this one included: what
+    /// [`KernelTimer`]'s total must have timed to hold the image's whole GPU time.
+    pub traced_frames: u32,
     pub converged: bool,
     /// This frame's dispatch draws a motion preview (see `MotionPreview`).
     pub previewing: bool,
@@ -334,7 +337,8 @@ pub struct ViewAccumulation {
     pub max_bounces: u32,
     /// The wavefront schedule's buffers, once a frame has used it.
     pub wave: Option<WaveBuffers>,
-    /// Timestamps and sums while [`PathTracerDispatch::kernel_timings`] is on.
+    /// Timestamps and sums while [`PathTracerDispatch::kernel_timings`] or
+    /// [`PathTracerDispatch::gpu_time`] is on.
     pub kernel_timer: Option<KernelTimer>,
     pub trace_bind_group: BindGroup,
     pub resolve_bind_group: BindGroup,
@@ -411,13 +415,14 @@ pub fn prepare_accumulation(
             );
             false
         };
-    let timing_kernels = dispatch_settings.kernel_timings
+    let by_kernel = dispatch_settings.kernel_timings;
+    let timing_kernels = (by_kernel || dispatch_settings.gpu_time)
         && if kernel_times::supported(&device) {
             true
         } else {
             warn_once!(
-                "path tracer: kernel timings are on, but this GPU has no timestamp queries \
-                 inside passes; no kernel is timed"
+                "path tracer: kernel timings or the GPU time are on, but this GPU has no \
+                 timestamp queries inside passes; nothing is timed"
             );
             false
         };
@@ -541,6 +546,7 @@ pub fn prepare_accumulation(
             || leaving_preview
         {
             state.samples = 0;
+            state.traced_frames = 0;
             state.resets += 1;
             state.key = key;
             state.scene_generation = scene.generation;
@@ -548,11 +554,13 @@ pub fn prepare_accumulation(
         state.target_format = target_format;
 
         let trace_features = pipelines.trace_features(&pipeline_cache, scene.features, wavefront);
+        // A timed image waits for the summing kernel, so that its first frame is timed too.
         let ready = trace_features.is_some()
             && !scene.waiting_for_first_build()
             && pipelines
                 .resolve_pipeline(&pipeline_cache, target_format)
-                .is_some();
+                .is_some()
+            && (!timing_kernels || pipelines.kernel_times_pipeline(&pipeline_cache).is_some());
         let remaining = match settings.max_samples {
             0 => u32::MAX,
             max => max.saturating_sub(state.samples),
@@ -638,7 +646,7 @@ pub fn prepare_accumulation(
             let timer = state.kernel_timer.get_or_insert_with(|| {
                 KernelTimer::new(&device, &pipeline_cache, &pipelines.kernel_times_layout)
             });
-            timer.prepare(&queue, wave_layout, max_bounces);
+            timer.prepare(&queue, wave_layout, max_bounces, by_kernel);
         } else if !timing_kernels {
             state.kernel_timer = None;
         } else if let Some(timer) = &mut state.kernel_timer {
@@ -652,6 +660,7 @@ pub fn prepare_accumulation(
         state.max_bounces = max_bounces;
         state.block_count = block_count;
         state.samples += dispatch;
+        state.traced_frames += u32::from(dispatch > 0);
         state.converged = settings.max_samples != 0 && state.samples >= settings.max_samples;
     }
 }
@@ -722,6 +731,7 @@ fn create_accumulation(
         dispatch_samples: 0,
         trace_features: SceneFeatures::default(),
         resets,
+        traced_frames: 0,
         converged: false,
         previewing: false,
         workgroups: UVec2::ZERO,

@@ -46,8 +46,14 @@ pub struct PathTracerDispatch {
     /// diagnostics (`render/path_tracer/kernels/<kernel>`, milliseconds per frame; see
     /// [`kernel_times`](super::kernel_times)). Needs Bevy's `RenderDiagnosticsPlugin` and an
     /// adapter with timestamp queries inside passes; off by default, since a timestamp after
-    /// every dispatch costs a little.
+    /// every dispatch costs a little. Implies [`gpu_time`](Self::gpu_time).
     pub kernel_timings: bool,
+    /// Time each frame's trace pass on the GPU (two timestamps a frame) and keep the sum since
+    /// the image last restarted, on the GPU, so that no frame's time is lost on the way back:
+    /// [`read_accumulation`](crate::offline::read_accumulation) returns it with the image as
+    /// [`RenderedImage::gpu_seconds`](crate::offline::RenderedImage::gpu_seconds). Needs an
+    /// adapter with timestamp queries inside passes; off by default.
+    pub gpu_time: bool,
 }
 
 impl Default for PathTracerDispatch {
@@ -57,6 +63,7 @@ impl Default for PathTracerDispatch {
             schedule: TraceSchedule::default(),
             wave_memory: 768 << 20,
             kernel_timings: false,
+            gpu_time: false,
         }
     }
 }

@@ -7,7 +7,14 @@
 //! Each interval runs from the end of one dispatch to the end of the next, so it also holds the
 //! barrier and launch between them, which is a real cost of the schedule.
 //!
+//! The same kernel also adds each frame's whole trace time to a running total on the GPU, which
+//! restarts with the image ([`PathTracerDispatch::gpu_time`]; with only that on, a frame writes
+//! two timestamps, not one per dispatch). Render diagnostics keep only the newest frame that
+//! reached the CPU (`bevy_render`'s `RenderDiagnosticsMutex`), so when two frames' readbacks
+//! land together one is lost; a total read with the image loses none.
+//!
 //! [`PathTracerDispatch::kernel_timings`]: super::dispatch::PathTracerDispatch::kernel_timings
+//! [`PathTracerDispatch::gpu_time`]: super::dispatch::PathTracerDispatch::gpu_time
 
 use super::dispatch::WaveLayout;
 use crate::gpu_types::GpuKernelTimeParams;
@@ -142,11 +149,15 @@ pub struct TimestampPlan {
     pub waves: u32,
     /// The bounce limit, which sets a wave's dispatches ([`wave_kernels`]).
     pub max_bounces: u32,
+    /// Whether kernels are timed one by one; if not, one stamp opens the pass and one closes it,
+    /// for the frame's total alone.
+    pub by_kernel: bool,
 }
 
 impl TimestampPlan {
-    /// The plan for a frame of `wave_layout`'s waves (or one megakernel dispatch).
-    pub fn new(wave_layout: Option<WaveLayout>, max_bounces: u32) -> Self {
+    /// The plan for a frame of `wave_layout`'s waves (or one megakernel dispatch), timing each
+    /// dispatch if `by_kernel`, else only the whole pass.
+    pub fn new(wave_layout: Option<WaveLayout>, max_bounces: u32, by_kernel: bool) -> Self {
         let waves = wave_layout.map_or(0, |w| w.waves);
         let total = match wave_layout {
             Some(_) => waves as u64 * wave_kernels(max_bounces).count() as u64,
@@ -154,7 +165,9 @@ impl TimestampPlan {
         };
         // Stamp 0 opens the pass; a tail needs one stamp more.
         let most = MAX_TIMESTAMPS as u64 - 1;
-        let (timed, tail) = if total <= most {
+        let (timed, tail) = if !by_kernel {
+            (0, true)
+        } else if total <= most {
             (total as u32, false)
         } else {
             (most as u32 - 1, true)
@@ -164,6 +177,7 @@ impl TimestampPlan {
             tail,
             waves,
             max_bounces,
+            by_kernel,
         }
     }
 
@@ -174,13 +188,13 @@ impl TimestampPlan {
 
     /// The kernel of each timed dispatch.
     pub fn kernels(&self) -> Vec<TraceKernel> {
-        if self.waves == 0 {
-            return vec![TraceKernel::Megakernel];
-        }
-        (0..self.waves)
-            .flat_map(|_| wave_kernels(self.max_bounces))
-            .take(self.timed as usize)
-            .collect()
+        let waves = self.waves;
+        let kernels: Box<dyn Iterator<Item = TraceKernel>> = if waves == 0 {
+            Box::new(std::iter::once(TraceKernel::Megakernel))
+        } else {
+            Box::new((0..waves).flat_map(|_| wave_kernels(self.max_bounces)))
+        };
+        kernels.take(self.timed as usize).collect()
     }
 }
 
@@ -195,6 +209,8 @@ pub struct KernelTimer {
     kernels: Buffer,
     /// One f32 per [`TraceKernel`], in milliseconds.
     pub times: Buffer,
+    /// The running total since the image restarted: ticks (low, high word), frames timed, 0.
+    totals: Buffer,
     pub bind_group: BindGroup,
     /// This frame's plan, written by `prepare_accumulation`.
     pub plan: Option<TimestampPlan>,
@@ -249,6 +265,11 @@ impl KernelTimer {
             TraceKernel::ALL.len() as u64 * 4,
             BufferUsages::STORAGE | BufferUsages::COPY_SRC,
         );
+        let totals = buffer(
+            "path_tracer_trace_time_totals",
+            TOTALS_BYTES,
+            BufferUsages::STORAGE | BufferUsages::COPY_SRC | BufferUsages::COPY_DST,
+        );
         let bind_group = device.create_bind_group(
             "path_tracer_kernel_times_bind_group",
             &pipeline_cache.get_bind_group_layout(layout),
@@ -257,6 +278,7 @@ impl KernelTimer {
                 stamps.as_entire_binding(),
                 kernels.as_entire_binding(),
                 times.as_entire_binding(),
+                totals.as_entire_binding(),
             )),
         );
         Self {
@@ -265,6 +287,7 @@ impl KernelTimer {
             params,
             kernels,
             times,
+            totals,
             bind_group,
             plan: None,
             uploaded: None,
@@ -277,8 +300,9 @@ impl KernelTimer {
         queue: &RenderQueue,
         wave_layout: Option<WaveLayout>,
         max_bounces: u32,
+        by_kernel: bool,
     ) {
-        let plan = TimestampPlan::new(wave_layout, max_bounces);
+        let plan = TimestampPlan::new(wave_layout, max_bounces, by_kernel);
         if self.uploaded != Some(plan) {
             let params = GpuKernelTimeParams {
                 timed: plan.timed,
@@ -302,6 +326,39 @@ impl KernelTimer {
     pub fn stamps(&self) -> &Buffer {
         &self.stamps
     }
+
+    /// The running total's buffer ([`TraceTimeTotal::decode`] reads it), cleared when the
+    /// image restarts.
+    pub fn totals(&self) -> &Buffer {
+        &self.totals
+    }
+}
+
+/// Bytes of [`KernelTimer::totals`].
+pub const TOTALS_BYTES: u64 = 16;
+
+/// The GPU time of a view's trace passes since its image last restarted, as the summing kernel
+/// keeps it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TraceTimeTotal {
+    /// Timestamp ticks; the queue's timestamp period converts them to nanoseconds.
+    pub ticks: u64,
+    /// Frames whose time the total holds.
+    pub frames: u32,
+}
+
+impl TraceTimeTotal {
+    /// The total from the bytes of [`KernelTimer::totals`].
+    pub fn decode(bytes: &[u8]) -> Self {
+        let words: Vec<u32> = bytes
+            .chunks_exact(4)
+            .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]))
+            .collect();
+        Self {
+            ticks: words[0] as u64 | (words[1] as u64) << 32,
+            frames: words[2],
+        }
+    }
 }
 
 /// The kernels a frame of `plan` reports, with their diagnostic names and byte offsets in
@@ -312,6 +369,7 @@ pub fn reported(plan: &TimestampPlan) -> impl Iterator<Item = (&'static str, u64
         .into_iter()
         .enumerate()
         .filter(move |(_, k)| match k {
+            _ if !plan.by_kernel => false,
             TraceKernel::Megakernel => plan.waves == 0,
             TraceKernel::Untimed => plan.tail,
             _ => plan.waves > 0,
@@ -345,25 +403,55 @@ mod tests {
             waves,
             shadow_slots: 1,
         };
-        let mega = TimestampPlan::new(None, 8);
+        let mega = TimestampPlan::new(None, 8, true);
         assert_eq!((mega.timed, mega.tail, mega.stamps()), (1, false, 2));
         assert_eq!(mega.kernels(), [TraceKernel::Megakernel]);
-        let p = TimestampPlan::new(Some(layout(16)), 8);
+        let p = TimestampPlan::new(Some(layout(16)), 8, true);
         assert_eq!((p.timed, p.tail, p.stamps()), (480, false, 481));
         let kernels = p.kernels();
         assert_eq!(kernels.len(), 480);
         assert_eq!(kernels[30], TraceKernel::Generate);
         assert_eq!(kernels[479], TraceKernel::Next);
         // 682 waves of 6 dispatches fit with the opening stamp; 683 need a tail.
-        let p = TimestampPlan::new(Some(layout(682)), 0);
+        let p = TimestampPlan::new(Some(layout(682)), 0, true);
         assert_eq!((p.timed, p.tail, p.stamps()), (4092, false, 4093));
-        let p = TimestampPlan::new(Some(layout(683)), 0);
+        let p = TimestampPlan::new(Some(layout(683)), 0, true);
         assert_eq!((p.timed, p.tail, p.stamps()), (4094, true, 4096));
         assert_eq!(p.kernels().len(), 4094);
-        assert!(TimestampPlan::new(Some(layout(1_000_000)), 64).stamps() <= MAX_TIMESTAMPS);
+        assert!(TimestampPlan::new(Some(layout(1_000_000)), 64, true).stamps() <= MAX_TIMESTAMPS);
         let names: Vec<&str> = reported(&p).map(|(n, _)| n).collect();
         assert!(names.contains(&"path_tracer/kernels/untimed"));
         assert!(!names.contains(&"path_tracer/kernels/megakernel"));
         assert_eq!(reported(&mega).count(), 1);
+    }
+
+    #[test]
+    fn a_total_alone_takes_two_stamps_and_reports_no_kernel() {
+        let layout = WaveLayout {
+            wave_paths: 1000,
+            waves: 700,
+            shadow_slots: 1,
+        };
+        for plan in [
+            TimestampPlan::new(None, 8, false),
+            TimestampPlan::new(Some(layout), 8, false),
+        ] {
+            assert_eq!((plan.timed, plan.tail, plan.stamps()), (0, true, 2));
+            assert!(plan.kernels().is_empty());
+            assert_eq!(reported(&plan).count(), 0);
+        }
+    }
+
+    #[test]
+    fn totals_decode_their_64_bit_ticks() {
+        let words: [u32; 4] = [0xffff_fff0, 3, 17, 0];
+        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+        assert_eq!(
+            TraceTimeTotal::decode(&bytes),
+            TraceTimeTotal {
+                ticks: 3 << 32 | 0xffff_fff0,
+                frames: 17
+            }
+        );
     }
 }

@@ -5,7 +5,7 @@ use super::dispatch::{
     WAVE_ARGS_BYTES, WAVE_CONTROL_HEADER_BYTES, WAVE_HIT_BYTES, WAVE_PATH_BYTES, WAVE_QUEUE_BYTES,
     WAVE_SHADOW_RAY_BYTES, WaveLayout,
 };
-use super::kernel_times::{KernelTimer, TraceKernel, reported, wave_kernels};
+use super::kernel_times::{KernelTimer, TOTALS_BYTES, TraceKernel, reported, wave_kernels};
 use crate::PathTracerShaders;
 use crate::gpu_types::bindings::{read_only_storage, read_write_storage, uniform};
 use crate::gpu_types::{
@@ -506,6 +506,7 @@ pub fn init_path_trace_pipelines(
                     false,
                     std::num::NonZeroU64::new(4 * TraceKernel::ALL.len() as u64),
                 ),
+                storage_buffer_sized(false, std::num::NonZeroU64::new(TOTALS_BYTES)),
             ),
         ),
     );
@@ -738,17 +739,21 @@ pub fn path_trace(
     let device = ctx.render_device().clone();
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
-    // Kernel timings go to the render diagnostics: without them, nothing is timed.
+    // Kernel timings go to the render diagnostics where they are on; the GPU time's total is
+    // kept either way.
     let kernel_sum = pipelines.kernel_times_pipeline(pipeline_cache);
     let kernel_timer = accumulation
         .kernel_timer
         .as_ref()
-        .filter(|_| diagnostics.is_some() && kernel_sum.is_some());
+        .filter(|_| kernel_sum.is_some());
     let encoder = ctx.command_encoder();
     if let Some(trace) = trace {
         if accumulation.samples == accumulation.dispatch_samples {
-            // The first dispatch since a reset: the ray count starts over.
+            // The first dispatch since a reset: the ray count and the GPU time start over.
             encoder.clear_buffer(&accumulation.buffer, 0, Some(ACCUMULATION_HEADER_BYTES));
+            if let Some(timer) = &accumulation.kernel_timer {
+                encoder.clear_buffer(timer.totals(), 0, None);
+            }
         }
         let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
             label: Some("path_tracer_trace"),
