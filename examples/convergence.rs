@@ -7,7 +7,7 @@
 //! cargo run --release --example convergence -- [--fixture REF.exr]... | [--scene FILE.glb --reference REF.exr]
 //!     [--max-bounces B] [--max-spp N] [--rr-depth D] [--label NAME] [--out-dir DIR]
 //!     [--mitsuba MITSUBA.csv | --mitsuba-dir DIR] [--spp-per-frame N] [--target-threads N]
-//!     [--schedule megakernel|wavefront] [--independent]
+//!     [--schedule megakernel|wavefront] [--independent] [--require-adapter NAME]
 //! ```
 //!
 //! `--fixture` (repeatable) takes a reference of `tests/fixtures/reference` and, from the JSON
@@ -30,6 +30,11 @@
 //! lavapipe, the time its threads ran the trace work). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
 //! reference's mean luminance at 0.18, then sRGB.
+//!
+//! The adapter's name is printed and recorded in every CSV. Bevy picks the adapter whose name
+//! contains `WGPU_ADAPTER_NAME` where that is set, and otherwise (or where none matches) its
+//! default; `--require-adapter NAME` fails before measuring unless the adapter's name contains
+//! NAME (case-insensitive), so that a run meant for one GPU cannot quietly measure another.
 
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
@@ -210,6 +215,8 @@ struct Options {
     batch: Option<u32>,
     dispatch: PathTracerDispatch,
     independent: bool,
+    /// Part of the adapter's name that the run must have.
+    require_adapter: Option<String>,
 }
 
 fn fail(message: impl std::fmt::Display, code: i32) -> ! {
@@ -231,6 +238,7 @@ fn parse() -> (Vec<SceneSpec>, Options) {
         batch: None,
         dispatch: PathTracerDispatch::default(),
         independent: false,
+        require_adapter: None,
     };
     while let Some(arg) = args.next() {
         if arg == "--independent" {
@@ -264,6 +272,7 @@ fn parse() -> (Vec<SceneSpec>, Options) {
             }
             "--rr-depth" => o.roulette = number(&value),
             "--label" => o.label = value,
+            "--require-adapter" => o.require_adapter = Some(value),
             other => fail(format!("unknown option {other}"), 2),
         }
     }
@@ -400,6 +409,22 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
     let max_bounces = spec.max_bounces;
 
     let mut app = headless_app();
+    if let Some(wanted) = &o.require_adapter {
+        let name = &app
+            .sub_app(RenderApp)
+            .world()
+            .resource::<RenderAdapterInfo>()
+            .name;
+        if !name.to_lowercase().contains(&wanted.to_lowercase()) {
+            fail(
+                format!(
+                    "the adapter is {name:?}, not one named like {wanted:?} \
+                     (WGPU_ADAPTER_NAME picks one by name)"
+                ),
+                1,
+            );
+        }
+    }
     let b = spec.background;
     app.insert_resource(GlobalAmbientLight {
         brightness: 0.0,

@@ -149,7 +149,12 @@ fn the_gpu_time_covers_every_frame_since_the_image_restarted() {
         };
         let TestApp {
             mut app, camera, ..
-        } = test_app(UVec2::new(16, 12), Vec3::new(0.0, 1.0, 3.0), Vec3::ZERO, tracer);
+        } = test_app(
+            UVec2::new(16, 12),
+            Vec3::new(0.0, 1.0, 3.0),
+            Vec3::ZERO,
+            tracer,
+        );
         let dispatch = |gpu_time| PathTracerDispatch {
             schedule,
             gpu_time,

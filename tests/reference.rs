@@ -444,6 +444,71 @@ fn render_cli() -> PathBuf {
     example_binary("render")
 }
 
+/// The convergence benchmark on a fixture: a row per spp level, each with a GPU time (every frame
+/// of each level timed) within the level's wall time; and a run required on another adapter
+/// fails before it measures anything.
+#[test]
+fn convergence_times_every_level_and_refuses_another_adapter() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let cli = example_binary("convergence");
+    let dir = std::env::temp_dir().join(format!(
+        "bevy_path_tracer_convergence_{}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    let fixture = format!("{FIXTURES}/sun_probe_64.exr");
+    let run = |extra: &[&str]| {
+        Command::new(&cli)
+            .args(["--fixture", &fixture, "--max-spp", "8", "--independent"])
+            .arg("--out-dir")
+            .arg(&dir)
+            .args(extra)
+            .env("XDG_RUNTIME_DIR", "/tmp")
+            .output()
+            .unwrap()
+    };
+    let csv_path = dir.join("convergence_sun_probe_64.csv");
+    let refused = run(&["--require-adapter", "no such adapter"]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("not one named like \"no such adapter\""),
+        "{stderr}"
+    );
+    assert!(!csv_path.exists(), "measured on the wrong adapter");
+
+    let out = run(&[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("renderer,scene,adapter,spp,seconds,gpu_seconds,relmse,flip,rays")
+    );
+    let mut levels = Vec::new();
+    for line in lines {
+        // The adapter's name may hold commas (it is quoted); the fields after it do not.
+        let f: Vec<&str> = line.rsplitn(7, ',').collect();
+        let [rays, _flip, relmse, gpu, seconds, spp, _] = f[..] else {
+            panic!("{line}");
+        };
+        let (seconds, gpu): (f64, f64) = (seconds.parse().unwrap(), gpu.parse().unwrap());
+        assert!(
+            gpu > 0.0 && gpu <= seconds,
+            "{line}: GPU time beyond the wall time"
+        );
+        assert!(relmse.parse::<f64>().unwrap().is_finite(), "{line}");
+        assert!(rays.parse::<u64>().unwrap() > 0, "{line}");
+        levels.push(spp.parse::<u32>().unwrap());
+    }
+    assert_eq!(levels, [1, 2, 4, 8]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn cli_renders_exr_and_png_and_rejects_bad_input() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
