@@ -50,13 +50,10 @@
 use bevy::camera::RenderTarget;
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;
-use bevy::render::{
-    pipelined_rendering::PipelinedRenderingPlugin,
-    render_resource::PollType,
-    renderer::{RenderAdapterInfo, RenderDevice},
-};
+use bevy::render::{pipelined_rendering::PipelinedRenderingPlugin, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
     headless_app_with, headless_plugins, image_target, read_accumulation, trace_gpu_times,
+    wait_for_gpu,
 };
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::{CornellBox, spawn_in};
@@ -65,15 +62,6 @@ use std::time::Instant;
 
 #[path = "support/shader_override.rs"]
 mod shader_override;
-
-fn wait_for_gpu(app: &App) {
-    // Bevy puts the device in both worlds; the main world's is there with pipelined rendering.
-    let device = app.world().resource::<RenderDevice>();
-    let _ = device.poll(PollType::Wait {
-        submission_index: None,
-        timeout: None,
-    });
-}
 
 /// CPU milliseconds of one frame's three parts: the main world's schedule, the extraction into
 /// the render world, and the render world's schedule (which records and submits the GPU work).
@@ -380,7 +368,7 @@ fn main() {
         for _ in 0..10 {
             app.update();
         }
-        wait_for_gpu(&app);
+        let _ = wait_for_gpu(&app);
         gpu_times.extend(trace_gpu_times(&app, &mut seen));
         gpu_times.clear();
         let t0 = Instant::now();
@@ -389,7 +377,7 @@ fn main() {
             parts.push(timed_update(&mut app, pipelined));
             gpu_times.extend(trace_gpu_times(&app, &mut seen));
         }
-        wait_for_gpu(&app);
+        let _ = wait_for_gpu(&app);
         let elapsed = t0.elapsed().as_secs_f64();
         // Readbacks lag a frame or two: the last measurements arrive with later updates, which
         // trace more samples but are not on the clock.
@@ -492,7 +480,7 @@ fn main() {
     {
         app.update();
     }
-    wait_for_gpu(&app);
+    let _ = wait_for_gpu(&app);
     let frame_times = |app: &mut App| {
         let parts: Vec<FrameParts> = (0..static_frames.max(1))
             .map(|_| timed_update(app, pipelined))

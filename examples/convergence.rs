@@ -24,8 +24,8 @@
 //! so that the two renderers' times to an error compare like for like.
 //! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the plot and the
 //! table; `--mitsuba-dir` does so for each scene from `DIR/mitsuba_<reference stem>.csv`, the
-//! name `tools/convergence_fixtures.sh` gives them. The clock runs only while frames render:
-//! readbacks and metrics are not counted. GPU time is the trace passes' timestamps, summed on
+//! name `tools/convergence_fixtures.sh` gives them. The clock runs while frames render and stops
+//! once the GPU has finished the level's work; readbacks and metrics are not counted. GPU time is the trace passes' timestamps, summed on
 //! the GPU and read with the image (`PathTracerDispatch::gpu_time`), so no frame is missed (on
 //! lavapipe, the time its threads ran the trace work). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
 //! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
@@ -41,7 +41,7 @@ use bevy::prelude::*;
 use bevy::render::{RenderApp, renderer::RenderAdapterInfo};
 use bevy_path_tracer::offline::{
     RenderedImage, batch_samples, gltf_camera, headless_app, load_environment, luminance,
-    read_accumulation, spawn_gltf,
+    read_accumulation, spawn_gltf, wait_for_gpu,
 };
 use bevy_path_tracer::output::read_exr;
 use bevy_path_tracer::prelude::*;
@@ -518,6 +518,8 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
                 .get::<PathTracerStats>(camera)
                 .map_or(0, |s| s.samples);
             if samples >= spp {
+                // The level ends when the GPU has traced it, not when its last frame is queued.
+                wait_for_gpu(&app).unwrap_or_else(|e| fail(e, 1));
                 clock += started.elapsed();
                 app.world_mut()
                     .get_mut::<PathTracer>(camera)

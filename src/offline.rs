@@ -271,6 +271,20 @@ pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
     times
 }
 
+/// Blocks until the GPU has finished all the work submitted so far. A clock stopped after it
+/// counts the GPU's work, where one stopped after `app.update()` counts only its submission.
+pub fn wait_for_gpu(app: &App) -> Result<(), OfflineError> {
+    // Bevy puts the device in both worlds; the main world's is there with pipelined rendering.
+    app.world()
+        .resource::<RenderDevice>()
+        .poll(PollType::Wait {
+            submission_index: None,
+            timeout: None,
+        })
+        .map(|_| ())
+        .map_err(|e| OfflineError::Gpu(e.to_string()))
+}
+
 /// Whether the app renders on a CPU adapter (lavapipe, say), or has no adapter.
 fn is_cpu_adapter(app: &App) -> bool {
     app.get_sub_app(RenderApp)
