@@ -17,6 +17,7 @@ OUT=${1:?usage: tools/convergence_fixtures.sh OUT_DIR [MAX_SPP] [-- options]}
 MAX_SPP=${2:-1024}
 shift $(( $# >= 2 ? 2 : 1 ))
 [ "${1:-}" = -- ] && shift
+extra=("$@")
 PYTHON=${PYTHON:-$HOME/.cache/bevy_path_tracer/mitsuba-venv/bin/python}
 VARIANT=${VARIANT:-llvm_ad_rgb}
 FIXTURES=${FIXTURES:-cornell_box_64 measured_cornell_box_64 glass_64 veach_mis_96x64 veach_mis_sphere_lights_96x64 env_probe_64 sun_probe_64 flight_helmet_64 damaged_helmet_64}
@@ -32,9 +33,9 @@ for f in $FIXTURES; do
   # the export in front of its command: make the copy again so that Mitsuba reads the same file.
   pre=$("$PYTHON" -c 'import json,sys; c=json.load(open(sys.argv[1]))["command"]; print(c.split(" && ")[0] if " && " in c else "")' "${ref%.exr}.json")
   if [ -n "$pre" ]; then
-    eval "set -- ${pre#cargo run --release --example export -- }"
+    eval "export_args=(${pre#cargo run --release --example export -- })"
     if [ -z "${BIN:-}" ] || [ -x "$BIN/export" ]; then
-      example export "$@"
+      example export "${export_args[@]}"
     else
       echo "$f: no export binary in $BIN; the exported copy must already be in place ($pre)" >&2
     fi
@@ -45,4 +46,4 @@ for f in $FIXTURES; do
   args+=(--fixture "$ref")
 done
 echo "== ours $(date +%T)" >&2
-example convergence "${args[@]}" --max-spp "$MAX_SPP" --independent --mitsuba-dir "$OUT" --out-dir "$OUT" "$@" | tee "$OUT/convergence.md"
+example convergence "${args[@]}" --max-spp "$MAX_SPP" --independent --mitsuba-dir "$OUT" --out-dir "$OUT" "${extra[@]}" | tee "$OUT/convergence.md"
