@@ -25,10 +25,11 @@
 //! `--mitsuba` adds Mitsuba's own curve (`tools/reference/convergence.py`) to the plot and the
 //! table; `--mitsuba-dir` does so for each scene from `DIR/mitsuba_<reference stem>.csv`, the
 //! name `tools/convergence_fixtures.sh` gives them. The clock runs while frames render and stops
-//! once the GPU has finished the level's work; readbacks and metrics are not counted. GPU time is the trace passes' timestamps, summed on
-//! the GPU and read with the image (`PathTracerDispatch::gpu_time`), so no frame is missed (on
-//! lavapipe, the time its threads ran the trace work). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP (NVIDIA's ꟻLIP,
-//! LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
+//! once the GPU has finished the level's work; readbacks and metrics are not counted. GPU time
+//! is the trace passes' timestamps, summed on the GPU and read with the image
+//! (`PathTracerDispatch::gpu_time`), so no frame is missed (on lavapipe, the time its threads
+//! ran the trace work). relMSE = mean over pixels and channels of (I − R)² / (R² + 0.01); FLIP
+//! (NVIDIA's ꟻLIP, LDR) compares both images after the same tonemap, x / (1 + x) at an exposure that puts the
 //! reference's mean luminance at 0.18, then sRGB.
 //!
 //! The adapter's name is printed and recorded in every CSV. Bevy picks the adapter whose name
@@ -528,9 +529,6 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
                 break read_accumulation(&mut app, camera).expect("the camera traces");
             }
         };
-        // The GPU's own total since the image restarted: every level's frames so far in a
-        // progressive render, this level's alone in an independent one, as the clock.
-        let gpu = image.gpu_seconds;
         let flip = nv_flip::flip(
             nv_flip::FlipImageRgb8::with_data(size.x, size.y, &reference_ldr),
             nv_flip::FlipImageRgb8::with_data(
@@ -544,7 +542,9 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
             renderer: label.clone(),
             spp: image.samples,
             seconds: clock.as_secs_f64(),
-            gpu_seconds: gpu,
+            // The GPU's own total since the image restarted: every level's frames so far in a
+            // progressive render, this level's alone in an independent one, as the clock.
+            gpu_seconds: image.gpu_seconds,
             rel_mse: rel_mse(&image.radiance, &reference_image),
             flip: Some(nv_flip::FlipPool::from_image(&flip).mean() as f64),
             rays: Some(image.rays),

@@ -243,9 +243,10 @@ impl std::error::Error for OfflineError {}
 /// diagnostics have read back since `seen` (which moves past them). Empty unless the app has
 /// `RenderDiagnosticsPlugin` and the adapter has timestamp queries, and always empty on a CPU
 /// adapter (lavapipe's pass timestamps once gave the same time for any amount of work; the
-/// image's own total tracks it). Readbacks lag a frame or two behind the frame they time, and Bevy keeps only the newest frame that has reached the
-/// CPU, so some frames' times never arrive: fine for a median per frame, not for a total, which
-/// [`RenderedImage::gpu_seconds`] gives instead.
+/// image's own total tracks it). Readbacks lag a frame or two behind the frame they time, and
+/// Bevy keeps only the newest frame that has reached the CPU, so some frames' times never
+/// arrive: fine for a median per frame, not for a total, which [`RenderedImage::gpu_seconds`]
+/// gives instead.
 pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
     if is_cpu_adapter(app) {
         return Vec::new();

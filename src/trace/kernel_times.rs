@@ -188,13 +188,14 @@ impl TimestampPlan {
 
     /// The kernel of each timed dispatch.
     pub fn kernels(&self) -> Vec<TraceKernel> {
-        let waves = self.waves;
-        let kernels: Box<dyn Iterator<Item = TraceKernel>> = if waves == 0 {
-            Box::new(std::iter::once(TraceKernel::Megakernel))
-        } else {
-            Box::new((0..waves).flat_map(|_| wave_kernels(self.max_bounces)))
-        };
-        kernels.take(self.timed as usize).collect()
+        let timed = self.timed as usize;
+        if self.waves == 0 {
+            return [TraceKernel::Megakernel].into_iter().take(timed).collect();
+        }
+        (0..self.waves)
+            .flat_map(|_| wave_kernels(self.max_bounces))
+            .take(timed)
+            .collect()
     }
 }
 
