@@ -63,6 +63,15 @@ use std::time::Instant;
 #[path = "support/shader_override.rs"]
 mod shader_override;
 
+/// Waits for the GPU to finish what was submitted; a clock read after a failed wait would time
+/// nothing, so the benchmark stops instead.
+fn wait_or_exit(app: &App) {
+    if let Err(e) = wait_for_gpu(app) {
+        eprintln!("bench: {e}");
+        std::process::exit(1);
+    }
+}
+
 /// CPU milliseconds of one frame's three parts: the main world's schedule, the extraction into
 /// the render world, and the render world's schedule (which records and submits the GPU work).
 #[derive(Clone, Copy, Default)]
@@ -368,7 +377,7 @@ fn main() {
         for _ in 0..10 {
             app.update();
         }
-        let _ = wait_for_gpu(&app);
+        wait_or_exit(&app);
         gpu_times.extend(trace_gpu_times(&app, &mut seen));
         gpu_times.clear();
         let t0 = Instant::now();
@@ -377,7 +386,7 @@ fn main() {
             parts.push(timed_update(&mut app, pipelined));
             gpu_times.extend(trace_gpu_times(&app, &mut seen));
         }
-        let _ = wait_for_gpu(&app);
+        wait_or_exit(&app);
         let elapsed = t0.elapsed().as_secs_f64();
         // Readbacks lag a frame or two: the last measurements arrive with later updates, which
         // trace more samples but are not on the clock.
@@ -480,7 +489,7 @@ fn main() {
     {
         app.update();
     }
-    let _ = wait_for_gpu(&app);
+    wait_or_exit(&app);
     let frame_times = |app: &mut App| {
         let parts: Vec<FrameParts> = (0..static_frames.max(1))
             .map(|_| timed_update(app, pipelined))
