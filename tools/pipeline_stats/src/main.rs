@@ -86,7 +86,7 @@ fn dump(args: &[String]) {
         let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
         (path, text)
     };
-    let mut composer = Composer::default();
+    let mut composer = Composer::default().with_capabilities(naga::valid::Capabilities::all());
     for name in LIBRARIES {
         let (path, text) = source(name);
         if let Err(e) = composer.add_composable_module(ComposableModuleDescriptor {

@@ -1,0 +1,28 @@
+#!/bin/bash
+# tray_racing's shader as Slang compiles it against the same algorithm in WGSL as naga compiles
+# it (tray_port.wgsl), in tray_racing's harness, with variants that swap in pieces of our
+# traversal (the defs in ../README.md). One call, tray-cornell in two rounds, the terrain once.
+# Modules from ../make_spv.sh in .bench_q/spv, with tray.spv, tray_count.spv, tray_harness.xz
+# and cornell_box.obj beside them.
+set -u
+S=$(date +%s); D=${1:-400}
+O=$(mktemp -d)
+for f in .gl/*.deb; do dpkg -x $f /; done; ldconfig
+export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json XDG_RUNTIME_DIR=/tmp WGPU_ADAPTER_NAME=nvidia
+T=/tmp/pt; mkdir -p $T; B=.bench_q
+xz -T4 -dc $B/tray_harness.xz > $T/tray_harness; chmod +x $T/*
+{ nvidia-smi --query-gpu=name,driver_version --format=csv; nproc; date -u; } > $O/machine.txt 2>&1
+fits() { [ $(( $(date +%s) - S + $1 )) -lt $D ]; }
+st() { echo "== $1 $(( $(date +%s) - S )) s" >> $O/times.txt; }
+h() { local v=$1 k=$2 sc=$3 a=$4 b=$5; fits 30 || return; st "harness $v $k $sc"; timeout 30 $T/tray_harness $a $b $B/cornell_box.obj 200 $sc > $O/h_${v}_$k.md 2> $O/h_${v}_$k.err; }
+p() { h $1 $2 $3 $B/spv/main_$1_time.spv $B/spv/main_$1_count.spv; }
+h tray 1 tray-cornell $B/tray.spv $B/tray_count.spv
+for v in loop node stack shell wt inst all allwt allinst; do p $v 1 tray-cornell; done
+h tray 2 tray-cornell $B/tray.spv $B/tray_count.spv
+for v in loop node stack shell wt inst all allwt allinst; do p $v 2 tray-cornell; done
+h tray 3 tray-cornell,terrain $B/tray.spv $B/tray_count.spv
+p allinst 3 tray-cornell,terrain
+st done
+(cd $O && tar czf $OUT/port.tgz .)
+cat $O/machine.txt $O/times.txt | tr '\n' ' '; echo
+for f in $O/h_*.md; do echo "## $(basename $f .md) $(grep -h 'image mean' ${f%.md}.err | cut -d' ' -f1,4 | tr '\n' ' ')"; grep -E "^\| [a-z]" $f | grep -v "^| scene" | cut -d'|' -f2,5,6,7,8; done
