@@ -33,6 +33,8 @@ mk ni2f OUR_NODE I2F_BYTES
 mk nall OUR_NODE NO_PAD NO_SCALE I2F_BYTES
 mk sn OUR_STACK OUR_NODE NO_PAD NO_SCALE
 mk snwt OUR_STACK OUR_NODE NO_PAD NO_SCALE TRI_WT
+mk nsel OUR_NODE NODE_SELECT
+mk snsel OUR_STACK OUR_NODE NODE_SELECT
 cd "$OUT"
 for c in time count; do
   # Slang's loop controls: the node test's two loops Unroll, the traversal loop DontUnroll.

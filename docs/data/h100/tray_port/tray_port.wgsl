@@ -379,11 +379,19 @@ fn our_node_intersect(node: PackedBlBvhNode, o: vec3<f32>, inv_d: vec3<f32>, oct
         let inner = ((child_meta & (child_meta << 1u)) & 0x10101010u) >> 4u;
         let bit_index = (child_meta ^ (oct_inv4 & (inner * 0xffu))) & 0x1f1f1f1fu;
         let child_bits = (child_meta >> 5u) & 0x07070707u;
+#ifdef NODE_SELECT
+        // The four slots as one vector select, with no bool vector indexed by the loop counter.
+        let bits = (vec4(child_bits) >> vec4(0u, 8u, 16u, 24u)) & vec4(0xffu);
+        let at = (vec4(bit_index) >> vec4(0u, 8u, 16u, 24u)) & vec4(0xffu);
+        let slot_hits = select(vec4(0u), bits << at, entered);
+        hits |= (slot_hits.x | slot_hits.y) | (slot_hits.z | slot_hits.w);
+#else
         for (var j = 0u; j < 4u; j += 1u) {
             if entered[j] {
                 hits |= ((child_bits >> (8u * j)) & 0xffu) << ((bit_index >> (8u * j)) & 0xffu);
             }
         }
+#endif
     }
     return hits;
 }

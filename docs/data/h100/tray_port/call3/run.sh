@@ -17,9 +17,9 @@ st() { echo "== $1 $(( $(date +%s) - S )) s" >> $O/times.txt; }
 h() { local v=$1 k=$2 sc=$3 a=$4 b=$5; fits 30 || return; st "harness $v $k $sc"; timeout 30 $T/tray_harness $a $b $B/cornell_box.obj 200 $sc > $O/h_${v}_$k.md 2> $O/h_${v}_$k.err; }
 p() { h $1 $2 $3 $B/spv/main_$1_time.spv $B/spv/main_$1_count.spv; }
 h tray 1 tray-cornell $B/tray.spv $B/tray_count.spv
-for v in loop node npad nscale ni2f nall stack sn snwt; do p $v 1 tray-cornell; done
+for v in loop node npad nscale ni2f nsel nall stack sn snsel snwt; do p $v 1 tray-cornell; done
 h tray 2 tray-cornell $B/tray.spv $B/tray_count.spv
-for v in loop node npad nscale ni2f nall stack sn snwt; do p $v 2 tray-cornell; done
+for v in loop node npad nscale ni2f nsel nall stack sn snsel snwt; do p $v 2 tray-cornell; done
 h tray 3 tray-cornell,terrain $B/tray.spv $B/tray_count.spv
 for v in nall sn snwt; do p $v 3 tray-cornell,terrain; done
 st done
