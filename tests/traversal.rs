@@ -1,6 +1,6 @@
-//! GPU traversal against CPU brute force in f64, on a 20k-triangle closed mesh and on a
-//! two-level scene of rotated, scaled instances, including rays through shared edges and
-//! vertices, which a watertight test must never let through.
+//! GPU traversal against CPU brute force in f64, on a 20k-triangle closed mesh, an axis-aligned
+//! box on the node grid and a two-level scene of rotated, scaled instances, including rays
+//! through shared edges and vertices, which a watertight test must never let through.
 
 use crate::common::{GPU, Rng, merge_static, scene_features, spawn_mesh, test_app};
 use bevy::math::DVec3;
@@ -90,6 +90,89 @@ fn check(scene: &[WorldMesh], rays: &[(Vec3, Vec3, f32)], gpu: &[Option<RayHit>]
     );
 }
 
+/// Rays from each origin through every vertex and every edge midpoint of `mesh`, placed at
+/// `offset`: the shared edges and vertices where a non-watertight test leaks. Any triangle that touches the aimed-at vertex or edge is a correct
+/// answer, at the distance of the aimed-at point.
+fn assert_edge_rays_hit(app: &mut App, mesh: &Mesh, offset: Vec3, origins: &[Vec3]) {
+    let g = MeshGeometry::from_mesh(mesh).unwrap();
+    let mut aimed = Vec::new();
+    for tri in &g.triangles {
+        for k in 0..3 {
+            let (a, b) = (tri[k], tri[(k + 1) % 3]);
+            let (pa, pb) = (g.positions[a as usize], g.positions[b as usize]);
+            aimed.push((offset + pa, vec![a]));
+            aimed.push((offset + 0.5 * (pa + pb), vec![a, b]));
+        }
+    }
+    for &origin in origins {
+        let rays: Vec<_> = aimed
+            .iter()
+            .map(|(p, _)| (origin, (*p - origin).normalize(), 1e30))
+            .collect();
+        let hits = cast_rays(app, &rays).unwrap();
+        for (k, ((p, touching), hit)) in aimed.iter().zip(&hits).enumerate() {
+            let h = hit.unwrap_or_else(|| {
+                panic!("edge ray {k} from {origin} towards {p} leaked through the mesh")
+            });
+            let tri = g.triangles[h.triangle as usize];
+            // A vertex shared by several triangles is reached by rays aimed at it through any of
+            // them, so compare positions, not indices (a cube's faces do not share vertices).
+            let at = |v: u32| g.positions[v as usize];
+            assert!(
+                touching
+                    .iter()
+                    .all(|&v| tri.iter().any(|&w| at(w) == at(v))),
+                "edge ray {k} from {origin} hit triangle {tri:?}, which does not touch {touching:?}"
+            );
+            let dist = (*p - origin).length();
+            assert!(
+                (h.t - dist).abs() < 1e-4 * dist,
+                "edge ray {k} from {origin}: t {} vs {dist}",
+                h.t
+            );
+        }
+    }
+}
+
+/// A cube of side 2 about the origin, each face an `n` × `n` grid of quads, the faces' vertices
+/// not shared between faces (as a mesh with per-face normals has them).
+fn grid_cube(n: u32) -> Mesh {
+    let mut positions = Vec::new();
+    let mut indices = Vec::new();
+    for axis in 0..3 {
+        for side in [-1.0f32, 1.0] {
+            let base = positions.len() as u32;
+            for i in 0..=n {
+                for j in 0..=n {
+                    let (u, v) = (
+                        2.0 * i as f32 / n as f32 - 1.0,
+                        2.0 * j as f32 / n as f32 - 1.0,
+                    );
+                    let mut p = [0.0; 3];
+                    p[axis] = side;
+                    p[(axis + 1) % 3] = u;
+                    p[(axis + 2) % 3] = v;
+                    positions.push(p);
+                }
+            }
+            for i in 0..n {
+                for j in 0..n {
+                    let a = base + i * (n + 1) + j;
+                    let (b, c, d) = (a + n + 1, a + 1, a + n + 2);
+                    indices.extend_from_slice(&[a, b, c, c, b, d]);
+                }
+            }
+        }
+    }
+    Mesh::new(
+        bevy::mesh::PrimitiveTopology::TriangleList,
+        bevy::asset::RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+    .with_inserted_indices(bevy::mesh::Indices::U32(indices))
+    .with_computed_smooth_normals()
+}
+
 #[test]
 fn closed_mesh_matches_brute_force_and_never_leaks() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
@@ -123,38 +206,7 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
     assert!(scene_features(&t.app).single_instance);
     check(&scene, &rays, &hits, true);
 
-    // Through every vertex and every edge midpoint from the centre: the shared edges and
-    // vertices where a non-watertight test leaks. Any triangle that touches the aimed-at vertex
-    // or edge is a correct answer, at the distance of the aimed-at point.
-    let g = MeshGeometry::from_mesh(&mesh).unwrap();
-    let mut aimed = Vec::new();
-    for tri in &g.triangles {
-        for k in 0..3 {
-            let (a, b) = (tri[k], tri[(k + 1) % 3]);
-            let (pa, pb) = (g.positions[a as usize], g.positions[b as usize]);
-            aimed.push((pa, vec![a]));
-            aimed.push((0.5 * (pa + pb), vec![a, b]));
-        }
-    }
-    let edge_rays: Vec<_> = aimed
-        .iter()
-        .map(|(p, _)| (centre, p.normalize(), 1e30))
-        .collect();
-    let hits = cast_rays(&mut t.app, &edge_rays).unwrap();
-    for (k, ((p, touching), hit)) in aimed.iter().zip(&hits).enumerate() {
-        let h = hit.unwrap_or_else(|| panic!("edge ray {k} towards {p} leaked through the mesh"));
-        let tri = g.triangles[h.triangle as usize];
-        assert!(
-            touching.iter().all(|v| tri.contains(v)),
-            "edge ray {k} hit triangle {tri:?}, which does not touch {touching:?}"
-        );
-        assert!(
-            (h.t - p.length()).abs() < 1e-4 * p.length(),
-            "edge ray {k}: t {} vs {}",
-            h.t,
-            p.length()
-        );
-    }
+    assert_edge_rays_hit(&mut t.app, &mesh, centre, &[centre]);
 
     // From outside: a mix of hits and misses, and a t_max that cuts some hits off.
     let mut outside = Vec::new();
@@ -179,6 +231,52 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
             (Some(h), None) => panic!("t_max created a hit {h:?}"),
             (None, None) => {}
         }
+    }
+}
+
+/// An axis-aligned closed box whose vertices, edges and faces lie on the CWBVH's quantisation
+/// grid (multiples of 1/8 in a power-of-two node), where a child box that is rounded or widened
+/// too little lets a ray through the crack between two children.
+#[test]
+fn axis_aligned_box_on_the_grid_never_leaks() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(
+        UVec2::splat(8),
+        Vec3::Z * 5.0,
+        Vec3::ZERO,
+        PathTracer::default(),
+    );
+    let mesh = grid_cube(16);
+    spawn_mesh(
+        &mut t.app,
+        mesh.clone(),
+        StandardMaterial::default(),
+        Transform::IDENTITY,
+    );
+    let origins = [
+        Vec3::ZERO,
+        Vec3::new(0.3, -0.55, 0.7),
+        Vec3::new(-0.875, 0.25, -0.5),
+    ];
+    assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &origins);
+    // Along the grid's lines, parallel to faces: rays that skim a face's quads exactly on their
+    // edges must still reach the far wall.
+    let mut rays = Vec::new();
+    for k in -7..=7 {
+        let c = k as f32 / 8.0;
+        for axis in 0..3 {
+            let mut o = [0.0; 3];
+            let mut d = [0.0; 3];
+            o[(axis + 1) % 3] = c;
+            o[(axis + 2) % 3] = 1.0 - 1.0 / 64.0;
+            d[axis] = 1.0;
+            rays.push((Vec3::from_array(o), Vec3::from_array(d), 1e30));
+        }
+    }
+    let hits = cast_rays(&mut t.app, &rays).unwrap();
+    for (k, (ray, hit)) in rays.iter().zip(&hits).enumerate() {
+        let h = hit.unwrap_or_else(|| panic!("grid ray {k} {ray:?} leaked"));
+        assert!((h.t - 1.0).abs() < 1e-5, "grid ray {k} {ray:?}: t {}", h.t);
     }
 }
 

@@ -35,13 +35,18 @@ pub const TLAS_STACK_SIZE: usize = 32;
 const EMPTY_CHILD_POSITION: f32 = 1e35;
 
 /// How far the traversal widens each quantised CWBVH child box, in grid cells, on every side
-/// (`CWBVH_PAD` in `bvh.wgsl`). obvhs rounds boxes outwards to the grid, but in f32, and the
-/// shader evaluates the slabs as q·(cell/d) + (p − o)/d, whose rounding is relative to the
-/// node's size rather than to t: without a margin a ray through a shared edge on a cell
-/// boundary could miss both neighbours. 1/16 of a cell is 1/4080 of the node and far above
-/// that rounding for any origin within a few thousand node sizes; beyond that the relative
-/// scale on the exit distance covers it.
-pub const CWBVH_PAD: f32 = 1.0 / 16.0;
+/// (`CWBVH_PAD` in `bvh.wgsl`). The grid's cells are powers of two, so obvhs's quantisation can
+/// err only in its f32 subtraction of the node's corner, by an ulp of the node's extent (2⁻¹⁶
+/// of a cell; `blas_covers_every_triangle_under_every_preset` finds every box outward even with
+/// no widening), and the shader's slabs q·(cell/d) + (p − o)/d round by a few ulps of t, which
+/// the exit scale covers, plus a few of the node's extent. 2⁻¹⁰ of a cell is sixteen times
+/// that; with none, rays leak between the faces of an axis-aligned box on the grid
+/// (`axis_aligned_box_on_the_grid_never_leaks` in `tests/traversal.rs`). A wider margin costs:
+/// secondary rays start a few hundred ulps off the surface they leave, and once a flat child
+/// box (an axis-aligned wall) is widened past that offset, every ray leaving the wall enters it
+/// again. At 1/16 of a cell that was 6 % more triangle tests on tray-cornell's rays
+/// (docs/BENCHMARKS.md, "The node test's margin").
+pub const CWBVH_PAD: f32 = 1.0 / 1024.0;
 
 /// One mesh's bottom-level acceleration structure and the attributes its hits read.
 #[derive(Clone, Debug, Default)]

@@ -148,7 +148,7 @@ fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec
 
 /// How far each quantised child box is widened, in grid cells (`scene::bvh::CWBVH_PAD`, which
 /// says why).
-const CWBVH_PAD: f32 = 0.0625;
+const CWBVH_PAD: f32 = 1.0 / 1024.0;
 
 /// BLAS node `index` (of the packed buffer), from its five words.
 fn load_cwbvh_node(index: u32) -> CwbvhNode {

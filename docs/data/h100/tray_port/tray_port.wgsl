@@ -322,7 +322,12 @@ fn cwbvh_node_intersect(ray: Ray, oct_inv4: u32, max_distance: f32, node: Packed
 
 #ifdef OUR_NODE
 const SLAB_EXIT_SCALE: f32 = 1.0000004;
+#ifdef PAD_CELLS
+// The widening as 2^-PAD_CELLS of a cell instead of 1/16.
+const CWBVH_PAD: f32 = 1.0 / f32(1u << #{PAD_CELLS}u);
+#else
 const CWBVH_PAD: f32 = 0.0625;
+#endif
 fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
     let tiny = vec3(1e-30);
     return 1.0 / select(d, tiny, abs(d) < tiny);
@@ -460,6 +465,10 @@ fn traverse_bvh(ray_in: Ray, hit: ptr<function, RtOutput>) -> bool {
             let relative_index = countOneBits(hits_imask & ~(0xffffffffu << slot_index));
             let child_node_index = child_index_base + relative_index;
             let node = rt_bl_bvh[node_offset + child_node_index];
+#ifdef COUNT_RAYS
+            // The counting build also counts the work: nodes visited, triangles tested.
+            atomicAdd(&next_task_index[1], 1u);
+#endif
 #ifdef OUR_NODE
             let hitmask = our_node_intersect(node, ray.origin, inv_d, oct_inv4, ray_t);
 #else
@@ -478,6 +487,9 @@ fn traverse_bvh(ray_in: Ray, hit: ptr<function, RtOutput>) -> bool {
             let local_triangle_index = firstLeadingBit(triangle_group.y);
             triangle_group.y &= ~(1u << local_triangle_index);
             let global_triangle_index = triangle_group.x + local_triangle_index;
+#ifdef COUNT_RAYS
+            atomicAdd(&next_task_index[2], 1u);
+#endif
             let tri = unpack_triangle(rt_triangles[tri_offset + global_triangle_index]);
 #ifdef TRI_WT
             let w = intersect_triangle(wray, ray_t, tri.v, tri.v + tri.e2, tri.v + tri.e1);
