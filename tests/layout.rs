@@ -1,6 +1,7 @@
-//! Rust and WGSL agree on every shared struct's size.
+//! Rust and WGSL agree on every shared struct's size and on the traversal's mirrored constants.
 
 use bevy_path_tracer::gpu_types::SHARED_LAYOUTS;
+use bevy_path_tracer::scene::bvh::{CWBVH_PAD, SLAB_EXIT_SCALE};
 
 #[test]
 fn wgsl_struct_sizes_match_rust() {
@@ -32,4 +33,34 @@ fn wgsl_struct_sizes_match_rust() {
         .filter(|(_, t)| matches!(t.inner, naga::TypeInner::Struct { .. }))
         .count();
     assert_eq!(structs, SHARED_LAYOUTS.len());
+}
+
+/// The node test's margin and exit scale exist twice: in `bvh.wgsl`, and in Rust, whose CPU mirror
+/// of the node test checks the built trees against brute force. Each WGSL declaration is parsed
+/// on its own, so that naga evaluates its initialiser.
+#[test]
+fn wgsl_node_test_constants_match_rust() {
+    let source = include_str!("../src/shaders/bvh.wgsl");
+    for (name, rust) in [
+        ("CWBVH_PAD", CWBVH_PAD),
+        ("SLAB_EXIT_SCALE", SLAB_EXIT_SCALE),
+    ] {
+        let prefix = format!("const {name}: f32 = ");
+        let line = source
+            .lines()
+            .find(|l| l.starts_with(&prefix))
+            .unwrap_or_else(|| panic!("{name} missing from bvh.wgsl"));
+        let module = naga::front::wgsl::parse_str(line).expect("the declaration parses");
+        let (_, constant) = module
+            .constants
+            .iter()
+            .find(|(_, c)| c.name.as_deref() == Some(name))
+            .unwrap();
+        let naga::Expression::Literal(naga::Literal::F32(wgsl)) =
+            module.global_expressions[constant.init]
+        else {
+            panic!("{name} did not evaluate to an f32 literal");
+        };
+        assert_eq!(wgsl, rust, "{name}: WGSL {wgsl}, Rust {rust}");
+    }
 }

@@ -48,6 +48,10 @@ const EMPTY_CHILD_POSITION: f32 = 1e35;
 /// (docs/BENCHMARKS.md, "The node test's margin").
 pub const CWBVH_PAD: f32 = 1.0 / 1024.0;
 
+/// 1 + 2γ(3): the factor on a slab test's exit distance that keeps it conservative under
+/// rounding (Ize, "Robust BVH Ray Traversal", JCGT 2013; `SLAB_EXIT_SCALE` in `bvh.wgsl`).
+pub const SLAB_EXIT_SCALE: f32 = 1.0000004;
+
 /// One mesh's bottom-level acceleration structure and the attributes its hits read.
 #[derive(Clone, Debug, Default)]
 pub struct Blas {
@@ -673,7 +677,7 @@ fn cwbvh_child_hit(n: &GpuCwbvhNode, slot: usize, o: Vec3, inv_d: Vec3, t_max: f
         near = near.max(q_near.mul_add(scale, offset - pad));
         far = far.min(q_far.mul_add(scale, offset + pad));
     }
-    near <= (far * 1.0000004).min(t_max)
+    near <= (far * SLAB_EXIT_SCALE).min(t_max)
 }
 
 /// Visits every leaf a ray can enter, in the GPU layout: the CPU mirror of the WGSL node test,
