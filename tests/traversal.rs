@@ -1,6 +1,7 @@
-//! GPU traversal against CPU brute force in f64, on a 20k-triangle closed mesh, an axis-aligned
-//! box on the node grid and a two-level scene of rotated, scaled instances, including rays
-//! through shared edges and vertices, which a watertight test must never let through.
+//! GPU traversal against CPU brute force in f64, on a 20k-triangle closed mesh (also 2 km from
+//! the origin), an axis-aligned box on the node grid and a two-level scene of rotated, scaled
+//! instances, including rays through shared edges and vertices, which a watertight test must
+//! never let through.
 
 use crate::common::{GPU, Rng, merge_static, scene_features, spawn_mesh, test_app};
 use bevy::math::DVec3;
@@ -124,9 +125,12 @@ fn assert_edge_rays_hit(app: &mut App, mesh: &Mesh, offset: Vec3, origins: &[Vec
                     .all(|&v| tri.iter().any(|&w| at(w) == at(v))),
                 "edge ray {k} from {origin} hit triangle {tri:?}, which does not touch {touching:?}"
             );
+            // The aimed-at midpoint is rounded to f32, which far from the origin puts it up to
+            // an ulp of its coordinates off the edge.
             let dist = (*p - origin).length();
+            let aim = 2.0 * f32::EPSILON * p.abs().max_element();
             assert!(
-                (h.t - dist).abs() < 1e-4 * dist,
+                (h.t - dist).abs() < 1e-4 * dist + aim,
                 "edge ray {k} from {origin}: t {} vs {dist}",
                 h.t
             );
@@ -232,6 +236,45 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
             (None, None) => {}
         }
     }
+}
+
+/// The closed mesh with its vertices 2 km from the origin in its own coordinates (as a large
+/// world's geometry, or static instances merged into world space, has them), where the
+/// triangle test's arithmetic, not the input's, must not be what limits the result: the
+/// vertices are translated to the ray's origin before anything else is computed, so t stays
+/// within 1e-4 of the f64 reference and shared edges stay closed.
+#[test]
+fn closed_mesh_far_from_the_origin_matches_brute_force_and_never_leaks() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let centre = Vec3::new(1536.25, -2047.5, 1023.75);
+    let mut t = test_app(
+        UVec2::splat(8),
+        centre + Vec3::Z * 5.0,
+        centre,
+        PathTracer::default(),
+    );
+    let mut mesh = Sphere::new(1.0).mesh().ico(16).unwrap();
+    mesh.translate_by(centre);
+    let (entity, _) = spawn_mesh(
+        &mut t.app,
+        mesh.clone(),
+        StandardMaterial::default(),
+        Transform::IDENTITY,
+    );
+    let scene = [world_mesh(entity, &mesh, &Transform::IDENTITY)];
+    let mut rng = Rng(7);
+    let rays: Vec<_> = (0..2000)
+        .map(|_| {
+            (
+                centre + rng.unit_vector() * 0.5 * rng.f32(),
+                rng.unit_vector(),
+                1e30,
+            )
+        })
+        .collect();
+    let hits = cast_rays(&mut t.app, &rays).unwrap();
+    check(&scene, &rays, &hits, true);
+    assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &[centre]);
 }
 
 /// An axis-aligned closed box whose vertices, edges and faces lie on the CWBVH's quantisation
