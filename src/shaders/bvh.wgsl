@@ -161,13 +161,13 @@ fn load_cwbvh_node(index: u32) -> CwbvhNode {
     return CwbvhNode(bitcast<vec3<f32>>(w0.xyz), w0.w, w1.x, w1.y, w1.zw, w2.xy, w2.zw, w3.xy, w3.zw, w4.xy, w4.zw);
 }
 
-/// The four bytes of `w` as floats, exactly: each byte becomes the low mantissa bits of 2²³, from
-/// which 2²³ is subtracted. That is one integer and one float operation a byte, where a
-/// conversion instruction (as `unpack4x8unorm` compiles to, followed by a multiply by 1/255) runs
-/// at a fraction of the float rate.
+/// The four bytes of `w` as floats (exact: every byte is an integer below 2²⁴), by plain
+/// conversion. NVIDIA's integer-to-float instruction can take one byte of a register as its
+/// operand, so the shift, mask and conversion can fold into one instruction a byte. Building the
+/// floats by hand instead (each byte ORed into the mantissa of 2²³, then 2²³ subtracted) made
+/// the node test 11 % slower on an H100 (docs/BENCHMARKS.md, "The node test's bytes").
 fn byte_values(w: u32) -> vec4<f32> {
-    let bytes = (vec4(w) >> vec4(0u, 8u, 16u, 24u)) & vec4(0xffu);
-    return bitcast<vec4<f32>>(bytes | vec4(0x4b000000u)) - vec4(8388608.0);
+    return vec4<f32>((vec4(w) >> vec4(0u, 8u, 16u, 24u)) & vec4(0xffu));
 }
 
 /// The children of CWBVH node `n` that the ray enters within [0, t_max], as a hit mask in the
