@@ -1,0 +1,407 @@
+#define_import_path bevy_path_tracer::bvh
+
+#import bevy_path_tracer::types::NO_HIT
+#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, INSTANCE_MERGED, tlas_nodes, blas_nodes, load_triangle, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::textures::{sample_texture, material_uv}
+#import bevy_path_tracer::rng::pcg_hash
+
+/// Rays end here at the latest. Empty BVH children are parked beyond it (see `scene::bvh`).
+const RAY_T_FAR: f32 = 1e30;
+const INF: f32 = 3.402823466e38;
+// Ordered traversal pushes at most one node per level, so a stack as deep as the scene's deepest
+// tree never overflows. The sizes come from the scene (`SceneFeatures::with_stacks`), rounded to
+// a few buckets: WGSL zero-initialises these arrays on every call, and sizing them for the
+// deepest tree any scene might have cost the Cornell box half its ray rate.
+const BLAS_STACK_SIZE: u32 = #{BLAS_STACK_SIZE}u;
+const TLAS_STACK_SIZE: u32 = #{TLAS_STACK_SIZE}u;
+
+/// Stop at the first accepted hit (shadow rays).
+const RAY_ANY_HIT: u32 = 1u;
+/// Honour the materials' `cull_mode` (camera rays only, as raster culls what the camera sees;
+/// secondary rays see both faces, so that light leaves solids and glass the physical way).
+const RAY_CULL: u32 = 2u;
+
+struct RayHit {
+    t: f32,
+    instance: u32,
+    /// Leaf-order triangle index within the instance's mesh.
+    triangle: u32,
+    /// Barycentric weights of vertices b and c.
+    barycentrics: vec2<f32>,
+}
+
+/// 1/d with zero components replaced by a tiny value, so slab tests never compute 0 · ∞.
+fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
+    let tiny = vec3(1e-30);
+    return 1.0 / select(d, tiny, abs(d) < tiny);
+}
+
+/// Rounding in the slab test can make a ray that grazes a box's face, edge or corner (a vertex
+/// of the mesh, since boxes are tight) miss it. Scaling the exit distance by 1 + 2γ(3) keeps
+/// the test conservative (Ize, "Robust BVH Ray Traversal", JCGT 2013).
+const SLAB_EXIT_SCALE: f32 = 1.0000004;
+
+/// Entry distance of the ray into the box, or INF when it misses within [0, t_max].
+fn intersect_aabb(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32, bmin: vec3<f32>, bmax: vec3<f32>) -> f32 {
+    let t0 = (bmin - o) * inv_d;
+    let t1 = (bmax - o) * inv_d;
+    let near = min(t0, t1);
+    let far = max(t0, t1);
+    let t_enter = max(max(near.x, near.y), max(near.z, 0.0));
+    let t_exit = min(min(far.x, far.y), far.z) * SLAB_EXIT_SCALE;
+    if t_enter > t_max {
+        return INF;
+    }
+    return select(INF, t_enter, t_enter <= t_exit);
+}
+
+/// A ray prepared for the watertight test of Woop, Benthin & Wald, "Watertight Ray/Triangle
+/// Intersection", JCGT 2013: the axis of largest |d| becomes z and a shear maps d onto +z, so that
+/// neighbouring triangles evaluate their shared edge with the same arithmetic and no ray slips
+/// between them.
+///
+/// The permutation and shear are folded into three row vectors, so that a vertex's sheared
+/// coordinates are dot products: `row_x` is 1 at kx and −d[kx]/d[kz] at kz, `row_y` likewise,
+/// `row_z` is 1/d[kz] at kz. The other entries are exact zeros, so each dot product evaluates
+/// the same terms as Woop et al.'s a[kx] − Sx·a[kz] and is the same function of the vertex in
+/// every triangle, which is what keeps shared edges watertight. Indexing the vertices by a
+/// run-time axis instead cost 5–13 % of the ray rate on an H200 (docs/BENCHMARKS.md); a
+/// Möller–Trumbore test would gain a little more but leaks through shared edges
+/// (`tests/traversal.rs` catches it).
+struct WatertightRay {
+    origin: vec3<f32>,
+    dir: vec3<f32>,
+    row_x: vec3<f32>,
+    row_y: vec3<f32>,
+    row_z: vec3<f32>,
+}
+
+fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
+    // The axes as one-hot masks rather than run-time indices, so that no vector is indexed
+    // dynamically. kz is the axis of largest |d|; kx and ky follow it cyclically, swapped when
+    // d[kz] < 0 to keep the sheared triangle's winding.
+    let a = abs(d);
+    let z_is_x = a.x > a.y && a.x > a.z;
+    let z_is_y = !z_is_x && a.y > a.z;
+    let ez = select(select(vec3(0.0, 0.0, 1.0), vec3(0.0, 1.0, 0.0), z_is_y), vec3(1.0, 0.0, 0.0), z_is_x);
+    let next = ez.zxy;
+    let after = next.zxy;
+    // With one-hot masks these dot products are exact: one component, the others times zero.
+    let dz = dot(d, ez);
+    let flip = dz < 0.0;
+    let ex = select(next, after, flip);
+    let ey = select(after, next, flip);
+    var r: WatertightRay;
+    r.origin = o;
+    r.dir = d;
+    r.row_x = ex - (dot(d, ex) / dz) * ez;
+    r.row_y = ey - (dot(d, ey) / dz) * ez;
+    r.row_z = (1.0 / dz) * ez;
+    return r;
+}
+
+/// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both windings count as hits.
+fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
+    let e1 = pb - pa;
+    let e2 = pc - pa;
+    let p = cross(r.dir, e2);
+    let det = dot(e1, p);
+    let inv_det = 1.0 / det;
+    let s = r.origin - pa;
+    let u = dot(s, p) * inv_det;
+    let q = cross(s, e1);
+    let v = dot(r.dir, q) * inv_det;
+    let t = dot(e2, q) * inv_det;
+    if det == 0.0 || u < 0.0 || v < 0.0 || u + v > 1.0 || t <= 0.0 || t >= t_max {
+        return vec3(INF, 0.0, 0.0);
+    }
+    return vec3(t, u, v);
+}
+
+fn transform_point(m: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
+    let h = vec4(p, 1.0);
+    return vec3(dot(m[0], h), dot(m[1], h), dot(m[2], h));
+}
+
+fn transform_vector(m: array<vec4<f32>, 3>, v: vec3<f32>) -> vec3<f32> {
+    return vec3(dot(m[0].xyz, v), dot(m[1].xyz, v), dot(m[2].xyz, v));
+}
+
+/// Normals transform by the inverse transpose: with `m` = object_from_world, that is mᵀ.
+fn transform_normal(object_from_world: array<vec4<f32>, 3>, n: vec3<f32>) -> vec3<f32> {
+    return object_from_world[0].xyz * n.x + object_from_world[1].xyz * n.y + object_from_world[2].xyz * n.z;
+}
+
+/// How far each quantised child box is widened, in grid cells (`scene::bvh::CWBVH_PAD`, which
+/// says why).
+const CWBVH_PAD: f32 = 1.0 / 1024.0;
+
+/// BLAS node `index` (of the packed buffer), from its five words.
+fn load_cwbvh_node(index: u32) -> CwbvhNode {
+    let base = 5u * index;
+    let w0 = blas_nodes[base];
+    let w1 = blas_nodes[base + 1u];
+    let w2 = blas_nodes[base + 2u];
+    let w3 = blas_nodes[base + 3u];
+    let w4 = blas_nodes[base + 4u];
+    return CwbvhNode(bitcast<vec3<f32>>(w0.xyz), w0.w, w1.x, w1.y, w1.zw, w2.xy, w2.zw, w3.xy, w3.zw, w4.xy, w4.zw);
+}
+
+/// The four bytes of `w` as floats (exact: every byte is an integer below 2²⁴). A plain
+/// conversion, because NVIDIA's integer-to-float instruction reads a byte of its source register
+/// directly: the shift, mask and conversion become one instruction a byte. Building the floats
+/// by hand instead (each byte as the low mantissa bits of 2²³, then 2²³ subtracted) took four,
+/// and cost 11 % of the ray rate on tray_racing's Cornell box on an H100 (docs/BENCHMARKS.md,
+/// "The node test's bytes").
+fn byte_values(w: u32) -> vec4<f32> {
+    return vec4<f32>((vec4(w) >> vec4(0u, 8u, 16u, 24u)) & vec4(0xffu));
+}
+
+/// The children of CWBVH node `n` that the ray enters within [0, t_max], as a hit mask in the
+/// layout of Ylitie, Karras and Laine (HPG 2017, section 3.2): bits 24–31 are the inner
+/// children, at 24 + (slot ^ octant) so that the highest set bit is the nearest child in the
+/// ray's octant (obvhs orders the slots for that); bits 0–23 are the triangles of the leaf
+/// children, at their offsets from `n.triangle_base`.
+fn intersect_cwbvh_node(n: CwbvhNode, o: vec3<f32>, inv_d: vec3<f32>, oct_inv4: u32, t_max: f32) -> u32 {
+    // The ray in the node's grid: t = q · cell/d + (p − o)/d, the padding folded into the
+    // offsets of the near and the far planes.
+    let cell = bitcast<vec3<f32>>(((vec3(n.e_imask) >> vec3(0u, 8u, 16u)) & vec3(0xffu)) << vec3(23u));
+    let scale = cell * inv_d;
+    let offset = (n.p - o) * inv_d;
+    let pad = CWBVH_PAD * abs(scale);
+    let near_offset = offset - pad;
+    let far_offset = offset + pad;
+    let negative = inv_d < vec3(0.0);
+    var hits = 0u;
+    for (var half = 0u; half < 2u; half += 1u) {
+        let child_meta = n.child_meta[half];
+        let near_x = byte_values(select(n.min_x[half], n.max_x[half], negative.x));
+        let far_x = byte_values(select(n.max_x[half], n.min_x[half], negative.x));
+        let near_y = byte_values(select(n.min_y[half], n.max_y[half], negative.y));
+        let far_y = byte_values(select(n.max_y[half], n.min_y[half], negative.y));
+        let near_z = byte_values(select(n.min_z[half], n.max_z[half], negative.z));
+        let far_z = byte_values(select(n.max_z[half], n.min_z[half], negative.z));
+        let t_near = max(
+            max(near_x * scale.x + near_offset.x, near_y * scale.y + near_offset.y),
+            max(near_z * scale.z + near_offset.z, vec4(0.0)),
+        );
+        let t_far = min(
+            min(min(far_x * scale.x + far_offset.x, far_y * scale.y + far_offset.y), far_z * scale.z + far_offset.z) * SLAB_EXIT_SCALE,
+            vec4(t_max),
+        );
+        let entered = t_near <= t_far;
+        // Per slot: how many bits it sets (1 for an inner child, the unary triangle count for a
+        // leaf, 0 when empty) and where (see above).
+        let inner = ((child_meta & (child_meta << 1u)) & 0x10101010u) >> 4u;
+        let bit_index = (child_meta ^ (oct_inv4 & (inner * 0xffu))) & 0x1f1f1f1fu;
+        let child_bits = (child_meta >> 5u) & 0x07070707u;
+        for (var j = 0u; j < 4u; j += 1u) {
+            if entered[j] {
+                hits |= ((child_bits >> (8u * j)) & 0xffu) << ((bit_index >> (8u * j)) & 0xffu);
+            }
+        }
+    }
+    return hits;
+}
+
+/// Closest hit within one instance's BLAS, a CWBVH traversed as in Ylitie, Karras and Laine
+/// (HPG 2017, algorithm 1): the stack holds groups of a node's children still to visit (x the
+/// first child's index, y the hit mask), so one entry stands for up to seven nodes. The ray is
+/// in object space with an unnormalised direction, so t is the same parameter as in world space
+/// and `hit.t` carries across instances.
+///
+/// `stack` belongs to the ray, not to this call, so it is initialised once per ray rather than
+/// once per instance the ray visits; each call leaves it empty.
+fn traverse_blas(inst: Instance, instance_index: u32, o: vec3<f32>, d: vec3<f32>, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<vec2<u32>, BLAS_STACK_SIZE>>) {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
+    let inv_d = safe_inverse(d);
+    let wray = watertight_ray(o, d);
+    // 7 − the ray's octant in every byte, with x as bit 2 (obvhs's `ray_get_octant_inv4`).
+    let oct_inv4 = select(0x04040404u, 0u, d.x < 0.0) | select(0x02020202u, 0u, d.y < 0.0) | select(0x01010101u, 0u, d.z < 0.0);
+    var sp = 0u;
+    // The root, as the only child of a virtual parent: bit 31 set, index 0.
+    var node_group = vec2(0u, 0x80000000u);
+    loop {
+        var triangle_group = vec2(0u);
+        if (node_group.y & 0xff000000u) != 0u {
+            let group = node_group.y;
+            let bit = firstLeadingBit(group & 0xff000000u);
+            node_group.y = group & ~(1u << bit);
+            if (node_group.y & 0xff000000u) != 0u {
+                (*stack)[sp] = node_group;
+                sp = min(sp + 1u, BLAS_STACK_SIZE - 1u);
+            }
+            // Inner children are stored in slot order: count the inner slots below this one
+            // (the group's low byte is the parent's inner mask).
+            let slot = (bit - 24u) ^ (oct_inv4 & 0xffu);
+            let index = node_group.x + countOneBits(group & ~(0xffffffffu << slot));
+            let n = load_cwbvh_node(inst.node_offset + index);
+            let hits = intersect_cwbvh_node(n, o, inv_d, oct_inv4, (*hit).t);
+            node_group = vec2(n.child_base, (hits & 0xff000000u) | (n.e_imask >> 24u));
+            triangle_group = vec2(n.triangle_base, hits & 0x00ffffffu);
+        }
+        while triangle_group.y != 0u {
+            let bit = firstLeadingBit(triangle_group.y);
+            triangle_group.y &= ~(1u << bit);
+            if intersect_triangle_at(inst, instance_index, wray, d, triangle_group.x + bit, flags, seed, hit) && any_hit {
+                return;
+            }
+        }
+        if (node_group.y & 0xff000000u) == 0u {
+            if sp == 0u {
+                break;
+            }
+            sp -= 1u;
+            node_group = (*stack)[sp];
+        }
+    }
+}
+
+/// Whether a hit the triangle test found counts: alpha-masked, alpha-blended (stochastically,
+/// with probability α) and culled faces let the ray pass. Only compiled for scenes that have
+/// such materials.
+fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>, d: vec3<f32>, flags: u32, seed: u32) -> bool {
+    let cull = (flags & RAY_CULL) != 0u && (inst.material & INSTANCE_CULL) != 0u;
+    if !cull && (inst.material & INSTANCE_ALPHA) == 0u {
+        return true;
+    }
+    // A merged instance holds only opaque sources (no alpha), so what it may cull is its source's
+    // material. Its triangles are in world space, where a mirroring source's winding is already
+    // flipped, and it never has the mirrored flag itself.
+    var source = inst;
+    if (inst.material & INSTANCE_MERGED) != 0u {
+        source = instances[inst.vertex_offset + tri.index_a];
+    }
+    let m = materials[source.material & INSTANCE_MATERIAL_MASK];
+#ifdef CULLING
+    if cull {
+        // Raster decides facing by screen-space winding, which a mirroring transform flips.
+        let front = (dot(d, cross(tri.b - tri.a, tri.c - tri.a)) < 0.0) != ((inst.material & INSTANCE_MIRRORED) != 0u);
+        if (front && (m.flags & MATERIAL_CULL_FRONT) != 0u) || (!front && (m.flags & MATERIAL_CULL_BACK) != 0u) {
+            return false;
+        }
+    }
+#endif
+#ifdef ALPHA
+    if (m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND)) != 0u {
+        let w = vec3(1.0 - barycentrics.x - barycentrics.y, barycentrics);
+        let uv = w.x * vertices[inst.vertex_offset + tri.index_a].uv
+            + w.y * vertices[inst.vertex_offset + tri.index_b].uv
+            + w.z * vertices[inst.vertex_offset + tri.index_c].uv;
+        let alpha = m.base_color.a * sample_texture(m.base_color_texture, material_uv(m, uv)).a;
+        if (m.flags & MATERIAL_ALPHA_MASK) != 0u {
+            return alpha >= m.alpha_cutoff;
+        }
+        // Stochastic opacity: one hash per ray and triangle, so a ray decides once per surface.
+        let u = f32(pcg_hash(seed ^ pcg_hash(local ^ (inst.triangle_offset * 31u))) >> 8u) * (1.0 / 16777216.0);
+        return u < alpha;
+    }
+#endif
+    return true;
+}
+
+/// Tests leaf-order triangle `local` of the instance and records an accepted hit closer than
+/// `hit.t`; returns whether it did.
+fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, local: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) -> bool {
+    let tri = load_triangle(inst.triangle_offset + local);
+    let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
+    var accepted = h.x < (*hit).t;
+#ifdef HIT_FILTER
+    accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
+#endif
+    if accepted {
+        // A merged instance's hit is its source's, which is what shading reads.
+        let merged = (inst.material & INSTANCE_MERGED) != 0u;
+        (*hit).t = h.x;
+        (*hit).instance = select(instance_index, inst.vertex_offset + tri.index_a, merged);
+        (*hit).triangle = select(local, tri.index_b, merged);
+        (*hit).barycentrics = h.yz;
+    }
+    return accepted;
+}
+
+fn intersect_instances(o: vec3<f32>, d: vec3<f32>, first: u32, count: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>, stack: ptr<function, array<vec2<u32>, BLAS_STACK_SIZE>>) {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
+    for (var i = 0u; i < count; i += 1u) {
+        let index = first + i;
+        let inst = instances[index];
+        let lo = transform_point(inst.object_from_world, o);
+        let ld = transform_vector(inst.object_from_world, d);
+        traverse_blas(inst, index, lo, ld, flags, seed, hit, stack);
+        if any_hit && (*hit).instance != NO_HIT {
+            return;
+        }
+    }
+}
+
+/// The closest hit along o + t·d for t in (0, t_max), over the two-level BVH.
+fn trace_closest(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> RayHit {
+    return trace_ray(o, d, t_max, 0u);
+}
+
+/// Whether anything lies along o + t·d for t in (0, t_max): stops at the first hit found.
+fn trace_occluded(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> bool {
+    return trace_ray(o, d, t_max, RAY_ANY_HIT).instance != NO_HIT;
+}
+
+/// The closest (or, with `RAY_ANY_HIT`, the first) hit along o + t·d within (0, t_max); `flags`
+/// holds `RAY_*` bits.
+fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
+    let any_hit = (flags & RAY_ANY_HIT) != 0u;
+    var seed = 0u;
+#ifdef ALPHA
+    let ob = bitcast<vec3<u32>>(o);
+    let db = bitcast<vec3<u32>>(d);
+    seed = pcg_hash(ob.x ^ pcg_hash(ob.y ^ pcg_hash(ob.z ^ pcg_hash(db.x ^ pcg_hash(db.y ^ pcg_hash(db.z))))));
+#endif
+    var hit: RayHit;
+    hit.t = t_max;
+    hit.instance = NO_HIT;
+    var blas_stack: array<vec2<u32>, BLAS_STACK_SIZE>;
+#ifdef SINGLE_INSTANCE
+    // The instance tree has one leaf, so there is nothing to choose: walk its BLAS directly.
+    // Nothing of the tree (its stack, the far child, the world-space ray) then stays live while
+    // the BLAS is walked, which is most of a ray's time (docs/BENCHMARKS.md).
+    intersect_instances(o, d, 0u, 1u, flags, seed, &hit, &blas_stack);
+#else
+    let inv_d = safe_inverse(d);
+    var stack: array<u32, TLAS_STACK_SIZE>;
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let n = tlas_nodes[node];
+        let tl = intersect_aabb(o, inv_d, hit.t, n.left_min, n.left_max);
+        let tr = intersect_aabb(o, inv_d, hit.t, n.right_min, n.right_max);
+        var enter_left = tl < INF;
+        var enter_right = tr < INF;
+        if enter_left && n.left_count > 0u {
+            intersect_instances(o, d, n.left_index, n.left_count, flags, seed, &hit, &blas_stack);
+            enter_left = false;
+        }
+        if enter_right && n.right_count > 0u {
+            intersect_instances(o, d, n.right_index, n.right_count, flags, seed, &hit, &blas_stack);
+            enter_right = false;
+        }
+        if any_hit && hit.instance != NO_HIT {
+            break;
+        }
+        if enter_left && enter_right {
+            let left_first = tl <= tr;
+            stack[sp] = select(n.left_index, n.right_index, left_first);
+            sp = min(sp + 1u, TLAS_STACK_SIZE - 1u);
+            node = select(n.right_index, n.left_index, left_first);
+        } else if enter_left {
+            node = n.left_index;
+        } else if enter_right {
+            node = n.right_index;
+        } else {
+            if sp == 0u {
+                break;
+            }
+            sp -= 1u;
+            node = stack[sp];
+        }
+    }
+#endif
+    return hit;
+}
