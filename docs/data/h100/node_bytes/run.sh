@@ -1,10 +1,14 @@
 #!/bin/bash
 # Our node test with its bytes converted (bvh_i2f.wgsl: src/shaders/bvh.wgsl at bfe7657) against
-# the hand-made exact floats it replaced, by `--wgsl` overrides of one `rays` binary (19e180d) and
-# one `bench` binary (e9c0d00), beside tray_racing's shader in its harness, in one call; then
-# Moller-Trumbore on the same vertices (bvh_i2f_mt.wgsl, not watertight) as the ceiling of the
-# triangle test. .bench_r holds bins.tar.xz (the two binaries, stripped), the WGSL files,
-# tray_harness.xz, tray.spv, tray_count.spv and cornell_box.obj (../tray_port/README.md).
+# the hand-made exact floats it replaced, by `--wgsl` overrides of one `rays` binary (19e180d)
+# and one `bench` binary (e9c0d00), beside tray_racing's shader in its harness, in one call.
+# Then two forms of the same watertight test without its short-circuit operators, which naga
+# lowers to branches: `nosc` (`|` and `&` in its two early-outs) and `flat` (no early-outs:
+# everything computed, then one select); and Moller-Trumbore on the same vertices (`mt`, not
+# watertight) as the triangle test's ceiling. Each bvh_i2f_X.wgsl is
+#   patch -o .bench_r/bvh_i2f_X.wgsl src/shaders/bvh.wgsl docs/data/h100/node_bytes/bvh_i2f_X.patch
+# at bfe7657. .bench_r also holds bins.tar.xz (the two binaries, stripped), tray_harness.xz,
+# tray.spv, tray_count.spv and cornell_box.obj (../tray_port/README.md).
 set -u
 S=$(date +%s); D=${1:-330}
 O=$OUT/r; mkdir -p $O
@@ -23,7 +27,7 @@ tray 1
 for v in base i2f; do rays $v 1; done
 tray 2
 for v in i2f base; do rays $v 2; done
-rays i2f_mt 1
+for v in i2f_flat i2f_nosc i2f_mt; do rays $v 1; done
 for v in base i2f; do bench $v 1; done
 st done
 cat $O/machine.txt $O/times.txt | tr '\n' ' '; echo
