@@ -4,7 +4,7 @@
 # and one `bench` binary (e9c0d00), beside tray_racing's shader in its harness, in one call.
 # Then two forms of the same watertight test without its short-circuit operators, which naga
 # lowers to branches: `nosc` (`|` and `&` in its two early-outs) and `flat` (no early-outs:
-# everything computed, then one select); and Moller-Trumbore on the same vertices (`mt`, not
+# everything computed, then one select, and the any-hit exit tested with `&`); and Moller-Trumbore on the same vertices (`mt`, not
 # watertight) as the triangle test's ceiling. Each bvh_i2f_X.wgsl is
 #   patch -o .bench_r/bvh_i2f_X.wgsl src/shaders/bvh.wgsl docs/data/h100/node_bytes/bvh_i2f_X.patch
 # at bfe7657. .bench_r also holds bins.tar.xz (the two binaries, stripped), tray_harness.xz,
