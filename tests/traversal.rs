@@ -91,9 +91,21 @@ fn check(scene: &[WorldMesh], rays: &[(Vec3, Vec3, f32)], gpu: &[Option<RayHit>]
     );
 }
 
+/// Rays in random directions from random points within half the radius of a unit sphere about
+/// `centre`: inside a closed mesh around it, every one must hit.
+fn rays_from_inside(rng: &mut Rng, centre: Vec3, n: usize) -> Vec<(Vec3, Vec3, f32)> {
+    (0..n)
+        .map(|_| {
+            let o = centre + rng.unit_vector() * 0.5 * rng.f32();
+            (o, rng.unit_vector(), 1e30)
+        })
+        .collect()
+}
+
 /// Rays from each origin through every vertex and every edge midpoint of `mesh`, placed at
-/// `offset`: the shared edges and vertices where a non-watertight test leaks. Any triangle that touches the aimed-at vertex or edge is a correct
-/// answer, at the distance of the aimed-at point.
+/// `offset`: the shared edges and vertices where a non-watertight test leaks. Any triangle that
+/// touches the aimed-at vertex or edge is a correct answer, at the distance of the aimed-at
+/// point.
 fn assert_edge_rays_hit(app: &mut App, mesh: &Mesh, offset: Vec3, origins: &[Vec3]) {
     let g = MeshGeometry::from_mesh(mesh).unwrap();
     let mut aimed = Vec::new();
@@ -199,12 +211,7 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
     let centre = transform.translation;
 
     let mut rng = Rng(1);
-    let mut rays = Vec::new();
-    // From inside, every direction must hit.
-    for _ in 0..4000 {
-        let o = centre + rng.unit_vector() * 0.5 * rng.f32();
-        rays.push((o, rng.unit_vector(), 1e30));
-    }
+    let rays = rays_from_inside(&mut rng, centre, 4000);
     let hits = cast_rays(&mut t.app, &rays).unwrap();
     // One mesh: rays walk its BLAS without the instance tree.
     assert!(scene_features(&t.app).single_instance);
@@ -239,10 +246,10 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
 }
 
 /// The closed mesh with its vertices 2 km from the origin in its own coordinates (as a large
-/// world's geometry, or static instances merged into world space, has them), where the
-/// triangle test's arithmetic, not the input's, must not be what limits the result: the
-/// vertices are translated to the ray's origin before anything else is computed, so t stays
-/// within 1e-4 of the f64 reference and shared edges stay closed.
+/// world's geometry, or static instances merged into world space, has them), where only the
+/// rounding of the input may limit the result, not the triangle test's arithmetic: the vertices
+/// are translated to the ray's origin before anything else is computed, so t stays within 1e-4
+/// of the f64 reference and shared edges stay closed.
 #[test]
 fn closed_mesh_far_from_the_origin_matches_brute_force_and_never_leaks() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
@@ -262,16 +269,7 @@ fn closed_mesh_far_from_the_origin_matches_brute_force_and_never_leaks() {
         Transform::IDENTITY,
     );
     let scene = [world_mesh(entity, &mesh, &Transform::IDENTITY)];
-    let mut rng = Rng(7);
-    let rays: Vec<_> = (0..2000)
-        .map(|_| {
-            (
-                centre + rng.unit_vector() * 0.5 * rng.f32(),
-                rng.unit_vector(),
-                1e30,
-            )
-        })
-        .collect();
+    let rays = rays_from_inside(&mut Rng(7), centre, 2000);
     let hits = cast_rays(&mut t.app, &rays).unwrap();
     check(&scene, &rays, &hits, true);
     assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &[centre]);
