@@ -108,13 +108,17 @@ fn every_shader_composes_and_validates_with_every_feature_set() {
             ..SceneFeatures::default()
         });
     }
-    // One instance, without the instance tree, with and without hit filters.
+    // One instance, without the instance tree, with and without hit filters, in world space or
+    // not.
     for alpha in [false, true] {
-        compose_all(SceneFeatures {
-            alpha,
-            single_instance: true,
-            ..SceneFeatures::default()
-        });
+        for world_space_instance in [false, true] {
+            compose_all(SceneFeatures {
+                alpha,
+                single_instance: true,
+                world_space_instance,
+                ..SceneFeatures::default()
+            });
+        }
     }
     // Every stack size a scene can ask for.
     for &blas in &bevy_path_tracer::scene::gpu::STACK_SIZES {

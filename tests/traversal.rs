@@ -213,8 +213,9 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
     let mut rng = Rng(1);
     let rays = rays_from_inside(&mut rng, centre, 4000);
     let hits = cast_rays(&mut t.app, &rays).unwrap();
-    // One mesh: rays walk its BLAS without the instance tree.
-    assert!(scene_features(&t.app).single_instance);
+    // One mesh: rays walk its BLAS without the instance tree, transformed into it.
+    let features = scene_features(&t.app);
+    assert!(features.single_instance && !features.world_space_instance);
     check(&scene, &rays, &hits, true);
 
     assert_edge_rays_hit(&mut t.app, &mesh, centre, &[centre]);
@@ -271,6 +272,8 @@ fn closed_mesh_far_from_the_origin_matches_brute_force_and_never_leaks() {
     let scene = [world_mesh(entity, &mesh, &Transform::IDENTITY)];
     let rays = rays_from_inside(&mut Rng(7), centre, 2000);
     let hits = cast_rays(&mut t.app, &rays).unwrap();
+    // At the identity, rays go into the BLAS untransformed.
+    assert!(scene_features(&t.app).world_space_instance);
     check(&scene, &rays, &hits, true);
     assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &[centre]);
 }
@@ -414,7 +417,9 @@ fn two_level_scene_matches_brute_force() {
         merge_static(&mut t.app, merging, merged);
         let hits = cast_rays(&mut t.app, &rays).unwrap();
         // All merged, the tree has one leaf and is skipped; otherwise it is walked.
-        assert_eq!(scene_features(&t.app).single_instance, merged == 15);
+        let features = scene_features(&t.app);
+        assert_eq!(features.single_instance, merged == 15);
+        assert_eq!(features.world_space_instance, merged == 15);
         check(&scene, &rays, &hits, false);
         let hit_count = hits.iter().filter(|h| h.is_some()).count();
         assert!(

@@ -95,6 +95,11 @@ pub struct SceneFeatures {
     /// BLAS): rays walk that BLAS without the tree, whose state would otherwise stay live
     /// through the whole BLAS walk.
     pub single_instance: bool,
+    /// With `single_instance`: that instance's BLAS is in world space (a merged BLAS, or one
+    /// mesh whose transform is the identity), so rays are walked through it untransformed.
+    /// Skipping the transform and its instance read made tray_racing's scenes' rays 2 % faster
+    /// on an H100 (docs/BENCHMARKS.md).
+    pub world_space_instance: bool,
 }
 
 /// The stack sizes pipelines are compiled for, so that a scene whose BVH depth changes by a
@@ -124,6 +129,7 @@ impl Default for SceneFeatures {
             blas_stack: 16,
             tlas_stack: 8,
             single_instance: false,
+            world_space_instance: false,
         }
     }
 }
@@ -139,6 +145,7 @@ impl SceneFeatures {
         blas_stack: BLAS_STACK_SIZE as u32,
         tlas_stack: TLAS_STACK_SIZE as u32,
         single_instance: false,
+        world_space_instance: false,
     };
 
     /// What `materials` use.
@@ -189,6 +196,10 @@ impl SceneFeatures {
         add(self.normal_maps, "NORMAL_MAPS");
         add(self.transmission, "TRANSMISSION");
         add(self.single_instance, "SINGLE_INSTANCE");
+        add(
+            self.single_instance && self.world_space_instance,
+            "WORLD_SPACE_INSTANCE",
+        );
         defs.push(ShaderDefVal::UInt(
             "BLAS_STACK_SIZE".into(),
             self.blas_stack,
@@ -619,8 +630,13 @@ pub fn prepare_scene(
             .chain(merged_blas.map(|b| b.depth))
             .max()
             .unwrap_or(1);
+        let identity = rows(Mat4::IDENTITY);
+        let single = leaves.len() == 1;
         gpu.features = SceneFeatures {
-            single_instance: leaves.len() == 1,
+            single_instance: single,
+            world_space_instance: single
+                && leaves[0].1.world_from_object == identity
+                && leaves[0].1.object_from_world == identity,
             ..SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth)
         };
 

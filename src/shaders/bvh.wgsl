@@ -375,7 +375,12 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
     // The instance tree has one leaf, so there is nothing to choose: walk its BLAS directly.
     // Nothing of the tree (its stack, the far child, the world-space ray) then stays live while
     // the BLAS is walked, which is most of a ray's time (docs/BENCHMARKS.md).
+#ifdef WORLD_SPACE_INSTANCE
+    // Its transform is the identity, so the ray goes in as it is.
+    traverse_blas(instances[0], 0u, o, d, flags, seed, &hit, &blas_stack);
+#else
     intersect_instances(o, d, 0u, 1u, flags, seed, &hit, &blas_stack);
+#endif
 #else
     let inv_d = safe_inverse(d);
     var stack: array<u32, TLAS_STACK_SIZE>;

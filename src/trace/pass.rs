@@ -234,6 +234,7 @@ impl PathTracePipelines {
         };
         let tree = SceneFeatures {
             single_instance: false,
+            world_space_instance: false,
             ..features
         };
         [features, tree].into_iter().find(|&f| ready(f))
