@@ -97,8 +97,8 @@ pub struct SceneFeatures {
     pub single_instance: bool,
     /// With `single_instance`: that instance's BLAS is in world space (a merged BLAS, or one
     /// mesh whose transform is the identity), so rays are walked through it untransformed.
-    /// Skipping the transform and its instance read made tray_racing's scenes' rays 2 % faster
-    /// on an H100 (docs/BENCHMARKS.md).
+    /// Skipping the transform made the rays of tray_racing's two scenes 2 % faster on an H100
+    /// (docs/BENCHMARKS.md, "Per-ray work").
     pub world_space_instance: bool,
 }
 
