@@ -212,7 +212,7 @@ fn accumulation_goes_on_while_the_single_instance_kernels_compile() {
     let (mut t, _, _) = cube_on_plane(UVec2::new(8, 8), tracer);
     merge_static(&mut t.app, false, 0);
     let mut last = run_to(&mut t.app, t.camera, 2);
-    assert!(!scene_features(&t.app).single_instance);
+    assert!(!scene_features(&t.app).instances.is_single());
     t.app
         .world_mut()
         .resource_mut::<PathTracerSceneOptions>()
@@ -229,7 +229,7 @@ fn accumulation_goes_on_while_the_single_instance_kernels_compile() {
             "a frame without its sample: {last:?} → {s:?}"
         );
         last = s;
-        single_frames += u32::from(scene_features(&t.app).single_instance);
+        single_frames += u32::from(scene_features(&t.app).instances.is_single());
     }
     assert_eq!(last.merged_instances, 2, "{last:?}");
 }

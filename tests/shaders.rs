@@ -2,7 +2,7 @@
 //! naga: a broken import or a type error fails here in milliseconds, with the compiler's message,
 //! before any GPU test runs.
 
-use bevy_path_tracer::scene::gpu::SceneFeatures;
+use bevy_path_tracer::scene::gpu::{InstanceLevel, SceneFeatures};
 use naga_oil::compose::{
     ComposableModuleDescriptor, Composer, NagaModuleDescriptor, ShaderDefValue,
 };
@@ -111,11 +111,10 @@ fn every_shader_composes_and_validates_with_every_feature_set() {
     // One instance, without the instance tree, with and without hit filters, in world space or
     // not.
     for alpha in [false, true] {
-        for world_space_instance in [false, true] {
+        for instances in [InstanceLevel::Single, InstanceLevel::SingleWorldSpace] {
             compose_all(SceneFeatures {
                 alpha,
-                single_instance: true,
-                world_space_instance,
+                instances,
                 ..SceneFeatures::default()
             });
         }

@@ -8,6 +8,7 @@ use bevy::math::DVec3;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{RayHit, cast_rays};
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scene::gpu::InstanceLevel;
 use bevy_path_tracer::scene::mesh::MeshGeometry;
 
 /// A placed mesh in world space, for the CPU reference.
@@ -214,8 +215,7 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
     let rays = rays_from_inside(&mut rng, centre, 4000);
     let hits = cast_rays(&mut t.app, &rays).unwrap();
     // One mesh: rays walk its BLAS without the instance tree, transformed into it.
-    let features = scene_features(&t.app);
-    assert!(features.single_instance && !features.world_space_instance);
+    assert_eq!(scene_features(&t.app).instances, InstanceLevel::Single);
     check(&scene, &rays, &hits, true);
 
     assert_edge_rays_hit(&mut t.app, &mesh, centre, &[centre]);
@@ -273,7 +273,10 @@ fn closed_mesh_far_from_the_origin_matches_brute_force_and_never_leaks() {
     let rays = rays_from_inside(&mut Rng(7), centre, 2000);
     let hits = cast_rays(&mut t.app, &rays).unwrap();
     // At the identity, rays go into the BLAS untransformed.
-    assert!(scene_features(&t.app).world_space_instance);
+    assert_eq!(
+        scene_features(&t.app).instances,
+        InstanceLevel::SingleWorldSpace
+    );
     check(&scene, &rays, &hits, true);
     assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &[centre]);
 }
@@ -417,9 +420,13 @@ fn two_level_scene_matches_brute_force() {
         merge_static(&mut t.app, merging, merged);
         let hits = cast_rays(&mut t.app, &rays).unwrap();
         // All merged, the tree has one leaf and is skipped; otherwise it is walked.
-        let features = scene_features(&t.app);
-        assert_eq!(features.single_instance, merged == 15);
-        assert_eq!(features.world_space_instance, merged == 15);
+        // The merged BLAS is in world space.
+        let expected = if merged == 15 {
+            InstanceLevel::SingleWorldSpace
+        } else {
+            InstanceLevel::Tree
+        };
+        assert_eq!(scene_features(&t.app).instances, expected);
         check(&scene, &rays, &hits, false);
         let hit_count = hits.iter().filter(|h| h.is_some()).count();
         assert!(

@@ -91,15 +91,31 @@ pub struct SceneFeatures {
     pub blas_stack: u32,
     /// Entries of the TLAS traversal stack, likewise.
     pub tlas_stack: u32,
-    /// The instance tree has exactly one leaf (one mesh, or every instance merged into one
-    /// BLAS): rays walk that BLAS without the tree, whose state would otherwise stay live
-    /// through the whole BLAS walk.
-    pub single_instance: bool,
-    /// With `single_instance`: that instance's BLAS is in world space (a merged BLAS, or one
-    /// mesh whose transform is the identity), so rays are walked through it untransformed.
-    /// Skipping the transform made the rays of tray_racing's two scenes 2 % faster on an H100
-    /// (docs/BENCHMARKS.md, "Per-ray work").
-    pub world_space_instance: bool,
+    /// How rays reach the BLASes.
+    pub instances: InstanceLevel,
+}
+
+/// How rays reach a scene's BLASes: through the instance tree, or straight into its one leaf.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum InstanceLevel {
+    /// Through the instance tree.
+    #[default]
+    Tree,
+    /// The tree has exactly one leaf (one mesh, or every instance merged into one BLAS): rays
+    /// walk that BLAS without the tree, whose state would otherwise stay live through the whole
+    /// BLAS walk.
+    Single,
+    /// As `Single`, and that BLAS is in world space (a merged BLAS, or one mesh whose transform
+    /// is the identity), so rays go in untransformed. Skipping the transform made the rays of
+    /// tray_racing's two scenes 2 % faster on an H100 (docs/BENCHMARKS.md, "Per-ray work").
+    SingleWorldSpace,
+}
+
+impl InstanceLevel {
+    /// Rays skip the instance tree.
+    pub fn is_single(self) -> bool {
+        self != Self::Tree
+    }
 }
 
 /// The stack sizes pipelines are compiled for, so that a scene whose BVH depth changes by a
@@ -128,8 +144,7 @@ impl Default for SceneFeatures {
             transmission: false,
             blas_stack: 16,
             tlas_stack: 8,
-            single_instance: false,
-            world_space_instance: false,
+            instances: InstanceLevel::Tree,
         }
     }
 }
@@ -144,8 +159,7 @@ impl SceneFeatures {
         transmission: true,
         blas_stack: BLAS_STACK_SIZE as u32,
         tlas_stack: TLAS_STACK_SIZE as u32,
-        single_instance: false,
-        world_space_instance: false,
+        instances: InstanceLevel::Tree,
     };
 
     /// What `materials` use.
@@ -195,9 +209,9 @@ impl SceneFeatures {
         add(self.textures, "TEXTURES");
         add(self.normal_maps, "NORMAL_MAPS");
         add(self.transmission, "TRANSMISSION");
-        add(self.single_instance, "SINGLE_INSTANCE");
+        add(self.instances.is_single(), "SINGLE_INSTANCE");
         add(
-            self.single_instance && self.world_space_instance,
+            self.instances == InstanceLevel::SingleWorldSpace,
             "WORLD_SPACE_INSTANCE",
         );
         defs.push(ShaderDefVal::UInt(
@@ -630,13 +644,17 @@ pub fn prepare_scene(
             .chain(merged_blas.map(|b| b.depth))
             .max()
             .unwrap_or(1);
-        let identity = rows(Mat4::IDENTITY);
-        let single = leaves.len() == 1;
+        // In world space when the transform the walk would apply to rays is the identity, as a
+        // merged BLAS's always is.
+        let instances = match leaves.as_slice() {
+            [(_, only)] if only.object_from_world == rows(Mat4::IDENTITY) => {
+                InstanceLevel::SingleWorldSpace
+            }
+            [_] => InstanceLevel::Single,
+            _ => InstanceLevel::Tree,
+        };
         gpu.features = SceneFeatures {
-            single_instance: single,
-            world_space_instance: single
-                && leaves[0].1.world_from_object == identity
-                && leaves[0].1.object_from_world == identity,
+            instances,
             ..SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth)
         };
 

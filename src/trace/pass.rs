@@ -13,7 +13,7 @@ use crate::gpu_types::{
     GpuProbeQuery, GpuProbeResult, GpuThroughputHit, GpuThroughputView, GpuView,
 };
 use crate::readback::{ReadbackRequest, RenderReadbacks};
-use crate::scene::gpu::{GpuScene, SceneBindGroupLayout, SceneFeatures};
+use crate::scene::gpu::{GpuScene, InstanceLevel, SceneBindGroupLayout, SceneFeatures};
 use bevy::core_pipeline::FullscreenShader;
 use bevy::core_pipeline::prepass::{
     DeferredPrepass, DepthPrepass, MotionVectorPrepass, NormalPrepass,
@@ -233,8 +233,7 @@ impl PathTracePipelines {
             }
         };
         let tree = SceneFeatures {
-            single_instance: false,
-            world_space_instance: false,
+            instances: InstanceLevel::Tree,
             ..features
         };
         [features, tree].into_iter().find(|&f| ready(f))
