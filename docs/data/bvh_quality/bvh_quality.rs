@@ -1,0 +1,201 @@
+//! Node visits and triangle tests per ray of tray_racing's workload (1080p camera rays and one
+//! cosine-distributed ray from each hit), counted on the CPU by obvhs's own CWBVH traversal, for
+//! obvhs's build presets and tray_racing's defaults. Built as an example of this crate at 66efd1d
+//! (copy it to `examples/`), run as `bvh_quality ../shared/scenes/tray-cornell/cornell_box.obj x 1`.
+use obvhs::{
+    BvhBuildParams, cwbvh::builder::build_cwbvh_from_tris, ploc::PlocSearchDistance, ray::Ray,
+    triangle::Triangle,
+};
+use obvhs_glam::UVec2;
+use obvhs_glam::{Vec3A, vec3a};
+use std::time::{Duration, Instant};
+
+fn load(path: &str) -> Vec<Triangle> {
+    let o = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ..Default::default()
+    };
+    let (models, _) = tobj::load_obj(path, &o).unwrap();
+    let mut t = Vec::new();
+    for m in models {
+        let p = &m.mesh.positions;
+        let v = |k: u32| {
+            vec3a(
+                p[3 * k as usize],
+                p[3 * k as usize + 1],
+                p[3 * k as usize + 2],
+            )
+        };
+        for c in m.mesh.indices.chunks_exact(3) {
+            t.push(Triangle {
+                v0: v(c[0]),
+                v1: v(c[1]),
+                v2: v(c[2]),
+            });
+        }
+    }
+    t
+}
+
+fn hash(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846ca68b);
+    x ^ (x >> 16)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let tris = if args[1] == "terrain" {
+        obvhs::test_util::geometry::demoscene(args[2].parse().unwrap(), 0)
+    } else {
+        load(&args[1])
+    };
+    let (eye, at, fov) = if args[1] == "terrain" {
+        (vec3a(0.0, 0.0, 1.35), vec3a(0.0, 0.16, 0.35), 17f32)
+    } else {
+        (vec3a(0.0, 1.0, 2.1), vec3a(0.0, 1.0, 0.0), 90f32)
+    };
+    let stride: usize = args.get(3).map(|s| s.parse().unwrap()).unwrap_or(2);
+    let tray = BvhBuildParams {
+        ploc_search_distance: PlocSearchDistance::Medium,
+        search_depth_threshold: 2,
+        reinsertion_batch_ratio: 0.15,
+        max_prims_per_leaf: 3,
+        post_collapse_reinsertion_batch_ratio_multiplier: 0.0,
+        collapse_traversal_cost: 1.0,
+        ..BvhBuildParams::medium_build()
+    };
+    let presets: Vec<(&str, BvhBuildParams)> = vec![
+        ("medium", BvhBuildParams::medium_build()),
+        ("tray", tray),
+        (
+            "medium r0.15",
+            BvhBuildParams {
+                reinsertion_batch_ratio: 0.15,
+                ..BvhBuildParams::medium_build()
+            },
+        ),
+        (
+            "medium r0.5",
+            BvhBuildParams {
+                reinsertion_batch_ratio: 0.5,
+                ..BvhBuildParams::medium_build()
+            },
+        ),
+        (
+            "medium r1 sd32",
+            BvhBuildParams {
+                reinsertion_batch_ratio: 1.0,
+                ploc_search_distance: PlocSearchDistance::VeryHigh,
+                ..BvhBuildParams::medium_build()
+            },
+        ),
+        (
+            "slow nosplit",
+            BvhBuildParams {
+                pre_split: false,
+                ..BvhBuildParams::slow_build()
+            },
+        ),
+        ("slow", BvhBuildParams::slow_build()),
+        ("very_slow", BvhBuildParams::very_slow_build()),
+    ];
+    let fwd = (at - eye).normalize();
+    let right = fwd.cross(Vec3A::Y).normalize();
+    let up = right.cross(fwd);
+    let (w, h) = (1920usize, 1080usize);
+    let th = (fov.to_radians() * 0.5).tan();
+    let aspect = w as f32 / h as f32;
+    println!(
+        "| preset | build ms | nodes | refs | primary nodes/ray | primary tris/ray | ao nodes/ray | ao tris/ray | all nodes | all tris |"
+    );
+    for (name, p) in presets {
+        let t0 = Instant::now();
+        let bvh = build_cwbvh_from_tris(&tris, p, &mut Duration::default());
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let (mut pn, mut pt, mut an, mut at_, mut np, mut na) =
+            (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+        for y in (0..h).step_by(stride) {
+            for x in (0..w).step_by(stride) {
+                let u = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
+                let v = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
+                let d = (fwd + right * u + up * v).normalize();
+                let (hit, nodes, tests) = trace(&bvh, &tris, Ray::new_inf(eye, d));
+                pn += nodes;
+                pt += tests;
+                np += 1;
+                if let Some((t, prim)) = hit {
+                    let tri = &tris[prim];
+                    let mut n = tri.compute_normal();
+                    if n.dot(d) > 0.0 {
+                        n = -n;
+                    }
+                    let s = hash((y * w + x) as u32);
+                    let r1 = (s & 0xffff) as f32 / 65536.0;
+                    let r2 = (s >> 16) as f32 / 65536.0;
+                    let (a, b) = if n.z.abs() < 0.9 {
+                        (n.cross(Vec3A::Z).normalize(), 0)
+                    } else {
+                        (n.cross(Vec3A::X).normalize(), 0)
+                    };
+                    let _ = b;
+                    let c = n.cross(a);
+                    let r = r1.sqrt();
+                    let phi = 6.2831853 * r2;
+                    let dir = (a * (r * phi.cos()) + c * (r * phi.sin()) + n * (1.0 - r1).sqrt())
+                        .normalize();
+                    let o = eye + d * t + n * 1e-4;
+                    let (_, nodes, tests) = trace(&bvh, &tris, Ray::new_inf(o, dir));
+                    an += nodes;
+                    at_ += tests;
+                    na += 1;
+                }
+            }
+        }
+        println!(
+            "| {name} | {ms:.1} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            bvh.nodes.len(),
+            bvh.primitive_indices.len(),
+            pn as f64 / np as f64,
+            pt as f64 / np as f64,
+            an as f64 / na as f64,
+            at_ as f64 / na as f64,
+            (pn + an) as f64 / (np + na) as f64,
+            (pt + at_) as f64 / (np + na) as f64
+        );
+    }
+}
+
+fn trace(
+    bvh: &obvhs::cwbvh::CwBvh,
+    tris: &[Triangle],
+    ray: Ray,
+) -> (Option<(f32, usize)>, u64, u64) {
+    let mut r = ray;
+    let mut state = bvh.new_traversal(ray.direction);
+    let mut node;
+    let (mut nodes, mut tests) = (1u64, 0u64);
+    let mut best = None;
+    obvhs::traverse!(
+        bvh,
+        node,
+        state,
+        {
+            nodes += 1;
+            node.intersect_ray(&r, state.oct_inv4)
+        },
+        {
+            tests += 1;
+            let prim = bvh.primitive_indices[state.primitive_id as usize] as usize;
+            let t = tris[prim].intersect(&r);
+            if t < r.tmax {
+                r.tmax = t;
+                best = Some((t, prim));
+            }
+        }
+    );
+    (best, nodes, tests)
+}
