@@ -1,13 +1,20 @@
-//! Node visits and triangle tests per ray of tray_racing's workload (1080p camera rays and one
+//! Node and triangle tests per ray of tray_racing's workload (1080p camera rays and one
 //! cosine-distributed ray from each hit), counted on the CPU by obvhs's own CWBVH traversal, for
-//! obvhs's build presets and tray_racing's defaults. Built as an example of this crate at 66efd1d
-//! (copy it to `examples/`), run as `bvh_quality ../shared/scenes/tray-cornell/cornell_box.obj x 1`.
+//! obvhs's build presets and tray_racing's defaults (docs/BENCHMARKS.md, "The BVH's quality
+//! against tray_racing's"):
+//!
+//! ```text
+//! bvh_quality ../../../shared/scenes/tray-cornell/cornell_box.obj x [STRIDE]
+//! bvh_quality terrain 2048 [STRIDE]
+//! ```
+//!
+//! STRIDE (default 2) traces every STRIDE-th pixel in each direction.
+use glam::UVec2;
+use glam::{Vec3A, vec3a};
 use obvhs::{
     BvhBuildParams, cwbvh::builder::build_cwbvh_from_tris, ploc::PlocSearchDistance, ray::Ray,
     triangle::Triangle,
 };
-use obvhs_glam::UVec2;
-use obvhs_glam::{Vec3A, vec3a};
 use std::time::{Duration, Instant};
 
 fn load(path: &str) -> Vec<Triangle> {

@@ -1,0 +1,375 @@
+//! A lockstep model of the BLAS walk (Ylitie et al.'s loop, as `src/shaders/bvh.wgsl` has it) over
+//! 32-lane warps, each an 8×4 pixel tile of an 8×8 workgroup as `ray_bench.wgsl` dispatches
+//! tray_racing's workload: a warp pays one step for a node test if any of its lanes tests a
+//! node, and one step per iteration of the triangle loop while any lane is in it. It compares
+//! the crate's loop with triangle postponing at three thresholds and with one triangle test per
+//! loop iteration (`tri1`, which the H100 measured, docs/BENCHMARKS.md):
+//!
+//! ```text
+//! simt_model ../../../shared/scenes/tray-cornell/cornell_box.obj x [STRIDE]
+//! simt_model terrain 2048 [STRIDE]
+//! ```
+//!
+//! STRIDE (default 1) models every STRIDE-th warp tile in each direction. Costs are in triangle
+//! tests, a node test counted as three; the last column adds one per loop iteration.
+use glam::{UVec2, Vec3A, vec3a};
+use obvhs::{
+    BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray,
+    triangle::Triangle,
+};
+use std::time::Duration;
+
+fn load(path: &str) -> Vec<Triangle> {
+    let o = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ..Default::default()
+    };
+    let (models, _) = tobj::load_obj(path, &o).unwrap();
+    let mut t = Vec::new();
+    for m in models {
+        let p = &m.mesh.positions;
+        let v = |k: u32| {
+            vec3a(
+                p[3 * k as usize],
+                p[3 * k as usize + 1],
+                p[3 * k as usize + 2],
+            )
+        };
+        for c in m.mesh.indices.chunks_exact(3) {
+            t.push(Triangle {
+                v0: v(c[0]),
+                v1: v(c[1]),
+                v2: v(c[2]),
+            });
+        }
+    }
+    t
+}
+
+fn hash(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846ca68b);
+    x ^ (x >> 16)
+}
+
+struct Lane {
+    ray: Ray,
+    oct: u32,
+    node_group: UVec2,
+    stack: Vec<UVec2>,
+    tri: UVec2,
+    done: bool,
+    best: Option<(f32, usize)>,
+}
+
+impl Lane {
+    fn new(ray: Option<Ray>) -> Self {
+        let (ray, done) = match ray {
+            Some(r) => (r, false),
+            None => (Ray::new_inf(Vec3A::ZERO, Vec3A::X), true),
+        };
+        let d = ray.direction;
+        let oct = (if d.x < 0.0 { 0 } else { 0x04040404 })
+            | (if d.y < 0.0 { 0 } else { 0x02020202 })
+            | (if d.z < 0.0 { 0 } else { 0x01010101 });
+        Lane {
+            ray,
+            oct,
+            node_group: UVec2::new(0, 0x80000000),
+            stack: Vec::new(),
+            tri: UVec2::ZERO,
+            done,
+            best: None,
+        }
+    }
+}
+
+/// Warp cost in units of one triangle test, and the counts behind it.
+#[derive(Default, Clone, Copy)]
+struct Cost {
+    node_steps: u64,
+    tri_steps: u64,
+    lane_nodes: u64,
+    lane_tris: u64,
+    iterations: u64,
+}
+
+fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option<u32>) -> Cost {
+    let mut c = Cost::default();
+    loop {
+        let active: Vec<usize> = (0..lanes.len()).filter(|&i| !lanes[i].done).collect();
+        if active.is_empty() {
+            break;
+        }
+        let n_active = active.len() as u32;
+        c.iterations += 1;
+        if postpone == Some(0) {
+            // `tri1`: a lane with a pending triangle tests one, others test a node.
+            let (mut any_node, mut any_tri) = (false, false);
+            for &i in &active {
+                let l = &mut lanes[i];
+                if l.tri.y != 0 {
+                    any_tri = true;
+                    c.lane_tris += 1;
+                    let bit = 31 - l.tri.y.leading_zeros();
+                    l.tri.y &= !(1 << bit);
+                    let prim = bvh.primitive_indices[(l.tri.x + bit) as usize] as usize;
+                    let t = tris[prim].intersect(&l.ray);
+                    if t < l.ray.tmax {
+                        l.ray.tmax = t;
+                        l.best = Some((t, prim));
+                    }
+                } else if l.node_group.y & 0xff000000 != 0 {
+                    any_node = true;
+                    c.lane_nodes += 1;
+                    let group = l.node_group.y;
+                    let bit = 31 - (group & 0xff000000).leading_zeros();
+                    l.node_group.y = group & !(1 << bit);
+                    if l.node_group.y & 0xff000000 != 0 {
+                        l.stack.push(l.node_group);
+                    }
+                    let slot = (bit - 24) ^ (l.oct & 0xff);
+                    let index = l.node_group.x + (group & !(0xffffffffu32 << slot)).count_ones();
+                    let n = &bvh.nodes[index as usize];
+                    let hits = n.intersect_ray(&l.ray, l.oct);
+                    l.node_group =
+                        UVec2::new(n.child_base_idx, (hits & 0xff000000) | n.imask as u32);
+                    l.tri = UVec2::new(n.primitive_base_idx, hits & 0x00ffffff);
+                }
+                if l.tri.y == 0 && l.node_group.y & 0xff000000 == 0 {
+                    match l.stack.pop() {
+                        Some(g) => l.node_group = g,
+                        None => l.done = true,
+                    }
+                }
+            }
+            c.node_steps += any_node as u64;
+            c.tri_steps += any_tri as u64;
+            continue;
+        }
+        // Node phase.
+        let mut any_node = false;
+        for &i in &active {
+            let l = &mut lanes[i];
+            l.tri = UVec2::ZERO;
+            if l.node_group.y & 0xff000000 != 0 {
+                any_node = true;
+                c.lane_nodes += 1;
+                let group = l.node_group.y;
+                let bit = 31 - (group & 0xff000000).leading_zeros();
+                l.node_group.y = group & !(1 << bit);
+                if l.node_group.y & 0xff000000 != 0 {
+                    l.stack.push(l.node_group);
+                }
+                let slot = (bit - 24) ^ (l.oct & 0xff);
+                let index = l.node_group.x + (group & !(0xffffffffu32 << slot)).count_ones();
+                let n = &bvh.nodes[index as usize];
+                let hits = n.intersect_ray(&l.ray, l.oct);
+                l.node_group = UVec2::new(n.child_base_idx, (hits & 0xff000000) | n.imask as u32);
+                l.tri = UVec2::new(n.primitive_base_idx, hits & 0x00ffffff);
+            } else if postpone.is_some() {
+                l.tri = l.node_group;
+                l.node_group = UVec2::ZERO;
+            }
+        }
+        if any_node {
+            c.node_steps += 1;
+        }
+        // Triangle loop: one warp step per iteration while any lane is in it.
+        let mut in_loop: Vec<usize> = active
+            .iter()
+            .copied()
+            .filter(|&i| lanes[i].tri.y != 0)
+            .collect();
+        while !in_loop.is_empty() {
+            if let Some(div) = postpone {
+                if (in_loop.len() as u32) * div < n_active {
+                    in_loop.retain(|&i| {
+                        let l = &mut lanes[i];
+                        if l.node_group.y & 0xff000000 != 0 {
+                            l.stack.push(l.tri);
+                            l.tri = UVec2::ZERO;
+                            false
+                        } else {
+                            true
+                        }
+                    });
+                    if in_loop.is_empty() {
+                        break;
+                    }
+                }
+            }
+            c.tri_steps += 1;
+            for &i in &in_loop {
+                let l = &mut lanes[i];
+                c.lane_tris += 1;
+                let bit = 31 - l.tri.y.leading_zeros();
+                l.tri.y &= !(1 << bit);
+                let prim = bvh.primitive_indices[(l.tri.x + bit) as usize] as usize;
+                let t = tris[prim].intersect(&l.ray);
+                if t < l.ray.tmax {
+                    l.ray.tmax = t;
+                    l.best = Some((t, prim));
+                }
+            }
+            in_loop.retain(|&i| lanes[i].tri.y != 0);
+        }
+        for &i in &active {
+            let l = &mut lanes[i];
+            if l.node_group.y & 0xff000000 == 0 {
+                match l.stack.pop() {
+                    Some(g) => l.node_group = g,
+                    None => l.done = true,
+                }
+            }
+        }
+    }
+    c
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let terrain = args[1] == "terrain";
+    let tris = if terrain {
+        obvhs::test_util::geometry::demoscene(args[2].parse().unwrap(), 0)
+    } else {
+        load(&args[1])
+    };
+    let (eye, at, fov) = if terrain {
+        (vec3a(0.0, 0.0, 1.35), vec3a(0.0, 0.16, 0.35), 17f32)
+    } else {
+        (vec3a(0.0, 1.0, 2.1), vec3a(0.0, 1.0, 0.0), 90f32)
+    };
+    let bvh = build_cwbvh_from_tris(
+        &tris,
+        BvhBuildParams::medium_build(),
+        &mut Duration::default(),
+    );
+    let fwd = (at - eye).normalize();
+    let right = fwd.cross(Vec3A::Y).normalize();
+    let up = right.cross(fwd);
+    let (w, h) = (1920usize, 1080usize);
+    let th = (fov.to_radians() * 0.5).tan();
+    let aspect = w as f32 / h as f32;
+    // Every `stride`-th warp tile in each direction, to keep the model quick.
+    let stride: usize = args.get(3).map(|s| s.parse().unwrap()).unwrap_or(1);
+    let variants: [(&str, Option<u32>); 5] = [
+        ("off", None),
+        ("1/5", Some(5)),
+        ("1/3", Some(3)),
+        ("1/2", Some(2)),
+        ("tri1", Some(0)),
+    ];
+    let mut totals = vec![[Cost::default(); 2]; variants.len()];
+    for ty in (0..h / 4).step_by(stride) {
+        for tx in (0..w / 8).step_by(stride) {
+            let pixels: Vec<(usize, usize)> =
+                (0..32).map(|k| (tx * 8 + k % 8, ty * 4 + k / 8)).collect();
+            let primary: Vec<Ray> = pixels
+                .iter()
+                .map(|&(x, y)| {
+                    let u = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
+                    let v = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
+                    Ray::new_inf(eye, (fwd + right * u + up * v).normalize())
+                })
+                .collect();
+            for (vi, &(_, pp)) in variants.iter().enumerate() {
+                let mut lanes: Vec<Lane> = primary.iter().map(|r| Lane::new(Some(*r))).collect();
+                let c = simulate(&bvh, &tris, &mut lanes, pp);
+                let t = &mut totals[vi][0];
+                t.node_steps += c.node_steps;
+                t.tri_steps += c.tri_steps;
+                t.lane_nodes += c.lane_nodes;
+                t.lane_tris += c.lane_tris;
+                t.iterations += c.iterations;
+                let secondary: Vec<Lane> = lanes
+                    .iter()
+                    .zip(&pixels)
+                    .map(|(l, &(x, y))| {
+                        l.best.map(|(t, prim)| {
+                            let d = l.ray.direction;
+                            let mut n = tris[prim].compute_normal();
+                            if n.dot(d) > 0.0 {
+                                n = -n;
+                            }
+                            let s = hash((y * w + x) as u32);
+                            let r1 = (s & 0xffff) as f32 / 65536.0;
+                            let r2 = (s >> 16) as f32 / 65536.0;
+                            let a = if n.z.abs() < 0.9 {
+                                n.cross(Vec3A::Z).normalize()
+                            } else {
+                                n.cross(Vec3A::X).normalize()
+                            };
+                            let b = n.cross(a);
+                            let r = r1.sqrt();
+                            let phi = std::f32::consts::TAU * r2;
+                            let dir =
+                                (a * (r * phi.cos()) + b * (r * phi.sin()) + n * (1.0 - r1).sqrt())
+                                    .normalize();
+                            Ray::new_inf(eye + d * t + n * 1e-4, dir)
+                        })
+                    })
+                    .map(Lane::new)
+                    .collect();
+                let mut secondary = secondary;
+                let c = simulate(&bvh, &tris, &mut secondary, pp);
+                let t = &mut totals[vi][1];
+                t.node_steps += c.node_steps;
+                t.tri_steps += c.tri_steps;
+                t.lane_nodes += c.lane_nodes;
+                t.lane_tris += c.lane_tris;
+                t.iterations += c.iterations;
+            }
+        }
+    }
+    println!(
+        "| variant | rays | loop iterations | warp node steps | warp triangle steps | lane node tests | lane triangle tests | node-step use | triangle-step use | cost (node = 3 triangles) | with 1 a loop iteration |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let cost = |c: &Cost, r: f64, o: f64| {
+        c.node_steps as f64 * r + c.tri_steps as f64 + c.iterations as f64 * o
+    };
+    for (ri, name) in ["camera", "bounce", "both"].iter().enumerate() {
+        for (vi, (v, _)) in variants.iter().enumerate() {
+            let c = if ri < 2 {
+                totals[vi][ri]
+            } else {
+                let (a, b) = (totals[vi][0], totals[vi][1]);
+                Cost {
+                    node_steps: a.node_steps + b.node_steps,
+                    tri_steps: a.tri_steps + b.tri_steps,
+                    lane_nodes: a.lane_nodes + b.lane_nodes,
+                    lane_tris: a.lane_tris + b.lane_tris,
+                    iterations: a.iterations + b.iterations,
+                }
+            };
+            let base = if ri < 2 {
+                totals[0][ri]
+            } else {
+                let (a, b) = (totals[0][0], totals[0][1]);
+                Cost {
+                    node_steps: a.node_steps + b.node_steps,
+                    tri_steps: a.tri_steps + b.tri_steps,
+                    iterations: a.iterations + b.iterations,
+                    ..Default::default()
+                }
+            };
+            let rel = |r: f64, o: f64| cost(&c, r, o) / cost(&base, r, o);
+            println!(
+                "| {v} | {name} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.4} | {:.4} |",
+                c.iterations,
+                c.node_steps,
+                c.tri_steps,
+                c.lane_nodes,
+                c.lane_tris,
+                c.lane_nodes as f64 / (32.0 * c.node_steps as f64),
+                c.lane_tris as f64 / (32.0 * c.tri_steps as f64),
+                rel(3.0, 0.0),
+                rel(3.0, 1.0)
+            );
+        }
+    }
+}
