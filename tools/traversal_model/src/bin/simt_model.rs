@@ -63,6 +63,8 @@ struct Lane {
     tri: UVec2,
     done: bool,
     best: Option<(f32, usize)>,
+    /// The ray this lane traces next, without waiting for the warp (`chain`).
+    next: Option<Ray>,
 }
 
 impl Lane {
@@ -83,6 +85,16 @@ impl Lane {
             tri: UVec2::ZERO,
             done,
             best: None,
+            next: None,
+        }
+    }
+}
+
+impl Lane {
+    fn finish(&mut self) {
+        match self.next.take() {
+            Some(r) => *self = Lane::new(Some(r)),
+            None => self.done = true,
         }
     }
 }
@@ -142,7 +154,7 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
                 if l.tri.y == 0 && l.node_group.y & 0xff000000 == 0 {
                     match l.stack.pop() {
                         Some(g) => l.node_group = g,
-                        None => l.done = true,
+                        None => l.finish(),
                     }
                 }
             }
@@ -222,12 +234,20 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
             if l.node_group.y & 0xff000000 == 0 {
                 match l.stack.pop() {
                     Some(g) => l.node_group = g,
-                    None => l.done = true,
+                    None => l.finish(),
                 }
             }
         }
     }
     c
+}
+
+fn add(t: &mut Cost, c: Cost) {
+    t.node_steps += c.node_steps;
+    t.tri_steps += c.tri_steps;
+    t.lane_nodes += c.lane_nodes;
+    t.lane_tris += c.lane_tris;
+    t.iterations += c.iterations;
 }
 
 fn main() {
@@ -263,7 +283,9 @@ fn main() {
         ("1/2", Some(2)),
         ("tri1", Some(0)),
     ];
-    let mut totals = vec![[Cost::default(); 2]; variants.len()];
+    // `chain`: each lane starts its bounce ray as soon as its camera ray ends, instead of when
+    // the warp's last camera ray does (counted in the `both` rows only).
+    let mut totals = vec![[Cost::default(); 2]; variants.len() + 1];
     for ty in (0..h / 4).step_by(stride) {
         for tx in (0..w / 8).step_by(stride) {
             let pixels: Vec<(usize, usize)> =
@@ -315,6 +337,18 @@ fn main() {
                     .map(Lane::new)
                     .collect();
                 let mut secondary = secondary;
+                if vi == 0 {
+                    let mut chained: Vec<Lane> = primary
+                        .iter()
+                        .zip(&secondary)
+                        .map(|(r, s)| Lane {
+                            next: (!s.done).then_some(s.ray),
+                            ..Lane::new(Some(*r))
+                        })
+                        .collect();
+                    let c = simulate(&bvh, &tris, &mut chained, None);
+                    add(&mut totals[variants.len()][0], c);
+                }
                 let c = simulate(&bvh, &tris, &mut secondary, pp);
                 let t = &mut totals[vi][1];
                 t.node_steps += c.node_steps;
@@ -332,8 +366,12 @@ fn main() {
     let cost = |c: &Cost, r: f64, o: f64| {
         c.node_steps as f64 * r + c.tri_steps as f64 + c.iterations as f64 * o
     };
+    let names: Vec<&str> = variants.iter().map(|v| v.0).chain(["chain"]).collect();
     for (ri, name) in ["camera", "bounce", "both"].iter().enumerate() {
-        for (vi, (v, _)) in variants.iter().enumerate() {
+        for (vi, v) in names.iter().enumerate() {
+            if vi == variants.len() && ri < 2 {
+                continue;
+            }
             let c = if ri < 2 {
                 totals[vi][ri]
             } else {
