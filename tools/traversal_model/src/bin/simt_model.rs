@@ -2,8 +2,9 @@
 //! 32-lane warps, each an 8×4 pixel tile of an 8×8 workgroup as `ray_bench.wgsl` dispatches
 //! tray_racing's workload: a warp pays one step for a node test if any of its lanes tests a
 //! node, and one step per iteration of the triangle loop while any lane is in it. It compares
-//! the crate's loop with triangle postponing at three thresholds and with one triangle test per
-//! loop iteration (`tri1`, which the H100 measured, docs/BENCHMARKS.md):
+//! the crate's loop with triangle postponing at three thresholds, with one triangle test per
+//! loop iteration (`tri1`, which the H100 measured, docs/BENCHMARKS.md), and with each lane
+//! starting its bounce ray as soon as its camera ray ends (`chain`):
 //!
 //! ```text
 //! simt_model ../../../shared/scenes/tray-cornell/cornell_box.obj x [STRIDE]
