@@ -19,42 +19,7 @@ use obvhs::{
     triangle::Triangle,
 };
 use std::time::Duration;
-
-fn load(path: &str) -> Vec<Triangle> {
-    let o = tobj::LoadOptions {
-        triangulate: true,
-        single_index: true,
-        ..Default::default()
-    };
-    let (models, _) = tobj::load_obj(path, &o).unwrap();
-    let mut t = Vec::new();
-    for m in models {
-        let p = &m.mesh.positions;
-        let v = |k: u32| {
-            vec3a(
-                p[3 * k as usize],
-                p[3 * k as usize + 1],
-                p[3 * k as usize + 2],
-            )
-        };
-        for c in m.mesh.indices.chunks_exact(3) {
-            t.push(Triangle {
-                v0: v(c[0]),
-                v1: v(c[1]),
-                v2: v(c[2]),
-            });
-        }
-    }
-    t
-}
-
-fn hash(mut x: u32) -> u32 {
-    x ^= x >> 16;
-    x = x.wrapping_mul(0x7feb352d);
-    x ^= x >> 15;
-    x = x.wrapping_mul(0x846ca68b);
-    x ^ (x >> 16)
-}
+use traversal_model::{hash, load};
 
 struct Lane {
     ray: Ray,
@@ -92,6 +57,34 @@ impl Lane {
 }
 
 impl Lane {
+    /// The next node of the current group: as `traverse_blas` in `bvh.wgsl`.
+    fn test_node(&mut self, bvh: &CwBvh) {
+        let group = self.node_group.y;
+        let bit = 31 - (group & 0xff000000).leading_zeros();
+        self.node_group.y = group & !(1 << bit);
+        if self.node_group.y & 0xff000000 != 0 {
+            self.stack.push(self.node_group);
+        }
+        let slot = (bit - 24) ^ (self.oct & 0xff);
+        let index = self.node_group.x + (group & !(0xffffffffu32 << slot)).count_ones();
+        let n = &bvh.nodes[index as usize];
+        let hits = n.intersect_ray(&self.ray, self.oct);
+        self.node_group = UVec2::new(n.child_base_idx, (hits & 0xff000000) | n.imask as u32);
+        self.tri = UVec2::new(n.primitive_base_idx, hits & 0x00ffffff);
+    }
+
+    /// The next triangle of the current triangle group.
+    fn test_triangle(&mut self, bvh: &CwBvh, tris: &[Triangle]) {
+        let bit = 31 - self.tri.y.leading_zeros();
+        self.tri.y &= !(1 << bit);
+        let prim = bvh.primitive_indices[(self.tri.x + bit) as usize] as usize;
+        let t = tris[prim].intersect(&self.ray);
+        if t < self.ray.tmax {
+            self.ray.tmax = t;
+            self.best = Some((t, prim));
+        }
+    }
+
     fn finish(&mut self) {
         match self.next.take() {
             Some(r) => *self = Lane::new(Some(r)),
@@ -127,30 +120,11 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
                 if l.tri.y != 0 {
                     any_tri = true;
                     c.lane_tris += 1;
-                    let bit = 31 - l.tri.y.leading_zeros();
-                    l.tri.y &= !(1 << bit);
-                    let prim = bvh.primitive_indices[(l.tri.x + bit) as usize] as usize;
-                    let t = tris[prim].intersect(&l.ray);
-                    if t < l.ray.tmax {
-                        l.ray.tmax = t;
-                        l.best = Some((t, prim));
-                    }
+                    l.test_triangle(bvh, tris);
                 } else if l.node_group.y & 0xff000000 != 0 {
                     any_node = true;
                     c.lane_nodes += 1;
-                    let group = l.node_group.y;
-                    let bit = 31 - (group & 0xff000000).leading_zeros();
-                    l.node_group.y = group & !(1 << bit);
-                    if l.node_group.y & 0xff000000 != 0 {
-                        l.stack.push(l.node_group);
-                    }
-                    let slot = (bit - 24) ^ (l.oct & 0xff);
-                    let index = l.node_group.x + (group & !(0xffffffffu32 << slot)).count_ones();
-                    let n = &bvh.nodes[index as usize];
-                    let hits = n.intersect_ray(&l.ray, l.oct);
-                    l.node_group =
-                        UVec2::new(n.child_base_idx, (hits & 0xff000000) | n.imask as u32);
-                    l.tri = UVec2::new(n.primitive_base_idx, hits & 0x00ffffff);
+                    l.test_node(bvh);
                 }
                 if l.tri.y == 0 && l.node_group.y & 0xff000000 == 0 {
                     match l.stack.pop() {
@@ -171,18 +145,7 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
             if l.node_group.y & 0xff000000 != 0 {
                 any_node = true;
                 c.lane_nodes += 1;
-                let group = l.node_group.y;
-                let bit = 31 - (group & 0xff000000).leading_zeros();
-                l.node_group.y = group & !(1 << bit);
-                if l.node_group.y & 0xff000000 != 0 {
-                    l.stack.push(l.node_group);
-                }
-                let slot = (bit - 24) ^ (l.oct & 0xff);
-                let index = l.node_group.x + (group & !(0xffffffffu32 << slot)).count_ones();
-                let n = &bvh.nodes[index as usize];
-                let hits = n.intersect_ray(&l.ray, l.oct);
-                l.node_group = UVec2::new(n.child_base_idx, (hits & 0xff000000) | n.imask as u32);
-                l.tri = UVec2::new(n.primitive_base_idx, hits & 0x00ffffff);
+                l.test_node(bvh);
             } else if postpone.is_some() {
                 l.tri = l.node_group;
                 l.node_group = UVec2::ZERO;
@@ -217,16 +180,8 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
             }
             c.tri_steps += 1;
             for &i in &in_loop {
-                let l = &mut lanes[i];
                 c.lane_tris += 1;
-                let bit = 31 - l.tri.y.leading_zeros();
-                l.tri.y &= !(1 << bit);
-                let prim = bvh.primitive_indices[(l.tri.x + bit) as usize] as usize;
-                let t = tris[prim].intersect(&l.ray);
-                if t < l.ray.tmax {
-                    l.ray.tmax = t;
-                    l.best = Some((t, prim));
-                }
+                lanes[i].test_triangle(bvh, tris);
             }
             in_loop.retain(|&i| lanes[i].tri.y != 0);
         }
