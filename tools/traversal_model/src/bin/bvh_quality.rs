@@ -10,26 +10,17 @@
 //!
 //! STRIDE (default 2) traces every STRIDE-th pixel in each direction.
 use glam::UVec2;
-use glam::{Vec3A, vec3a};
 use obvhs::{
     BvhBuildParams, cwbvh::builder::build_cwbvh_from_tris, ploc::PlocSearchDistance, ray::Ray,
     triangle::Triangle,
 };
 use std::time::{Duration, Instant};
-use traversal_model::{hash, load};
+use traversal_model::{HEIGHT, WIDTH, Workload};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let tris = if args[1] == "terrain" {
-        obvhs::test_util::geometry::demoscene(args[2].parse().unwrap(), 0)
-    } else {
-        load(&args[1])
-    };
-    let (eye, at, fov) = if args[1] == "terrain" {
-        (vec3a(0.0, 0.0, 1.35), vec3a(0.0, 0.16, 0.35), 17f32)
-    } else {
-        (vec3a(0.0, 1.0, 2.1), vec3a(0.0, 1.0, 0.0), 90f32)
-    };
+    let work = Workload::from_args(&args);
+    let tris = &work.tris;
     let stride: usize = args.get(3).map(|s| s.parse().unwrap()).unwrap_or(2);
     let tray = BvhBuildParams {
         ploc_search_distance: PlocSearchDistance::Medium,
@@ -75,52 +66,24 @@ fn main() {
         ("slow", BvhBuildParams::slow_build()),
         ("very_slow", BvhBuildParams::very_slow_build()),
     ];
-    let fwd = (at - eye).normalize();
-    let right = fwd.cross(Vec3A::Y).normalize();
-    let up = right.cross(fwd);
-    let (w, h) = (1920usize, 1080usize);
-    let th = (fov.to_radians() * 0.5).tan();
-    let aspect = w as f32 / h as f32;
     println!(
         "| preset | build ms | nodes | refs | primary nodes/ray | primary tris/ray | ao nodes/ray | ao tris/ray | all nodes | all tris |"
     );
     for (name, p) in presets {
         let t0 = Instant::now();
-        let bvh = build_cwbvh_from_tris(&tris, p, &mut Duration::default());
+        let bvh = build_cwbvh_from_tris(tris, p, &mut Duration::default());
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         let (mut pn, mut pt, mut an, mut at_, mut np, mut na) =
             (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
-        for y in (0..h).step_by(stride) {
-            for x in (0..w).step_by(stride) {
-                let u = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
-                let v = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
-                let d = (fwd + right * u + up * v).normalize();
-                let (hit, nodes, tests) = trace(&bvh, &tris, Ray::new_inf(eye, d));
+        for y in (0..HEIGHT).step_by(stride) {
+            for x in (0..WIDTH).step_by(stride) {
+                let ray = work.camera_ray(x, y);
+                let (hit, nodes, tests) = trace(&bvh, tris, ray);
                 pn += nodes;
                 pt += tests;
                 np += 1;
                 if let Some((t, prim)) = hit {
-                    let tri = &tris[prim];
-                    let mut n = tri.compute_normal();
-                    if n.dot(d) > 0.0 {
-                        n = -n;
-                    }
-                    let s = hash((y * w + x) as u32);
-                    let r1 = (s & 0xffff) as f32 / 65536.0;
-                    let r2 = (s >> 16) as f32 / 65536.0;
-                    let (a, b) = if n.z.abs() < 0.9 {
-                        (n.cross(Vec3A::Z).normalize(), 0)
-                    } else {
-                        (n.cross(Vec3A::X).normalize(), 0)
-                    };
-                    let _ = b;
-                    let c = n.cross(a);
-                    let r = r1.sqrt();
-                    let phi = 6.2831853 * r2;
-                    let dir = (a * (r * phi.cos()) + c * (r * phi.sin()) + n * (1.0 - r1).sqrt())
-                        .normalize();
-                    let o = eye + d * t + n * 1e-4;
-                    let (_, nodes, tests) = trace(&bvh, &tris, Ray::new_inf(o, dir));
+                    let (_, nodes, tests) = trace(&bvh, tris, work.bounce_ray(&ray, t, prim, x, y));
                     an += nodes;
                     at_ += tests;
                     na += 1;

@@ -13,13 +13,13 @@
 //!
 //! STRIDE (default 1) models every STRIDE-th warp tile in each direction. Costs are in triangle
 //! tests, a node test counted as three; the last column adds one per loop iteration.
-use glam::{UVec2, Vec3A, vec3a};
+use glam::{UVec2, Vec3A};
 use obvhs::{
     BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray,
     triangle::Triangle,
 };
 use std::time::Duration;
-use traversal_model::{hash, load};
+use traversal_model::{HEIGHT, WIDTH, Workload};
 
 struct Lane {
     ray: Ray,
@@ -208,28 +208,13 @@ fn add(t: &mut Cost, c: Cost) {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let terrain = args[1] == "terrain";
-    let tris = if terrain {
-        obvhs::test_util::geometry::demoscene(args[2].parse().unwrap(), 0)
-    } else {
-        load(&args[1])
-    };
-    let (eye, at, fov) = if terrain {
-        (vec3a(0.0, 0.0, 1.35), vec3a(0.0, 0.16, 0.35), 17f32)
-    } else {
-        (vec3a(0.0, 1.0, 2.1), vec3a(0.0, 1.0, 0.0), 90f32)
-    };
+    let work = Workload::from_args(&args);
+    let tris = &work.tris;
     let bvh = build_cwbvh_from_tris(
-        &tris,
+        tris,
         BvhBuildParams::medium_build(),
         &mut Duration::default(),
     );
-    let fwd = (at - eye).normalize();
-    let right = fwd.cross(Vec3A::Y).normalize();
-    let up = right.cross(fwd);
-    let (w, h) = (1920usize, 1080usize);
-    let th = (fov.to_radians() * 0.5).tan();
-    let aspect = w as f32 / h as f32;
     // Every `stride`-th warp tile in each direction, to keep the model quick.
     let stride: usize = args.get(3).map(|s| s.parse().unwrap()).unwrap_or(1);
     let variants: [(&str, Option<u32>); 5] = [
@@ -242,53 +227,21 @@ fn main() {
     // `chain`: each lane starts its bounce ray as soon as its camera ray ends, instead of when
     // the warp's last camera ray does (counted in the `both` rows only).
     let mut totals = vec![[Cost::default(); 2]; variants.len() + 1];
-    for ty in (0..h / 4).step_by(stride) {
-        for tx in (0..w / 8).step_by(stride) {
+    for ty in (0..HEIGHT / 4).step_by(stride) {
+        for tx in (0..WIDTH / 8).step_by(stride) {
             let pixels: Vec<(usize, usize)> =
                 (0..32).map(|k| (tx * 8 + k % 8, ty * 4 + k / 8)).collect();
-            let primary: Vec<Ray> = pixels
-                .iter()
-                .map(|&(x, y)| {
-                    let u = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
-                    let v = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
-                    Ray::new_inf(eye, (fwd + right * u + up * v).normalize())
-                })
-                .collect();
+            let primary: Vec<Ray> = pixels.iter().map(|&(x, y)| work.camera_ray(x, y)).collect();
             for (vi, &(_, pp)) in variants.iter().enumerate() {
                 let mut lanes: Vec<Lane> = primary.iter().map(|r| Lane::new(Some(*r))).collect();
-                let c = simulate(&bvh, &tris, &mut lanes, pp);
-                let t = &mut totals[vi][0];
-                t.node_steps += c.node_steps;
-                t.tri_steps += c.tri_steps;
-                t.lane_nodes += c.lane_nodes;
-                t.lane_tris += c.lane_tris;
-                t.iterations += c.iterations;
+                let c = simulate(&bvh, tris, &mut lanes, pp);
+                add(&mut totals[vi][0], c);
                 let secondary: Vec<Lane> = lanes
                     .iter()
                     .zip(&pixels)
                     .map(|(l, &(x, y))| {
-                        l.best.map(|(t, prim)| {
-                            let d = l.ray.direction;
-                            let mut n = tris[prim].compute_normal();
-                            if n.dot(d) > 0.0 {
-                                n = -n;
-                            }
-                            let s = hash((y * w + x) as u32);
-                            let r1 = (s & 0xffff) as f32 / 65536.0;
-                            let r2 = (s >> 16) as f32 / 65536.0;
-                            let a = if n.z.abs() < 0.9 {
-                                n.cross(Vec3A::Z).normalize()
-                            } else {
-                                n.cross(Vec3A::X).normalize()
-                            };
-                            let b = n.cross(a);
-                            let r = r1.sqrt();
-                            let phi = std::f32::consts::TAU * r2;
-                            let dir =
-                                (a * (r * phi.cos()) + b * (r * phi.sin()) + n * (1.0 - r1).sqrt())
-                                    .normalize();
-                            Ray::new_inf(eye + d * t + n * 1e-4, dir)
-                        })
+                        l.best
+                            .map(|(t, prim)| work.bounce_ray(&l.ray, t, prim, x, y))
                     })
                     .map(Lane::new)
                     .collect();
@@ -302,16 +255,11 @@ fn main() {
                             ..Lane::new(Some(*r))
                         })
                         .collect();
-                    let c = simulate(&bvh, &tris, &mut chained, None);
+                    let c = simulate(&bvh, tris, &mut chained, None);
                     add(&mut totals[variants.len()][0], c);
                 }
-                let c = simulate(&bvh, &tris, &mut secondary, pp);
-                let t = &mut totals[vi][1];
-                t.node_steps += c.node_steps;
-                t.tri_steps += c.tri_steps;
-                t.lane_nodes += c.lane_nodes;
-                t.lane_tris += c.lane_tris;
-                t.iterations += c.iterations;
+                let c = simulate(&bvh, tris, &mut secondary, pp);
+                add(&mut totals[vi][1], c);
             }
         }
     }
