@@ -54,9 +54,7 @@ impl Lane {
             next: None,
         }
     }
-}
 
-impl Lane {
     /// The next node of the current group: as `traverse_blas` in `bvh.wgsl`.
     fn test_node(&mut self, bvh: &CwBvh) {
         let group = self.node_group.y;
@@ -85,15 +83,23 @@ impl Lane {
         }
     }
 
-    fn finish(&mut self) {
-        match self.next.take() {
-            Some(r) => *self = Lane::new(Some(r)),
-            None => self.done = true,
+    /// Pops the next group once the current one has no nodes left; a lane with nothing left
+    /// starts its next ray, if it has one, or is done.
+    fn pop_when_empty(&mut self) {
+        if self.node_group.y & 0xff000000 != 0 {
+            return;
+        }
+        match self.stack.pop() {
+            Some(g) => self.node_group = g,
+            None => match self.next.take() {
+                Some(r) => *self = Lane::new(Some(r)),
+                None => self.done = true,
+            },
         }
     }
 }
 
-/// Warp cost in units of one triangle test, and the counts behind it.
+/// Warp steps, and the lanes' tests behind them.
 #[derive(Default, Clone, Copy)]
 struct Cost {
     node_steps: u64,
@@ -103,7 +109,39 @@ struct Cost {
     iterations: u64,
 }
 
-fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option<u32>) -> Cost {
+impl std::ops::Add for Cost {
+    type Output = Cost;
+    fn add(self, o: Cost) -> Cost {
+        Cost {
+            node_steps: self.node_steps + o.node_steps,
+            tri_steps: self.tri_steps + o.tri_steps,
+            lane_nodes: self.lane_nodes + o.lane_nodes,
+            lane_tris: self.lane_tris + o.lane_tris,
+            iterations: self.iterations + o.iterations,
+        }
+    }
+}
+
+impl Cost {
+    /// In triangle tests, a node step weighing `node` and each loop iteration `iteration`.
+    fn weighed(&self, node: f64, iteration: f64) -> f64 {
+        self.node_steps as f64 * node + self.tri_steps as f64 + self.iterations as f64 * iteration
+    }
+}
+
+/// The loop a warp runs.
+#[derive(Clone, Copy, PartialEq)]
+enum Walk {
+    /// The crate's: a node, then all of its triangles.
+    Crate,
+    /// The crate's, with a lane's triangle group set aside while fewer than 1/n of the lanes
+    /// that began the iteration are testing triangles and it has nodes left.
+    Postpone(u32),
+    /// One test per iteration: a triangle if the lane has one pending, else a node (`tri1`).
+    OneTest,
+}
+
+fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], walk: Walk) -> Cost {
     let mut c = Cost::default();
     loop {
         let active: Vec<usize> = (0..lanes.len()).filter(|&i| !lanes[i].done).collect();
@@ -112,8 +150,7 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
         }
         let n_active = active.len() as u32;
         c.iterations += 1;
-        if postpone == Some(0) {
-            // `tri1`: a lane with a pending triangle tests one, others test a node.
+        if walk == Walk::OneTest {
             let (mut any_node, mut any_tri) = (false, false);
             for &i in &active {
                 let l = &mut lanes[i];
@@ -126,11 +163,8 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
                     c.lane_nodes += 1;
                     l.test_node(bvh);
                 }
-                if l.tri.y == 0 && l.node_group.y & 0xff000000 == 0 {
-                    match l.stack.pop() {
-                        Some(g) => l.node_group = g,
-                        None => l.finish(),
-                    }
+                if l.tri.y == 0 {
+                    l.pop_when_empty();
                 }
             }
             c.node_steps += any_node as u64;
@@ -146,7 +180,8 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
                 any_node = true;
                 c.lane_nodes += 1;
                 l.test_node(bvh);
-            } else if postpone.is_some() {
+            } else if matches!(walk, Walk::Postpone(_)) {
+                // A postponed triangle group, popped.
                 l.tri = l.node_group;
                 l.node_group = UVec2::ZERO;
             }
@@ -161,7 +196,7 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
             .filter(|&i| lanes[i].tri.y != 0)
             .collect();
         while !in_loop.is_empty() {
-            if let Some(div) = postpone {
+            if let Walk::Postpone(div) = walk {
                 if (in_loop.len() as u32) * div < n_active {
                     in_loop.retain(|&i| {
                         let l = &mut lanes[i];
@@ -186,24 +221,10 @@ fn simulate(bvh: &CwBvh, tris: &[Triangle], lanes: &mut [Lane], postpone: Option
             in_loop.retain(|&i| lanes[i].tri.y != 0);
         }
         for &i in &active {
-            let l = &mut lanes[i];
-            if l.node_group.y & 0xff000000 == 0 {
-                match l.stack.pop() {
-                    Some(g) => l.node_group = g,
-                    None => l.finish(),
-                }
-            }
+            lanes[i].pop_when_empty();
         }
     }
     c
-}
-
-fn add(t: &mut Cost, c: Cost) {
-    t.node_steps += c.node_steps;
-    t.tri_steps += c.tri_steps;
-    t.lane_nodes += c.lane_nodes;
-    t.lane_tris += c.lane_tris;
-    t.iterations += c.iterations;
 }
 
 fn main() {
@@ -217,49 +238,49 @@ fn main() {
     );
     // Every `stride`-th warp tile in each direction, to keep the model quick.
     let stride: usize = args.get(3).map(|s| s.parse().unwrap()).unwrap_or(1);
-    let variants: [(&str, Option<u32>); 5] = [
-        ("off", None),
-        ("1/5", Some(5)),
-        ("1/3", Some(3)),
-        ("1/2", Some(2)),
-        ("tri1", Some(0)),
+    let variants = [
+        ("off", Walk::Crate),
+        ("1/5", Walk::Postpone(5)),
+        ("1/3", Walk::Postpone(3)),
+        ("1/2", Walk::Postpone(2)),
+        ("tri1", Walk::OneTest),
     ];
+    // Per variant, camera and bounce rays.
+    let mut totals = vec![[Cost::default(); 2]; variants.len()];
     // `chain`: each lane starts its bounce ray as soon as its camera ray ends, instead of when
-    // the warp's last camera ray does (counted in the `both` rows only).
-    let mut totals = vec![[Cost::default(); 2]; variants.len() + 1];
+    // the warp's last camera ray does (one walk for both, so only in the `both` rows).
+    let mut chain = Cost::default();
     for ty in (0..HEIGHT / 4).step_by(stride) {
         for tx in (0..WIDTH / 8).step_by(stride) {
             let pixels: Vec<(usize, usize)> =
                 (0..32).map(|k| (tx * 8 + k % 8, ty * 4 + k / 8)).collect();
             let primary: Vec<Ray> = pixels.iter().map(|&(x, y)| work.camera_ray(x, y)).collect();
-            for (vi, &(_, pp)) in variants.iter().enumerate() {
+            for (vi, &(_, walk)) in variants.iter().enumerate() {
                 let mut lanes: Vec<Lane> = primary.iter().map(|r| Lane::new(Some(*r))).collect();
-                let c = simulate(&bvh, tris, &mut lanes, pp);
-                add(&mut totals[vi][0], c);
-                let secondary: Vec<Lane> = lanes
+                let c = simulate(&bvh, tris, &mut lanes, walk);
+                totals[vi][0] = totals[vi][0] + c;
+                let bounce: Vec<Option<Ray>> = lanes
                     .iter()
                     .zip(&pixels)
                     .map(|(l, &(x, y))| {
                         l.best
                             .map(|(t, prim)| work.bounce_ray(&l.ray, t, prim, x, y))
                     })
-                    .map(Lane::new)
                     .collect();
-                let mut secondary = secondary;
-                if vi == 0 {
+                if walk == Walk::Crate {
                     let mut chained: Vec<Lane> = primary
                         .iter()
-                        .zip(&secondary)
-                        .map(|(r, s)| Lane {
-                            next: (!s.done).then_some(s.ray),
+                        .zip(&bounce)
+                        .map(|(r, b)| Lane {
+                            next: *b,
                             ..Lane::new(Some(*r))
                         })
                         .collect();
-                    let c = simulate(&bvh, tris, &mut chained, None);
-                    add(&mut totals[variants.len()][0], c);
+                    chain = chain + simulate(&bvh, tris, &mut chained, Walk::Crate);
                 }
-                let c = simulate(&bvh, tris, &mut secondary, pp);
-                add(&mut totals[vi][1], c);
+                let mut lanes: Vec<Lane> = bounce.into_iter().map(Lane::new).collect();
+                let c = simulate(&bvh, tris, &mut lanes, walk);
+                totals[vi][1] = totals[vi][1] + c;
             }
         }
     }
@@ -267,41 +288,23 @@ fn main() {
         "| variant | rays | loop iterations | warp node steps | warp triangle steps | lane node tests | lane triangle tests | node-step use | triangle-step use | cost (node = 3 triangles) | with 1 a loop iteration |"
     );
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    let cost = |c: &Cost, r: f64, o: f64| {
-        c.node_steps as f64 * r + c.tri_steps as f64 + c.iterations as f64 * o
-    };
-    let names: Vec<&str> = variants.iter().map(|v| v.0).chain(["chain"]).collect();
-    for (ri, name) in ["camera", "bounce", "both"].iter().enumerate() {
-        for (vi, v) in names.iter().enumerate() {
-            if vi == variants.len() && ri < 2 {
-                continue;
-            }
-            let c = if ri < 2 {
-                totals[vi][ri]
-            } else {
-                let (a, b) = (totals[vi][0], totals[vi][1]);
-                Cost {
-                    node_steps: a.node_steps + b.node_steps,
-                    tri_steps: a.tri_steps + b.tri_steps,
-                    lane_nodes: a.lane_nodes + b.lane_nodes,
-                    lane_tris: a.lane_tris + b.lane_tris,
-                    iterations: a.iterations + b.iterations,
-                }
+    for (ri, rays) in ["camera", "bounce", "both"].into_iter().enumerate() {
+        let part = |t: &[Cost; 2]| if ri < 2 { t[ri] } else { t[0] + t[1] };
+        let base = part(&totals[0]);
+        let mut rows: Vec<(&str, Cost)> = variants
+            .iter()
+            .zip(&totals)
+            .map(|(v, t)| (v.0, part(t)))
+            .collect();
+        if ri == 2 {
+            rows.push(("chain", chain));
+        }
+        for (v, c) in rows {
+            let rel = |node: f64, iteration: f64| {
+                c.weighed(node, iteration) / base.weighed(node, iteration)
             };
-            let base = if ri < 2 {
-                totals[0][ri]
-            } else {
-                let (a, b) = (totals[0][0], totals[0][1]);
-                Cost {
-                    node_steps: a.node_steps + b.node_steps,
-                    tri_steps: a.tri_steps + b.tri_steps,
-                    iterations: a.iterations + b.iterations,
-                    ..Default::default()
-                }
-            };
-            let rel = |r: f64, o: f64| cost(&c, r, o) / cost(&base, r, o);
             println!(
-                "| {v} | {name} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.4} | {:.4} |",
+                "| {v} | {rays} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.4} | {:.4} |",
                 c.iterations,
                 c.node_steps,
                 c.tri_steps,
