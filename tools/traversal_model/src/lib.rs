@@ -32,6 +32,22 @@ impl Workload {
                 90f32,
             )
         };
+        let mut tris = tris;
+        // `EXTRA=x,y,z` adds a 1 mm triangle at that point. Placed outside the scene's bounds,
+        // it moves them, and with them the Morton grid the builders sort by, so the same
+        // geometry gets another tree of the same preset: how much a preset's trees vary.
+        if let Ok(at) = std::env::var("EXTRA") {
+            let v: Vec<f32> = at
+                .split(',')
+                .map(|x| x.parse().expect("EXTRA=x,y,z"))
+                .collect();
+            let p = vec3a(v[0], v[1], v[2]);
+            tris.push(Triangle {
+                v0: p,
+                v1: p + vec3a(1e-3, 0.0, 0.0),
+                v2: p + vec3a(0.0, 1e-3, 0.0),
+            });
+        }
         let forward = (at - eye).normalize();
         let tan = (fov.to_radians() * 0.5).tan();
         let right = forward.cross(Vec3A::Y).normalize() * tan * WIDTH as f32 / HEIGHT as f32;

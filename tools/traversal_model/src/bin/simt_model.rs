@@ -7,11 +7,16 @@
 //! starting its bounce ray as soon as its camera ray ends (`chain`):
 //!
 //! ```text
-//! simt_model ../../../shared/scenes/tray-cornell/cornell_box.obj x [STRIDE]
-//! simt_model terrain 2048 [STRIDE]
+//! simt_model ../../../shared/scenes/tray-cornell/cornell_box.obj x [STRIDE [PRESET]]
+//! simt_model terrain 2048 [STRIDE [PRESET]]
 //! ```
 //!
-//! STRIDE (default 1) models every STRIDE-th warp tile in each direction. Costs are in triangle
+//! STRIDE (default 1) models every STRIDE-th warp tile in each direction. PRESET is the BLAS's
+//! obvhs build preset: `medium` (the default), `slow`, `very_slow`, `slow_nosplit` (what the
+//! crate builds up to a million triangles, `scene::bvh::blas_build_params`), or `medium` with
+//! one of `slow`'s settings: `xp_ploc` (search distance), `xp_sd2` (search depth threshold),
+//! `xp_r20` (reinsertion ratio), `xp_u128` (sort precision). `EXTRA=x,y,z` adds a small
+//! triangle there, which moves the scene's bounds (`Workload::from_args`). Costs are in triangle
 //! tests, a node test counted as three; the last column adds one per loop iteration.
 use glam::{UVec2, Vec3A};
 use obvhs::{
@@ -233,7 +238,32 @@ fn main() {
     let tris = &work.tris;
     let bvh = build_cwbvh_from_tris(
         tris,
-        BvhBuildParams::medium_build(),
+        match args.get(4).map(String::as_str) {
+            None | Some("medium") => BvhBuildParams::medium_build(),
+            Some("slow") => BvhBuildParams::slow_build(),
+            Some("very_slow") => BvhBuildParams::very_slow_build(),
+            Some("slow_nosplit") => BvhBuildParams {
+                pre_split: false,
+                ..BvhBuildParams::slow_build()
+            },
+            Some("xp_ploc") => BvhBuildParams {
+                ploc_search_distance: obvhs::ploc::PlocSearchDistance::High,
+                ..BvhBuildParams::medium_build()
+            },
+            Some("xp_sd2") => BvhBuildParams {
+                search_depth_threshold: 2,
+                ..BvhBuildParams::medium_build()
+            },
+            Some("xp_r20") => BvhBuildParams {
+                reinsertion_batch_ratio: 0.2,
+                ..BvhBuildParams::medium_build()
+            },
+            Some("xp_u128") => BvhBuildParams {
+                sort_precision: obvhs::ploc::SortPrecision::U128,
+                ..BvhBuildParams::medium_build()
+            },
+            Some(other) => panic!("unknown preset {other}: medium, slow or very_slow"),
+        },
         &mut Duration::default(),
     );
     // Every `stride`-th warp tile in each direction, to keep the model quick.
