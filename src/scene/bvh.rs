@@ -111,6 +111,33 @@ fn obvhs_triangles(geometry: &MeshGeometry) -> Vec<Triangle> {
         .collect()
 }
 
+/// BLASes of up to this many triangles build with [`blas_build_params`]'s thorough preset,
+/// larger ones with obvhs's `medium_build`. It is the merged BLAS's cap
+/// ([`super::merge::MAX_MERGED_TRIANGLES`]), so a merged BLAS always gets the better tree.
+pub const THOROUGH_BUILD_MAX_TRIANGLES: usize = 1 << 20;
+
+/// The obvhs build parameters for a BLAS of `triangles` triangles.
+///
+/// Up to [`THOROUGH_BUILD_MAX_TRIANGLES`], obvhs's `slow_build` without its pre-splitting: a
+/// wider PLOC search and four times the reinsertion of `medium_build`. Over the 1080p camera
+/// and bounce rays of tray_racing's Cornell box, a lockstep model of 32-lane warps counts 5 %
+/// fewer warp steps through the traversal loop with it, and 1–16 % fewer when one small
+/// triangle moved the scene's bounds (and so its Morton grid); it never counted more
+/// (docs/BENCHMARKS.md, "The BLAS build preset"). On an 8.4 M-triangle height field the model
+/// saves 1.5 %, for twice the build time, so large meshes keep `medium_build`, which builds
+/// at 0.23 s per million triangles on 16 cores. Pre-splitting is left off: it copies a
+/// triangle into every leaf it straddles, and a merged BLAS would copy the copies again.
+pub fn blas_build_params(triangles: usize) -> BvhBuildParams {
+    if triangles <= THOROUGH_BUILD_MAX_TRIANGLES {
+        BvhBuildParams {
+            pre_split: false,
+            ..BvhBuildParams::slow_build()
+        }
+    } else {
+        BvhBuildParams::medium_build()
+    }
+}
+
 /// Builds the BLAS of a converted mesh.
 pub fn build_blas(geometry: &MeshGeometry, params: BvhBuildParams) -> Result<Blas, BvhError> {
     build_blas_converting(geometry, params, PARALLEL_CONVERSION_TRIANGLES)

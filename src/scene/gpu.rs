@@ -1,7 +1,9 @@
 //! Packs the extracted scene into GPU buffers and the scene bind group (group 0 of every pass
 //! that traces rays). Buffers are rebuilt only when what they hold changed.
 
-use super::bvh::{BLAS_STACK_SIZE, Blas, TLAS_STACK_SIZE, build_blas, build_tlas};
+use super::bvh::{
+    BLAS_STACK_SIZE, Blas, TLAS_STACK_SIZE, blas_build_params, build_blas, build_tlas,
+};
 use super::energy::specular_albedo_table;
 use super::extract::{ExtractedScene, MeshState};
 use super::lights::{ExtractedLights, alias_table, emissive_triangles};
@@ -31,7 +33,6 @@ use bevy::render::{
 use bevy::shader::ShaderDefVal;
 use bevy::tasks::{AsyncComputeTaskPool, Task, block_on};
 use bytemuck::Pod;
-use obvhs::BvhBuildParams;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -749,7 +750,8 @@ fn convert_and_build(id: AssetId<Mesh>, source: MeshSource) -> Result<Blas, Stri
         geometry.triangles.len(),
         start.elapsed()
     );
-    build_blas(&geometry, BvhBuildParams::medium_build()).map_err(|e| e.to_string())
+    let params = blas_build_params(geometry.triangles.len());
+    build_blas(&geometry, params).map_err(|e| e.to_string())
 }
 
 /// The `INSTANCE_*` flags traversal needs from an instance's material and transform.

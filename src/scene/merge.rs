@@ -17,11 +17,10 @@
 //! shows a stale position. A merge changes no image beyond rounding, so swapping one in or out
 //! never restarts accumulation.
 
-use super::bvh::{Blas, BvhError, build_merged_blas};
+use super::bvh::{Blas, BvhError, blas_build_params, build_merged_blas};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, block_on};
-use obvhs::BvhBuildParams;
 use std::sync::Arc;
 
 /// Frames an instance's transform must stay unchanged before it merges: long enough that an
@@ -214,8 +213,10 @@ impl InstanceMerging {
                 .iter()
                 .map(|s| (s.blas.clone(), s.world_from_object))
                 .collect();
+            let triangles = inputs.iter().map(|(b, _)| b.triangles.len()).sum();
+            let params = blas_build_params(triangles);
             let task = AsyncComputeTaskPool::get()
-                .spawn(async move { build_merged_blas(&inputs, BvhBuildParams::medium_build()) });
+                .spawn(async move { build_merged_blas(&inputs, params) });
             // Replacing a build of an older set drops (cancels) it.
             self.build = Some((wanted, task));
         }
