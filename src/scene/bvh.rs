@@ -112,9 +112,9 @@ fn obvhs_triangles(geometry: &MeshGeometry) -> Vec<Triangle> {
 }
 
 /// BLASes of up to this many triangles build with [`blas_build_params`]'s thorough preset,
-/// larger ones with obvhs's `medium_build`. It is the merged BLAS's cap
-/// ([`super::merge::MAX_MERGED_TRIANGLES`]), so a merged BLAS always gets the better tree.
-pub const THOROUGH_BUILD_MAX_TRIANGLES: usize = 1 << 20;
+/// larger ones with obvhs's `medium_build`: the merged BLAS's cap, so that a merged BLAS always
+/// gets the better tree.
+pub const THOROUGH_BUILD_MAX_TRIANGLES: usize = super::merge::MAX_MERGED_TRIANGLES;
 
 /// The obvhs build parameters for a BLAS of `triangles` triangles.
 ///
