@@ -186,13 +186,16 @@ pub struct GpuLightTriangle {
     pub alias_slot: u32,
 }
 
-/// See `SceneInfo` in `scene_bindings.wgsl`. 16 bytes.
+/// See `SceneInfo` in `scene_bindings.wgsl`. 128 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSceneInfo {
     pub light_count: u32,
     pub total_light_power: f32,
     pub _pad: [u32; 2],
+    /// The instance tree's only leaf when rays skip the tree (`InstanceLevel::is_single`), else
+    /// zeroed.
+    pub single_instance: GpuInstance,
 }
 
 /// See `PunctualLight` in `scene_bindings.wgsl`. 64 bytes.
@@ -420,7 +423,7 @@ const _: () = assert!(size_of::<GpuEnvironment>() == 80);
 const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
 const _: () = assert!(size_of::<GpuPunctualLights>() == 64 * MAX_PUNCTUAL_LIGHTS + 16);
 const _: () = assert!(size_of::<GpuLightTriangle>() == 16);
-const _: () = assert!(size_of::<GpuSceneInfo>() == 16);
+const _: () = assert!(size_of::<GpuSceneInfo>() == 128);
 const _: () = assert!(size_of::<GpuAccumulatedPixel>() == 32);
 const _: () = assert!(size_of::<GpuCastRay>() == 32);
 const _: () = assert!(size_of::<GpuCastHit>() == 24);

@@ -679,6 +679,11 @@ pub fn prepare_scene(
             light_count: lights.len() as u32,
             total_light_power: weights.iter().sum::<f64>() as f32,
             _pad: [0; 2],
+            single_instance: if instances.is_single() {
+                ordered[0]
+            } else {
+                bytemuck::Zeroable::zeroed()
+            },
         };
         gpu.light_count = info.light_count;
         gpu.lights = Some(storage_buffer(&device, "path_tracer_lights", &lights));

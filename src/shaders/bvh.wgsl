@@ -1,7 +1,7 @@
 #define_import_path bevy_path_tracer::bvh
 
 #import bevy_path_tracer::types::NO_HIT
-#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, INSTANCE_MERGED, tlas_nodes, blas_nodes, load_triangle, instances, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
+#import bevy_path_tracer::scene_bindings::{BvhNode, CwbvhNode, Triangle, Instance, Material, INSTANCE_MATERIAL_MASK, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MIRRORED, INSTANCE_MERGED, tlas_nodes, blas_nodes, load_triangle, instances, scene_info, vertices, materials, MATERIAL_ALPHA_MASK, MATERIAL_ALPHA_BLEND, MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::rng::pcg_hash
 
@@ -375,11 +375,14 @@ fn trace_ray(o: vec3<f32>, d: vec3<f32>, t_max: f32, flags: u32) -> RayHit {
     // The instance tree has one leaf, so there is nothing to choose: walk its BLAS directly.
     // Nothing of the tree (its stack, the far child, the world-space ray) then stays live while
     // the BLAS is walked, which is most of a ray's time (docs/BENCHMARKS.md).
+    // The leaf is read from the uniform copy rather than `instances`, so its fields are
+    // constants the walk never holds in registers.
+    let inst = scene_info.single_instance;
 #ifdef WORLD_SPACE_INSTANCE
     // Its transform is the identity, so the ray goes in as it is.
-    traverse_blas(instances[0], 0u, o, d, flags, seed, &hit, &blas_stack);
+    traverse_blas(inst, 0u, o, d, flags, seed, &hit, &blas_stack);
 #else
-    intersect_instances(o, d, 0u, 1u, flags, seed, &hit, &blas_stack);
+    traverse_blas(inst, 0u, transform_point(inst.object_from_world, o), transform_vector(inst.object_from_world, d), flags, seed, &hit, &blas_stack);
 #endif
 #else
     let inv_d = safe_inverse(d);

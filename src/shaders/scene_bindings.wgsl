@@ -152,12 +152,17 @@ struct LightTriangle {
     alias_slot: u32,
 }
 
-/// Scene-wide constants. 16 bytes.
+/// Scene-wide constants. 128 bytes.
 struct SceneInfo {
     light_count: u32,
     /// Sum over emissive triangles of luminance(Le) · area: the light-selection normaliser.
     total_light_power: f32,
     _pad: vec2<u32>,
+    /// The instance tree's only leaf, under `SINGLE_INSTANCE` (zeroed otherwise). A uniform
+    /// read the same by every lane is a constant operand on NVIDIA, where a storage read takes a
+    /// load and registers for the whole walk: reading the instance as constants made tray_racing's
+    /// rays 1.3 % faster on an H200 (docs/BENCHMARKS.md).
+    single_instance: Instance,
 }
 
 /// A Bevy point, spot or directional light, sampled by next-event estimation only (rays never
