@@ -6,7 +6,8 @@
 //! ```text
 //! cargo run --release --example rays -- [--scenes tray-cornell,tray-cornell-objects,terrain,cornell-box]
 //!     [--size 1920x1080] [--iterations 200] [--warmup 20] [--terrain-res 2048]
-//!     [--tray-cornell FILE.obj] [--merge on|off] [--json OUT.json] [--wgsl NAME=FILE ...]
+//!     [--tray-cornell FILE.obj] [--merge on|off] [--axis-copies on|off] [--json OUT.json]
+//!     [--wgsl NAME=FILE ...]
 //! ```
 //!
 //! `--wgsl bvh.wgsl=variant.wgsl` replaces one of the crate's shaders before anything is measured,
@@ -14,6 +15,8 @@
 //!
 //! `--merge off` traces every instance through its own BVH under the instance tree, instead of
 //! merging static single-use instances into one (`PathTracerSceneOptions`, on by default).
+//! `--axis-copies off` keeps one copy of the triangles, whose test then permutes each vertex
+//! into the ray's axis order (`PathTracerSceneOptions::axis_order_copies`, on by default).
 //!
 //! Scenes, each with the camera its source uses:
 //! - `tray-cornell`: tray_racing's Cornell box with a monkey head (`../shared/scenes/tray-cornell`,
@@ -49,7 +52,16 @@ struct Options {
     tray_cornell: PathBuf,
     json: Option<PathBuf>,
     merge: bool,
+    axis_copies: bool,
     wgsl: Vec<(String, PathBuf)>,
+}
+
+fn on_off(option: &str, value: &str) -> Result<bool, String> {
+    match value {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        other => Err(format!("{option} takes on or off, not {other:?}")),
+    }
 }
 
 fn parse() -> Result<Options, String> {
@@ -67,6 +79,7 @@ fn parse() -> Result<Options, String> {
         tray_cornell: PathBuf::from("../shared/scenes/tray-cornell/cornell_box.obj"),
         json: None,
         merge: true,
+        axis_copies: true,
         wgsl: Vec::new(),
     };
     let mut args = std::env::args().skip(1);
@@ -88,13 +101,8 @@ fn parse() -> Result<Options, String> {
             "--tray-cornell" => o.tray_cornell = value.into(),
             "--json" => o.json = Some(value.into()),
             "--wgsl" => o.wgsl.push(shader_override::parse(&value)?),
-            "--merge" => {
-                o.merge = match value.as_str() {
-                    "on" => true,
-                    "off" => false,
-                    other => return Err(format!("--merge takes on or off, not {other:?}")),
-                }
-            }
+            "--merge" => o.merge = on_off(&arg, &value)?,
+            "--axis-copies" => o.axis_copies = on_off(&arg, &value)?,
             other => return Err(format!("unknown option {other}")),
         }
     }
@@ -212,6 +220,7 @@ fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, PathTracerStats)
     shader_override::apply(&mut app, &o.wgsl)?;
     app.insert_resource(PathTracerSceneOptions {
         merge_static_instances: o.merge,
+        axis_order_copies: o.axis_copies,
     });
     let world = app.world_mut();
     if name == "cornell-box" {

@@ -101,6 +101,27 @@ pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
     panic!("{last} instances merged after 120 s, not {merged}");
 }
 
+/// Sets [`PathTracerSceneOptions::axis_order_copies`] and runs frames until the render world's
+/// scene has repacked its triangles accordingly.
+pub fn set_axis_copies(app: &mut App, enabled: bool) {
+    app.world_mut()
+        .resource_mut::<PathTracerSceneOptions>()
+        .axis_order_copies = enabled;
+    // By time, as in `merge_static`: the scene's first BLAS may still be building.
+    let start = std::time::Instant::now();
+    while start.elapsed().as_secs() < 120 {
+        app.update();
+        let scene = app
+            .sub_app(bevy::render::RenderApp)
+            .world()
+            .resource::<bevy_path_tracer::scene::gpu::GpuScene>();
+        if scene.features.axis_order_copies == enabled && !scene.building() {
+            return;
+        }
+    }
+    panic!("axis-order copies still {} after 120 s", !enabled);
+}
+
 /// The scene features the render world's pipelines are compiled for now.
 pub fn scene_features(app: &App) -> bevy_path_tracer::scene::gpu::SceneFeatures {
     app.sub_app(bevy::render::RenderApp)

@@ -94,6 +94,42 @@ pub struct SceneFeatures {
     pub tlas_stack: u32,
     /// How rays reach the BLASes.
     pub instances: InstanceLevel,
+    /// The triangle buffer holds each triangle in all three cyclic axis orders
+    /// ([`append_axis_order_copies`]), so the triangle test reads them in its ray's order.
+    pub axis_order_copies: bool,
+}
+
+/// The largest scene, in triangles, whose triangle buffer holds axis-order copies (at 144
+/// bytes a triangle, 36 MiB). Reading the vertices in the ray's axis order made tray_racing's
+/// 4 k-triangle Cornell box 3 % faster on an H200 and its 8.4 M-triangle terrain no faster
+/// (docs/BENCHMARKS.md), so larger scenes, where the memory would count, keep one copy.
+pub const AXIS_ORDER_COPIES_MAX_TRIANGLES: usize = 1 << 18;
+
+/// Whether a triangle buffer of `triangles` gets axis-order copies, with the option `enabled`.
+pub fn wants_axis_copies(enabled: bool, triangles: usize) -> bool {
+    enabled && triangles > 0 && triangles <= AXIS_ORDER_COPIES_MAX_TRIANGLES
+}
+
+/// Appends the two rotated copies of `triangles` that the watertight test reads for rays
+/// whose largest direction component is x or y: copy 1 holds each vertex as (y, z, x), copy 2
+/// as (z, x, y), so that the ray's dominant axis is always the third (copy 0, the triangles as
+/// they are, serves rays along z). Rotating coordinates is exact, so every copy gives the same
+/// hits.
+pub fn append_axis_order_copies(triangles: &mut Vec<GpuTriangle>) {
+    let n = triangles.len();
+    triangles.reserve(2 * n);
+    let rotations: [fn([f32; 3]) -> [f32; 3]; 2] = [|v| [v[1], v[2], v[0]], |v| [v[2], v[0], v[1]]];
+    for rotate in rotations {
+        for i in 0..n {
+            let t = triangles[i];
+            triangles.push(GpuTriangle {
+                a: rotate(t.a),
+                b: rotate(t.b),
+                c: rotate(t.c),
+                ..t
+            });
+        }
+    }
 }
 
 /// How rays reach a scene's BLASes: through the instance tree, or straight into its one leaf.
@@ -146,6 +182,7 @@ impl Default for SceneFeatures {
             blas_stack: 16,
             tlas_stack: 8,
             instances: InstanceLevel::Tree,
+            axis_order_copies: false,
         }
     }
 }
@@ -161,6 +198,8 @@ impl SceneFeatures {
         blas_stack: BLAS_STACK_SIZE as u32,
         tlas_stack: TLAS_STACK_SIZE as u32,
         instances: InstanceLevel::Tree,
+        // The first copy is the triangles as they are, so tests without copies read any buffer.
+        axis_order_copies: false,
     };
 
     /// What `materials` use.
@@ -215,6 +254,7 @@ impl SceneFeatures {
             self.instances == InstanceLevel::SingleWorldSpace,
             "WORLD_SPACE_INSTANCE",
         );
+        add(self.axis_order_copies, "AXIS_ORDER_COPIES");
         defs.push(ShaderDefVal::UInt(
             "BLAS_STACK_SIZE".into(),
             self.blas_stack,
@@ -277,6 +317,10 @@ pub struct GpuScene {
     merged_offsets: Option<(MeshOffsets, Arc<Blas>)>,
     merging: InstanceMerging,
     merge_enabled: bool,
+    /// [`PathTracerSceneOptions::axis_order_copies`] as the buffers were last packed.
+    axis_copies_enabled: bool,
+    /// Triangles per axis-order copy in the triangle buffer, 0 without copies.
+    axis_copy_stride: u32,
     /// Mesh conversions and BLAS builds in flight, with the number of each (`MeshState::Building`).
     builds: HashMap<AssetId<Mesh>, (u64, Task<Result<Blas, String>>)>,
     /// The number of the last build started.
@@ -342,7 +386,8 @@ pub fn prepare_scene(
     options: Option<Res<PathTracerSceneOptions>>,
 ) {
     let scene = &mut *scene;
-    let merge = options.is_none_or(|o| o.merge_static_instances);
+    let merge = options.as_ref().is_none_or(|o| o.merge_static_instances);
+    let axis_copies = options.as_ref().is_none_or(|o| o.axis_order_copies);
     let merge_toggled = merge != gpu.merge_enabled;
     gpu.merge_enabled = merge;
     // `rebuilt`: the bind group must be recreated; `changed`: what the buffers hold changed,
@@ -435,7 +480,9 @@ pub fn prepare_scene(
     let recheck = gpu.merging.tick();
     let merge_landed = gpu.merging.poll();
 
-    if scene.geometry_dirty || landed || merge_landed || gpu.blas_nodes.is_none() {
+    let copies_toggled = axis_copies != gpu.axis_copies_enabled;
+    if scene.geometry_dirty || landed || merge_landed || copies_toggled || gpu.blas_nodes.is_none()
+    {
         let traced: Vec<(AssetId<Mesh>, &Arc<Blas>)> = scene
             .meshes
             .iter()
@@ -457,7 +504,7 @@ pub fn prepare_scene(
             (Some(a), Some((_, b))) => !Arc::ptr_eq(a, b),
             (a, b) => a.is_some() != b.is_some(),
         };
-        if meshes_changed || merged_changed || gpu.blas_nodes.is_none() {
+        if meshes_changed || merged_changed || gpu.blas_nodes.is_none() || copies_toggled {
             let mut nodes = Vec::new();
             let mut triangles = Vec::new();
             let mut vertices = Vec::new();
@@ -487,6 +534,14 @@ pub fn prepare_scene(
                 (offsets, blas)
             });
             gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
+            gpu.axis_copies_enabled = axis_copies;
+            gpu.axis_copy_stride = if wants_axis_copies(axis_copies, triangles.len()) {
+                let stride = triangles.len();
+                append_axis_order_copies(&mut triangles);
+                stride as u32
+            } else {
+                0
+            };
             gpu.triangles = Some(storage_buffer(&device, "path_tracer_triangles", &triangles));
             gpu.vertices = Some(storage_buffer(&device, "path_tracer_vertices", &vertices));
             if !gpu.finished_build_time.is_zero() {
@@ -656,6 +711,7 @@ pub fn prepare_scene(
         };
         gpu.features = SceneFeatures {
             instances,
+            axis_order_copies: gpu.axis_copy_stride != 0,
             ..SceneFeatures::of(&materials).with_stacks(blas_depth, tlas.depth)
         };
 
@@ -678,7 +734,8 @@ pub fn prepare_scene(
         let info = GpuSceneInfo {
             light_count: lights.len() as u32,
             total_light_power: weights.iter().sum::<f64>() as f32,
-            _pad: [0; 2],
+            axis_copy_stride: gpu.axis_copy_stride,
+            _pad: 0,
             single_instance: if instances.is_single() {
                 ordered[0]
             } else {
@@ -813,6 +870,53 @@ mod tests {
         assert_eq!(stack_size(40, 32), 32);
         let f = SceneFeatures::default().with_stacks(20, 3);
         assert_eq!((f.blas_stack, f.tlas_stack), (24, 8));
+    }
+
+    #[test]
+    fn axis_order_copies_rotate_every_vertex_below_the_cap_only() {
+        let t = GpuTriangle {
+            a: [1.0, 2.0, 3.0],
+            index_a: 7,
+            b: [4.0, 5.0, 6.0],
+            index_b: 8,
+            c: [7.0, 8.0, 9.0],
+            index_c: 9,
+        };
+        let mut triangles = vec![
+            t,
+            GpuTriangle {
+                a: [-1.0, 0.5, 2.5],
+                ..t
+            },
+        ];
+        append_axis_order_copies(&mut triangles);
+        assert_eq!(triangles.len(), 6);
+        assert_eq!(triangles[0], t);
+        // Copy 1 for rays along x, copy 2 for rays along y: that axis comes third.
+        assert_eq!(
+            (triangles[2].a, triangles[2].c),
+            ([2.0, 3.0, 1.0], [8.0, 9.0, 7.0])
+        );
+        assert_eq!(triangles[3].a, [0.5, 2.5, -1.0]);
+        assert_eq!(
+            (triangles[4].a, triangles[4].b),
+            ([3.0, 1.0, 2.0], [6.0, 4.0, 5.0])
+        );
+        assert_eq!(triangles[5].a, [2.5, -1.0, 0.5]);
+        assert!(
+            triangles[2..]
+                .iter()
+                .all(|c| (c.index_a, c.index_b, c.index_c) == (7, 8, 9))
+        );
+
+        assert!(wants_axis_copies(true, 1));
+        assert!(wants_axis_copies(true, AXIS_ORDER_COPIES_MAX_TRIANGLES));
+        assert!(!wants_axis_copies(
+            true,
+            AXIS_ORDER_COPIES_MAX_TRIANGLES + 1
+        ));
+        assert!(!wants_axis_copies(true, 0));
+        assert!(!wants_axis_copies(false, 10));
     }
 
     #[test]

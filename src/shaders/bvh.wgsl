@@ -55,11 +55,77 @@ fn intersect_aabb(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32, bmin: vec3<f32>, b
     return select(INF, t_enter, t_enter <= t_exit);
 }
 
-/// A ray prepared for the watertight test of Woop, Benthin & Wald, "Watertight Ray/Triangle
-/// Intersection", JCGT 2013: the axis of largest |d| becomes z and a shear maps d onto +z, so that
-/// neighbouring triangles evaluate their shared edge with the same arithmetic and no ray slips
-/// between them.
-///
+// A ray prepared for the watertight test of Woop, Benthin & Wald, "Watertight Ray/Triangle
+// Intersection", JCGT 2013: the axis of largest |d| becomes z and a shear maps d onto +z, so that
+// neighbouring triangles evaluate their shared edge with the same arithmetic and no ray slips
+// between them. Two forms: with the vertices stored in every axis order, or permuted per test.
+#ifdef AXIS_ORDER_COPIES
+/// With `AXIS_ORDER_COPIES` the triangle buffer holds every triangle three times, in the three
+/// cyclic axis orders (`scene::gpu::append_axis_order_copies`), and a ray reads the copy whose
+/// third coordinate is its axis of largest |d|. The permutation then costs an address per ray
+/// rather than arithmetic per test, and a sheared coordinate is one fused multiply-add, a[kx] −
+/// Sx·a[kz], as in Woop et al.; with the order chosen per test instead, the test cost 3 % of
+/// tray_racing's Cornell-box rays on an H200 (docs/BENCHMARKS.md). kx and ky are not swapped
+/// for d[kz] < 0: that only negates all three edge functions, and both windings count as hits.
+struct WatertightRay {
+    /// The origin in the copy's axis order.
+    origin: vec3<f32>,
+    /// Sx, Sy and Sz: d[kx]/d[kz], d[ky]/d[kz] and 1/d[kz].
+    shear: vec3<f32>,
+    /// The first triangle of the ray's copy.
+    copy_base: u32,
+}
+
+fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
+    let a = abs(d);
+    let z_is_x = a.x > a.y && a.x > a.z;
+    let z_is_y = !z_is_x && a.y > a.z;
+    // Copy 1 holds (y, z, x), copy 2 (z, x, y), copy 0 the triangles as they are.
+    let rd = select(select(d, d.zxy, z_is_y), d.yzx, z_is_x);
+    var r: WatertightRay;
+    r.origin = select(select(o, o.zxy, z_is_y), o.yzx, z_is_x);
+    r.shear = vec3(rd.x / rd.z, rd.y / rd.z, 1.0 / rd.z);
+    r.copy_base = select(select(0u, 2u, z_is_y), 1u, z_is_x) * scene_info.axis_copy_stride;
+    return r;
+}
+
+/// Triangle `index` of the buffer as the triangle test of ray `r` reads it.
+fn test_triangle(r: WatertightRay, index: u32) -> Triangle {
+    return load_triangle(r.copy_base + index);
+}
+
+/// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both
+/// windings count as hits. The vertices are in `r`'s axis order (`test_triangle`).
+fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
+    let a = pa - r.origin;
+    let b = pb - r.origin;
+    let c = pc - r.origin;
+    let ax = a.x - r.shear.x * a.z;
+    let ay = a.y - r.shear.y * a.z;
+    let bx = b.x - r.shear.x * b.z;
+    let by = b.y - r.shear.y * b.z;
+    let cx = c.x - r.shear.x * c.z;
+    let cy = c.y - r.shear.y * c.z;
+    let u = cx * by - cy * bx;
+    let v = ax * cy - ay * cx;
+    let w = bx * ay - by * ax;
+    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    let det = u + v + w;
+    if det == 0.0 {
+        return vec3(INF, 0.0, 0.0);
+    }
+    let t_scaled = (u * a.z + v * b.z + w * c.z) * r.shear.z;
+    // Compare t against (0, t_max) before dividing, with det's sign folded in.
+    let s = select(1.0, -1.0, det < 0.0);
+    if t_scaled * s <= 0.0 || t_scaled * s >= t_max * abs(det) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    let inv_det = 1.0 / det;
+    return vec3(t_scaled * inv_det, v * inv_det, w * inv_det);
+}
+#else
 /// The permutation and shear are folded into three row vectors, so that a vertex's sheared
 /// coordinates are dot products: `row_x` is 1 at kx and −d[kx]/d[kz] at kz, `row_y` likewise,
 /// `row_z` is 1/d[kz] at kz. The other entries are exact zeros, so each dot product evaluates
@@ -98,6 +164,11 @@ fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
     return r;
 }
 
+/// Triangle `index` of the buffer as the triangle test reads it: as it is, without copies.
+fn test_triangle(r: WatertightRay, index: u32) -> Triangle {
+    return load_triangle(index);
+}
+
 /// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both windings count as hits.
 fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
     let a = pa - r.origin;
@@ -131,6 +202,7 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let inv_det = 1.0 / det;
     return vec3(t_scaled * inv_det, v * inv_det, w * inv_det);
 }
+#endif
 
 fn transform_point(m: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
     let h = vec4(p, 1.0);
@@ -316,11 +388,12 @@ fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>
 /// Tests leaf-order triangle `local` of the instance and records an accepted hit closer than
 /// `hit.t`; returns whether it did.
 fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, local: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) -> bool {
-    let tri = load_triangle(inst.triangle_offset + local);
+    let tri = test_triangle(wray, inst.triangle_offset + local);
     let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
     var accepted = h.x < (*hit).t;
 #ifdef HIT_FILTER
-    accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
+    // Facing is decided in the mesh's own axes, so the filter reads the triangle as it is.
+    accepted = accepted && accept_hit(inst, load_triangle(inst.triangle_offset + local), local, h.yz, d, flags, seed);
 #endif
     if accepted {
         // A merged instance's hit is its source's, which is what shading reads.
