@@ -6,6 +6,7 @@ use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{headless_app_with, image_target};
 use bevy_path_tracer::prelude::*;
+use bevy_path_tracer::scene::gpu::GpuScene;
 use std::sync::Mutex;
 
 /// GPU tests share one device and two cores; running them one at a time keeps each fast and
@@ -77,28 +78,44 @@ pub fn spawn_mesh(
     (entity, material)
 }
 
-/// Sets whether static instances merge into one BVH ([`PathTracerSceneOptions`]) and runs
-/// frames until the render world traces `merged` instances through it, with no build left.
-pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
-    app.world_mut()
-        .resource_mut::<PathTracerSceneOptions>()
-        .merge_static_instances = enabled;
-    let mut last = 0;
-    // By time, not frames: the build queues on the async compute pool behind shader
-    // compilation, which may take many fast frames on a CPU driver.
+/// Runs frames until `done` holds for the render world's scene and no build is left, for up to
+/// 120 s, then panics with `state`'s account of it. By time, not frames: a build queues on the
+/// async compute pool behind shader compilation, which may take many fast frames on a CPU
+/// driver.
+fn run_until_scene(
+    app: &mut App,
+    state: impl Fn(&GpuScene) -> String,
+    done: impl Fn(&GpuScene) -> bool,
+) {
     let start = std::time::Instant::now();
     while start.elapsed().as_secs() < 120 {
         app.update();
         let scene = app
             .sub_app(bevy::render::RenderApp)
             .world()
-            .resource::<bevy_path_tracer::scene::gpu::GpuScene>();
-        last = scene.merged_instances;
-        if last == merged && !scene.building() {
+            .resource::<GpuScene>();
+        if done(scene) && !scene.building() {
             return;
         }
     }
-    panic!("{last} instances merged after 120 s, not {merged}");
+    let scene = app
+        .sub_app(bevy::render::RenderApp)
+        .world()
+        .resource::<GpuScene>();
+    panic!("after 120 s: {}", state(scene));
+}
+
+/// Sets whether static instances merge into one BVH ([`PathTracerSceneOptions`]) and runs
+/// frames until the render world traces `merged` instances through it, with no build left.
+pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
+    app.world_mut()
+        .resource_mut::<PathTracerSceneOptions>()
+        .merge_static_instances = enabled;
+    run_until_scene(
+        app,
+        |s| format!("{} instances merged, not {merged}", s.merged_instances),
+        |s| s.merged_instances == merged,
+    );
 }
 
 /// Sets [`PathTracerSceneOptions::axis_order_copies`] and runs frames until the render world's
@@ -107,26 +124,23 @@ pub fn set_axis_copies(app: &mut App, enabled: bool) {
     app.world_mut()
         .resource_mut::<PathTracerSceneOptions>()
         .axis_order_copies = enabled;
-    // By time, as in `merge_static`: the scene's first BLAS may still be building.
-    let start = std::time::Instant::now();
-    while start.elapsed().as_secs() < 120 {
-        app.update();
-        let scene = app
-            .sub_app(bevy::render::RenderApp)
-            .world()
-            .resource::<bevy_path_tracer::scene::gpu::GpuScene>();
-        if scene.features.axis_order_copies == enabled && !scene.building() {
-            return;
-        }
-    }
-    panic!("axis-order copies still {} after 120 s", !enabled);
+    run_until_scene(
+        app,
+        |s| {
+            format!(
+                "axis-order copies {}, not {enabled}",
+                s.features.axis_order_copies
+            )
+        },
+        |s| s.features.axis_order_copies == enabled,
+    );
 }
 
 /// The scene features the render world's pipelines are compiled for now.
 pub fn scene_features(app: &App) -> bevy_path_tracer::scene::gpu::SceneFeatures {
     app.sub_app(bevy::render::RenderApp)
         .world()
-        .resource::<bevy_path_tracer::scene::gpu::GpuScene>()
+        .resource::<GpuScene>()
         .features
 }
 

@@ -106,24 +106,7 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let by = b.y - r.shear.y * b.z;
     let cx = c.x - r.shear.x * c.z;
     let cy = c.y - r.shear.y * c.z;
-    let u = cx * by - cy * bx;
-    let v = ax * cy - ay * cx;
-    let w = bx * ay - by * ax;
-    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
-        return vec3(INF, 0.0, 0.0);
-    }
-    let det = u + v + w;
-    if det == 0.0 {
-        return vec3(INF, 0.0, 0.0);
-    }
-    let t_scaled = (u * a.z + v * b.z + w * c.z) * r.shear.z;
-    // Compare t against (0, t_max) before dividing, with det's sign folded in.
-    let s = select(1.0, -1.0, det < 0.0);
-    if t_scaled * s <= 0.0 || t_scaled * s >= t_max * abs(det) {
-        return vec3(INF, 0.0, 0.0);
-    }
-    let inv_det = 1.0 / det;
-    return vec3(t_scaled * inv_det, v * inv_det, w * inv_det);
+    return sheared_triangle_hit(t_max, ax, ay, bx, by, cx, cy, vec3(a.z, b.z, c.z), r.shear.z);
 }
 #else
 /// The permutation and shear are folded into three row vectors, so that a vertex's sheared
@@ -180,6 +163,15 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let by = dot(b, r.row_y);
     let cx = dot(c, r.row_x);
     let cy = dot(c, r.row_y);
+    return sheared_triangle_hit(t_max, ax, ay, bx, by, cx, cy, vec3(dot(a, r.row_z), dot(b, r.row_z), dot(c, r.row_z)), 1.0);
+}
+#endif
+
+/// The watertight test's second half, shared by both forms: the edge functions of the vertices
+/// translated to the ray's origin and sheared to (ax, ay), (bx, by), (cx, cy), then t from their
+/// z (`z`, times `z_scale`). Returns (t, barycentric b, barycentric c) of a hit closer than
+/// `t_max`, or t = INF; both windings count as hits.
+fn sheared_triangle_hit(t_max: f32, ax: f32, ay: f32, bx: f32, by: f32, cx: f32, cy: f32, z: vec3<f32>, z_scale: f32) -> vec3<f32> {
     let u = cx * by - cy * bx;
     let v = ax * cy - ay * cx;
     let w = bx * ay - by * ax;
@@ -190,10 +182,7 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     if det == 0.0 {
         return vec3(INF, 0.0, 0.0);
     }
-    let az = dot(a, r.row_z);
-    let bz = dot(b, r.row_z);
-    let cz = dot(c, r.row_z);
-    let t_scaled = u * az + v * bz + w * cz;
+    let t_scaled = (u * z.x + v * z.y + w * z.z) * z_scale;
     // Compare t against (0, t_max) before dividing, with det's sign folded in.
     let s = select(1.0, -1.0, det < 0.0);
     if t_scaled * s <= 0.0 || t_scaled * s >= t_max * abs(det) {
@@ -202,7 +191,6 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let inv_det = 1.0 / det;
     return vec3(t_scaled * inv_det, v * inv_det, w * inv_det);
 }
-#endif
 
 fn transform_point(m: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
     let h = vec4(p, 1.0);
