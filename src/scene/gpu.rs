@@ -198,7 +198,8 @@ impl SceneFeatures {
         blas_stack: BLAS_STACK_SIZE as u32,
         tlas_stack: TLAS_STACK_SIZE as u32,
         instances: InstanceLevel::Tree,
-        // The first copy is the triangles as they are, so tests without copies read any buffer.
+        // Without copies the triangle test reads the first copy, which is the triangles as they
+        // are, so this form traces any scene's buffer.
         axis_order_copies: false,
     };
 
