@@ -474,8 +474,9 @@ fn bad_meshes_are_skipped_and_repairs_picked_up() {
 /// Meshes convert and BVHs build off the render thread: while a new mesh's BVH builds, the scene
 /// without it keeps accumulating (no restart, no stall), the restart comes once, when it swaps
 /// in, and a mesh edited in place is traced with its previous BVH until the new one is ready.
-/// No frame waits for the conversion, whose MikkTSpace tangents take most of a second here. At
-/// start-up, nothing is traced until the first BVH exists.
+/// No frame waits for the conversion (MikkTSpace tangents, over 100 ms here): no frame of the
+/// build is half as long, in at least one of three edits. At start-up, nothing is traced until
+/// the first BVH exists.
 #[test]
 fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
@@ -532,59 +533,77 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
         "the black sphere fills the centre"
     );
 
-    // Edit the mesh in place: move it aside.
+    // Edit the mesh in place: move it aside, and back, and aside again if the frames' timing
+    // needs another try.
     let handle = t.app.world().get::<Mesh3d>(entity).unwrap().0.clone();
-    let edited = sphere().translated_by(Vec3::new(3.0, 0.0, 0.0));
-    let started = std::time::Instant::now();
-    bevy_path_tracer::scene::mesh::MeshGeometry::from_mesh(&edited).unwrap();
-    let conversion = started.elapsed();
-    let before = run_to(&mut t.app, t.camera, 4);
-    *t.app
-        .world_mut()
-        .resource_mut::<Assets<Mesh>>()
-        .get_mut(&handle)
-        .unwrap() = edited;
-    let (mut building_frames, mut last) = (0, before.clone());
-    let mut longest_frame = std::time::Duration::ZERO;
-    loop {
+    let mut offset = 0.0;
+    for attempt in 1.. {
+        offset = 3.0 - offset;
+        let edited = sphere().translated_by(Vec3::new(offset, 0.0, 0.0));
         let started = std::time::Instant::now();
-        t.app.update();
-        longest_frame = longest_frame.max(started.elapsed());
-        let s = stats(&t.app, t.camera);
-        if s.building_bvh {
-            building_frames += 1;
-            // The old BVH is still traced: accumulation goes on.
-            assert_eq!(
-                s.resets, before.resets,
-                "restarted before the new BVH landed: {s:?}"
-            );
-            assert!(s.samples >= last.samples, "{last:?} → {s:?}");
-        } else if s.resets != before.resets {
-            assert_eq!(s.resets, before.resets + 1, "{before:?} → {s:?}");
+        bevy_path_tracer::scene::mesh::MeshGeometry::from_mesh(&edited).unwrap();
+        let conversion = started.elapsed();
+        let before = run_to(&mut t.app, t.camera, 4);
+        *t.app
+            .world_mut()
+            .resource_mut::<Assets<Mesh>>()
+            .get_mut(&handle)
+            .unwrap() = edited;
+        let (mut building_frames, mut last) = (0, before.clone());
+        let mut longest_frame = std::time::Duration::ZERO;
+        loop {
+            let started = std::time::Instant::now();
+            t.app.update();
+            longest_frame = longest_frame.max(started.elapsed());
+            let s = stats(&t.app, t.camera);
+            if s.building_bvh {
+                building_frames += 1;
+                // The old BVH is still traced: accumulation goes on.
+                assert_eq!(
+                    s.resets, before.resets,
+                    "restarted before the new BVH landed: {s:?}"
+                );
+                assert!(s.samples >= last.samples, "{last:?} → {s:?}");
+            } else if s.resets != before.resets {
+                assert_eq!(s.resets, before.resets + 1, "{before:?} → {s:?}");
+                break;
+            }
+            last = s;
+            assert!(building_frames < 10_000);
+        }
+        assert!(
+            building_frames > 0,
+            "the build never showed: it blocked a frame or was too quick to test"
+        );
+        assert!(
+            last.samples > before.samples,
+            "no samples were traced while the BVH built: {before:?} → {last:?}"
+        );
+        // A conversion on the render thread puts all of it into one frame, every time. On two
+        // shared cores a frame is at times descheduled for as long (the other tests of the
+        // binary, the host), so only three slow edits in a row fail.
+        if longest_frame < conversion / 2 {
             break;
         }
-        last = s;
-        assert!(building_frames < 10_000);
+        assert!(
+            attempt < 3,
+            "a frame took {longest_frame:?}, against {conversion:?} for the mesh's conversion, \
+             in {attempt} edits in a row: it was converted on the render thread"
+        );
+        eprintln!(
+            "a frame took {longest_frame:?} against {conversion:?} for the conversion; editing again"
+        );
     }
-    assert!(
-        building_frames > 0,
-        "the build never showed: it blocked a frame or was too quick to test"
-    );
-    assert!(
-        last.samples > before.samples,
-        "no samples were traced while the BVH built: {before:?} → {last:?}"
-    );
-    assert!(
-        longest_frame < conversion / 2,
-        "a frame took {longest_frame:?}, against {conversion:?} for the mesh's conversion: \
-         it was converted on the render thread"
-    );
     run_to(&mut t.app, t.camera, 2);
-    assert_eq!(
-        centre(&mut t),
-        Vec3::ONE,
-        "the moved sphere has left the centre: the white background shows"
-    );
+    let (expected, what) = if offset == 0.0 {
+        (Vec3::ZERO, "the sphere is back in the centre")
+    } else {
+        (
+            Vec3::ONE,
+            "the moved sphere has left the centre: the white background shows",
+        )
+    };
+    assert_eq!(centre(&mut t), expected, "{what}");
 }
 
 /// How a dispatch spreads its paths over threads (`trace::dispatch`) must not change the image:
