@@ -62,6 +62,9 @@ use bevy_path_tracer::scenes::{CornellBox, spawn_in};
 use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
 use std::time::Instant;
 
+#[path = "support/on_off.rs"]
+mod on_off;
+use on_off::on_off;
 #[path = "support/shader_override.rs"]
 mod shader_override;
 
@@ -222,8 +225,13 @@ fn main() {
                     other => panic!("--schedule megakernel|wavefront, not {other:?}"),
                 }
             }
-            "--merge" => options.merge_static_instances = on_off(&arg, &value),
-            "--axis-copies" => options.axis_order_copies = on_off(&arg, &value),
+            "--merge" => {
+                options.merge_static_instances =
+                    on_off(&arg, &value).unwrap_or_else(|e| panic!("{e}"))
+            }
+            "--axis-copies" => {
+                options.axis_order_copies = on_off(&arg, &value).unwrap_or_else(|e| panic!("{e}"))
+            }
             "--wgsl" => wgsl.push(shader_override::parse(&value).unwrap_or_else(|e| panic!("{e}"))),
             other => {
                 eprintln!("unknown argument {other}");
@@ -534,13 +542,5 @@ fn main() {
         for (path, ms, n) in passes {
             println!("| {path} | {ms:.3} | {n} |");
         }
-    }
-}
-
-fn on_off(option: &str, value: &str) -> bool {
-    match value {
-        "on" => true,
-        "off" => false,
-        other => panic!("{option} takes on or off, not {other:?}"),
     }
 }

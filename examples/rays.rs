@@ -40,6 +40,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
+#[path = "support/on_off.rs"]
+mod on_off;
+use on_off::on_off;
 #[path = "support/shader_override.rs"]
 mod shader_override;
 
@@ -54,14 +57,6 @@ struct Options {
     merge: bool,
     axis_copies: bool,
     wgsl: Vec<(String, PathBuf)>,
-}
-
-fn on_off(option: &str, value: &str) -> Result<bool, String> {
-    match value {
-        "on" => Ok(true),
-        "off" => Ok(false),
-        other => Err(format!("{option} takes on or off, not {other:?}")),
-    }
 }
 
 fn parse() -> Result<Options, String> {
