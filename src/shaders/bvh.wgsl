@@ -94,6 +94,12 @@ fn test_triangle(r: WatertightRay, index: u32) -> Triangle {
     return load_triangle(r.copy_base + index);
 }
 
+/// Triangle `index` as it is, for the hit filters, which decide facing in the mesh's own axes:
+/// `tested` is in the ray's axis order, so the first copy is read.
+fn own_triangle(tested: Triangle, index: u32) -> Triangle {
+    return load_triangle(index);
+}
+
 /// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both
 /// windings count as hits. The vertices are in `r`'s axis order (`test_triangle`).
 fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
@@ -150,6 +156,11 @@ fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
 /// Triangle `index` of the buffer as the triangle test reads it: as it is, without copies.
 fn test_triangle(r: WatertightRay, index: u32) -> Triangle {
     return load_triangle(index);
+}
+
+/// Triangle `index` as it is, for the hit filters: the one tested, without copies.
+fn own_triangle(tested: Triangle, index: u32) -> Triangle {
+    return tested;
 }
 
 /// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both windings count as hits.
@@ -380,8 +391,7 @@ fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRa
     let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
     var accepted = h.x < (*hit).t;
 #ifdef HIT_FILTER
-    // Facing is decided in the mesh's own axes, so the filter reads the triangle as it is.
-    accepted = accepted && accept_hit(inst, load_triangle(inst.triangle_offset + local), local, h.yz, d, flags, seed);
+    accepted = accepted && accept_hit(inst, own_triangle(tri, inst.triangle_offset + local), local, h.yz, d, flags, seed);
 #endif
     if accepted {
         // A merged instance's hit is its source's, which is what shading reads.
