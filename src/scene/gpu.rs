@@ -110,6 +110,13 @@ pub fn wants_axis_copies(enabled: bool, triangles: usize) -> bool {
     enabled && triangles > 0 && triangles <= AXIS_ORDER_COPIES_MAX_TRIANGLES
 }
 
+/// Whether turning [`PathTracerSceneOptions::axis_order_copies`] to `enabled` changes what the
+/// buffers should hold: a scene above the cap has no copies either way, so toggling the option
+/// there must not repack it.
+fn copies_repack_needed(enabled: bool, packed_triangles: usize, copy_stride: u32) -> bool {
+    wants_axis_copies(enabled, packed_triangles) != (copy_stride != 0)
+}
+
 /// Appends the two rotated copies of `triangles` that the watertight test reads for rays
 /// whose largest direction component is x or y: copy 1 holds each vertex as (y, z, x), copy 2
 /// as (z, x, y), so that the ray's dominant axis is always the third (copy 0, the triangles as
@@ -318,8 +325,8 @@ pub struct GpuScene {
     merged_offsets: Option<(MeshOffsets, Arc<Blas>)>,
     merging: InstanceMerging,
     merge_enabled: bool,
-    /// [`PathTracerSceneOptions::axis_order_copies`] as the buffers were last packed.
-    axis_copies_enabled: bool,
+    /// Triangles in the buffers as last packed, before any axis-order copies.
+    packed_triangles: usize,
     /// Triangles per axis-order copy in the triangle buffer, 0 without copies.
     axis_copy_stride: u32,
     /// Mesh conversions and BLAS builds in flight, with the number of each (`MeshState::Building`).
@@ -481,7 +488,8 @@ pub fn prepare_scene(
     let recheck = gpu.merging.tick();
     let merge_landed = gpu.merging.poll();
 
-    let copies_toggled = axis_copies != gpu.axis_copies_enabled;
+    let copies_toggled =
+        copies_repack_needed(axis_copies, gpu.packed_triangles, gpu.axis_copy_stride);
     if scene.geometry_dirty || landed || merge_landed || copies_toggled || gpu.blas_nodes.is_none()
     {
         let traced: Vec<(AssetId<Mesh>, &Arc<Blas>)> = scene
@@ -535,7 +543,7 @@ pub fn prepare_scene(
                 (offsets, blas)
             });
             gpu.blas_nodes = Some(storage_buffer(&device, "path_tracer_blas_nodes", &nodes));
-            gpu.axis_copies_enabled = axis_copies;
+            gpu.packed_triangles = triangles.len();
             gpu.axis_copy_stride = if wants_axis_copies(axis_copies, triangles.len()) {
                 let stride = triangles.len();
                 append_axis_order_copies(&mut triangles);
@@ -918,6 +926,19 @@ mod tests {
         ));
         assert!(!wants_axis_copies(true, 0));
         assert!(!wants_axis_copies(false, 10));
+    }
+
+    #[test]
+    fn toggling_axis_order_copies_repacks_only_where_the_buffers_change() {
+        let big = AXIS_ORDER_COPIES_MAX_TRIANGLES + 1;
+        // Above the cap the buffers hold no copies, with the option on or off.
+        assert!(!copies_repack_needed(true, big, 0));
+        assert!(!copies_repack_needed(false, big, 0));
+        // Below it, turning the option off drops the copies and turning it on adds them.
+        assert!(copies_repack_needed(false, 10, 10));
+        assert!(copies_repack_needed(true, 10, 0));
+        assert!(!copies_repack_needed(true, 10, 10));
+        assert!(!copies_repack_needed(false, 10, 0));
     }
 
     #[test]
