@@ -112,7 +112,11 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let by = b.y - r.shear.y * b.z;
     let cx = c.x - r.shear.x * c.z;
     let cy = c.y - r.shear.y * c.z;
-    return sheared_triangle_hit(t_max, ax, ay, bx, by, cx, cy, vec3(a.z, b.z, c.z), r.shear.z);
+    let e = edge_functions(ax, ay, bx, by, cx, cy);
+    if edges_miss(e) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    return hit_from_edges(t_max, e, (e.x * a.z + e.y * b.z + e.z * c.z) * r.shear.z);
 }
 #else
 /// The permutation and shear are folded into three row vectors, so that a vertex's sheared
@@ -174,33 +178,46 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     let by = dot(b, r.row_y);
     let cx = dot(c, r.row_x);
     let cy = dot(c, r.row_y);
-    return sheared_triangle_hit(t_max, ax, ay, bx, by, cx, cy, vec3(dot(a, r.row_z), dot(b, r.row_z), dot(c, r.row_z)), 1.0);
+    let e = edge_functions(ax, ay, bx, by, cx, cy);
+    if edges_miss(e) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    // The z rows only after the edge test, which most triangles fail, as 62cb917 had them. With
+    // them computed before it (arguments of a second half shared with the copies' form) and the
+    // instance read from the uniform, this form ran 1.8 % below 62cb917 on an H200; which of the
+    // two cost it was not separated (docs/BENCHMARKS.md, "The axis-order copies and the uniform
+    // instance on the GPU").
+    return hit_from_edges(t_max, e, e.x * dot(a, r.row_z) + e.y * dot(b, r.row_z) + e.z * dot(c, r.row_z));
 }
 #endif
 
-/// The watertight test's second half, shared by both forms: the edge functions of the vertices
-/// translated to the ray's origin and sheared to (ax, ay), (bx, by), (cx, cy), then t from their
-/// z (`z`, times `z_scale`). Returns (t, barycentric b, barycentric c) of a hit closer than
-/// `t_max`, or t = INF; both windings count as hits.
-fn sheared_triangle_hit(t_max: f32, ax: f32, ay: f32, bx: f32, by: f32, cx: f32, cy: f32, z: vec3<f32>, z_scale: f32) -> vec3<f32> {
-    let u = cx * by - cy * bx;
-    let v = ax * cy - ay * cx;
-    let w = bx * ay - by * ax;
-    if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
-        return vec3(INF, 0.0, 0.0);
+/// The watertight test's edge functions (u, v, w) of a triangle whose vertices, translated to
+/// the ray's origin and sheared, are (ax, ay), (bx, by), (cx, cy): shared by both forms.
+fn edge_functions(ax: f32, ay: f32, bx: f32, by: f32, cx: f32, cy: f32) -> vec3<f32> {
+    return vec3(cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax);
+}
+
+/// Whether edge functions `e` rule the triangle out: signs that differ (the ray passes
+/// outside; both windings count as hits), or all zero (the triangle is edge-on to the ray).
+fn edges_miss(e: vec3<f32>) -> bool {
+    if (e.x < 0.0 || e.y < 0.0 || e.z < 0.0) && (e.x > 0.0 || e.y > 0.0 || e.z > 0.0) {
+        return true;
     }
-    let det = u + v + w;
-    if det == 0.0 {
-        return vec3(INF, 0.0, 0.0);
-    }
-    let t_scaled = (u * z.x + v * z.y + w * z.z) * z_scale;
+    return e.x + e.y + e.z == 0.0;
+}
+
+/// The test's end for edge functions `e` that passed `edges_miss`, with `t_scaled` the hit's
+/// distance times their sum: (t, barycentric b, barycentric c) of a hit closer than `t_max`, or
+/// t = INF.
+fn hit_from_edges(t_max: f32, e: vec3<f32>, t_scaled: f32) -> vec3<f32> {
+    let det = e.x + e.y + e.z;
     // Compare t against (0, t_max) before dividing, with det's sign folded in.
     let s = select(1.0, -1.0, det < 0.0);
     if t_scaled * s <= 0.0 || t_scaled * s >= t_max * abs(det) {
         return vec3(INF, 0.0, 0.0);
     }
     let inv_det = 1.0 / det;
-    return vec3(t_scaled * inv_det, v * inv_det, w * inv_det);
+    return vec3(t_scaled * inv_det, e.y * inv_det, e.z * inv_det);
 }
 
 fn transform_point(m: array<vec4<f32>, 3>, p: vec3<f32>) -> vec3<f32> {
