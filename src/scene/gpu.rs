@@ -488,10 +488,9 @@ pub fn prepare_scene(
     let recheck = gpu.merging.tick();
     let merge_landed = gpu.merging.poll();
 
-    let copies_toggled =
+    let copies_change =
         copies_repack_needed(axis_copies, gpu.packed_triangles, gpu.axis_copy_stride);
-    if scene.geometry_dirty || landed || merge_landed || copies_toggled || gpu.blas_nodes.is_none()
-    {
+    if scene.geometry_dirty || landed || merge_landed || copies_change || gpu.blas_nodes.is_none() {
         let traced: Vec<(AssetId<Mesh>, &Arc<Blas>)> = scene
             .meshes
             .iter()
@@ -513,7 +512,7 @@ pub fn prepare_scene(
             (Some(a), Some((_, b))) => !Arc::ptr_eq(a, b),
             (a, b) => a.is_some() != b.is_some(),
         };
-        if meshes_changed || merged_changed || gpu.blas_nodes.is_none() || copies_toggled {
+        if meshes_changed || merged_changed || gpu.blas_nodes.is_none() || copies_change {
             let mut nodes = Vec::new();
             let mut triangles = Vec::new();
             let mut vertices = Vec::new();
