@@ -18,7 +18,7 @@
 
 use bevy::camera::{Camera, Camera3d, Projection};
 use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerDescriptor};
-use bevy::light::{DirectionalLight, PointLight, SpotLight};
+use bevy::light::{DirectionalLight, PointLight, RectLight, SpotLight};
 use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -704,6 +704,20 @@ pub fn export_glb(world: &mut World, path: &Path) -> Result<ExportReport, Export
             "extensions": { "KHR_lights_punctual": { "light": lights.len() - 1 } }
         }));
         report.lights += 1;
+    }
+    // KHR_lights_punctual has no area lights; an emissive quad would show to the camera, which
+    // a RectLight does not, so these are reported rather than changed into something else.
+    let mut rects = world.query::<(Entity, &RectLight, Option<&InheritedVisibility>)>();
+    let mut rect_entities: Vec<Entity> = rects
+        .iter(world)
+        .filter(|(_, _, v)| v.is_none_or(|v| v.get()))
+        .map(|(e, ..)| e)
+        .collect();
+    rect_entities.sort();
+    for entity in rect_entities {
+        report.skipped.push(format!(
+            "RectLight {entity}: glTF's KHR_lights_punctual has no area lights"
+        ));
     }
 
     let mut cameras = Vec::new();

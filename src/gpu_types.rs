@@ -200,7 +200,7 @@ pub struct GpuSceneInfo {
     pub single_instance: GpuInstance,
 }
 
-/// See `PunctualLight` in `scene_bindings.wgsl`. 64 bytes.
+/// See `PunctualLight` in `scene_bindings.wgsl`. 96 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuPunctualLight {
@@ -210,10 +210,12 @@ pub struct GpuPunctualLight {
     pub radius: f32,
     pub direction: [f32; 3],
     pub inverse_range_squared: f32,
+    pub half_width: [f32; 3],
     pub spot_scale: f32,
+    pub half_height: [f32; 3],
     pub spot_offset: f32,
     pub one_minus_cos_angular_radius: f32,
-    pub _pad: u32,
+    pub _pad: [u32; 3],
 }
 
 /// `PunctualLight::kind` of a point light.
@@ -222,11 +224,13 @@ pub const LIGHT_KIND_POINT: u32 = 0;
 pub const LIGHT_KIND_SPOT: u32 = 1;
 /// `PunctualLight::kind` of a directional light.
 pub const LIGHT_KIND_DIRECTIONAL: u32 = 2;
+/// `PunctualLight::kind` of a rectangular area light (Bevy's `RectLight`).
+pub const LIGHT_KIND_RECT: u32 = 3;
 /// Capacity of `PunctualLights`, a uniform array; the brightest lights beyond it are dropped
 /// with a warning.
 pub const MAX_PUNCTUAL_LIGHTS: usize = 64;
 
-/// See `PunctualLights` in `scene_bindings.wgsl`. 4112 bytes.
+/// See `PunctualLights` in `scene_bindings.wgsl`. 6160 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct GpuPunctualLights {
@@ -422,8 +426,8 @@ const _: () = assert!(size_of::<GpuMaterial>() == 176);
 const _: () = assert!(size_of::<GpuTextureRef>() == 16);
 const _: () = assert!(size_of::<GpuView>() == 144);
 const _: () = assert!(size_of::<GpuEnvironment>() == 80);
-const _: () = assert!(size_of::<GpuPunctualLight>() == 64);
-const _: () = assert!(size_of::<GpuPunctualLights>() == 64 * MAX_PUNCTUAL_LIGHTS + 16);
+const _: () = assert!(size_of::<GpuPunctualLight>() == 96);
+const _: () = assert!(size_of::<GpuPunctualLights>() == 96 * MAX_PUNCTUAL_LIGHTS + 16);
 const _: () = assert!(size_of::<GpuLightTriangle>() == 16);
 const _: () = assert!(size_of::<GpuSceneInfo>() == 128);
 const _: () = assert!(size_of::<GpuAccumulatedPixel>() == 32);

@@ -563,14 +563,17 @@ fn punctual_lights_keep_radius_range_and_colour_through_gltf() {
         let mut lights: Vec<_> = world
             .query::<(&PointLight, &GlobalTransform)>()
             .iter(world)
-            .map(|(l, t)| point_light(l, t))
+            .map(|(l, t)| point_light(l, t).unwrap())
             .collect();
         let mut spots = world.query::<(&SpotLight, &GlobalTransform)>();
-        lights.extend(spots.iter(world).map(|(l, t)| spot_light(l, t)));
+        lights.extend(spots.iter(world).map(|(l, t)| spot_light(l, t).unwrap()));
         lights.sort_by(|a, b| a.position[0].total_cmp(&b.position[0]));
         // The sun disc travels in the light's extras too.
         let mut suns = world.query::<(&DirectionalLight, &GlobalTransform, Option<&SunDisc>)>();
-        lights.extend(suns.iter(world).map(|(l, t, d)| directional_light(l, t, d)));
+        lights.extend(
+            suns.iter(world)
+                .map(|(l, t, d)| directional_light(l, t, d).unwrap()),
+        );
         lights
     };
     let (ours, loaded) = (gpu_lights(t.app.world_mut()), gpu_lights(app.world_mut()));

@@ -94,6 +94,125 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
     );
 }
 
+/// View factor from a point to a parallel a × b rectangle at height h with one corner straight
+/// above it (Howell's catalogue of configuration factors, B-3).
+fn corner_view_factor(a: f64, b: f64, h: f64) -> f64 {
+    let (x, y) = (a / h, b / h);
+    let (sx, sy) = ((1.0 + x * x).sqrt(), (1.0 + y * y).sqrt());
+    (x / sx * (y / sx).atan() + y / sy * (x / sy).atan()) / (2.0 * std::f64::consts::PI)
+}
+
+/// A `RectLight` of Φ lumens over a Lambert plane of albedo ρ, facing down from height 1: the
+/// point below its centre has radiance ρ · F · L · window, with L = Φ / (π A) (Bevy's raster
+/// units), F the four quarters' view factor and window Bevy's range falloff from the centre.
+/// The light is scaled and turned about the vertical, which must change neither. Every
+/// strategy converges there within 4σ; light sampling and MIS beat BSDF sampling; and the
+/// light turned to face up lights nothing.
+#[test]
+fn rect_light_over_lambert_point_agrees_for_every_strategy() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let rho = 0.5;
+    // 1 m × 0.5 m stretched to 2 m × 0.5 m by the scale: A = 1 m², so Φ = 2π lm gives 2 nits.
+    let (width, height, scale) = (1.0f32, 0.5f32, 2.0f32);
+    let nits = 2.0;
+    let range = 1.5f32;
+    let quarter = corner_view_factor((width * scale / 2.0) as f64, (height / 2.0) as f64, 1.0);
+    let window = (1.0 - (1.0 / (range * range)).powi(2))
+        .clamp(0.0, 1.0)
+        .powi(2);
+    let expected = rho * 4.0 * quarter as f32 * nits * window;
+    let tracer = PathTracer {
+        max_bounces: 1,
+        russian_roulette_depth: 0,
+        ..default()
+    };
+    let mut t = test_app(
+        UVec2::new(16, 16),
+        Vec3::new(0.0, 0.5, 0.0),
+        Vec3::ZERO,
+        tracer,
+    );
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    let mut camera = t.app.world_mut().entity_mut(t.camera);
+    camera.get_mut::<Transform>().unwrap().rotation =
+        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    camera.insert(Projection::Perspective(PerspectiveProjection {
+        fov: 0.5f32.to_radians(),
+        near: 0.01,
+        ..default()
+    }));
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Y, Vec2::splat(10.0)).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(rho, rho, rho),
+            ..lambert()
+        },
+        Transform::default(),
+    );
+    // Local −Z, the emitting side, turned to point down.
+    let down = Quat::from_rotation_y(0.6) * Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+    let light = t
+        .app
+        .world_mut()
+        .spawn((
+            bevy::light::RectLight {
+                intensity: nits * std::f32::consts::PI * width * scale * height,
+                width,
+                height,
+                range,
+                ..default()
+            },
+            Transform::from_xyz(0.0, 1.0, 0.0)
+                .with_rotation(down)
+                .with_scale(Vec3::new(scale, 1.0, 1.0)),
+        ))
+        .id();
+    let mut sigmas = Vec::new();
+    for (strategy, samples) in [
+        (LightSampling::Bsdf, 512),
+        (LightSampling::Lights, 64),
+        (LightSampling::Mis, 64),
+    ] {
+        let image = render_with(&mut t, strategy, samples);
+        assert_finite(image.radiance.iter().copied(), "rect light");
+        let (mean, sigma) = image.mean_luminance();
+        assert!(
+            sigma > 0.0,
+            "{strategy:?}: no noise at all is suspicious here"
+        );
+        assert!(
+            (mean - expected).abs() <= 4.0 * sigma + 1e-5,
+            "{strategy:?}: {mean} vs {expected} (σ = {sigma})"
+        );
+        sigmas.push(sigma * (samples as f32 * image.radiance.len() as f32).sqrt());
+    }
+    assert!(
+        sigmas[1] < 0.5 * sigmas[0],
+        "NEE σ {} vs BSDF σ {}",
+        sigmas[1],
+        sigmas[0]
+    );
+    assert!(
+        sigmas[2] < 0.5 * sigmas[0],
+        "MIS σ {} vs BSDF σ {}",
+        sigmas[2],
+        sigmas[0]
+    );
+
+    // Its back face is dark to both strategies.
+    t.app
+        .world_mut()
+        .get_mut::<Transform>(light)
+        .unwrap()
+        .rotation = Quat::from_rotation_x(std::f32::consts::FRAC_PI_2);
+    for strategy in [LightSampling::Bsdf, LightSampling::Mis] {
+        let image = render_with(&mut t, strategy, 16);
+        let (mean, _) = image.mean_luminance();
+        assert_eq!(mean, 0.0, "{strategy:?}: the back of a rect light shines");
+    }
+}
+
 /// The closed emissive box again (every wall emits Le with albedo ρ), now with next-event
 /// estimation, MIS and Russian roulette, so every sample is random: the mean must still be the
 /// geometric series Le·(1 − ρ^(B+1))/(1 − ρ).

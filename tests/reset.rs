@@ -304,6 +304,52 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
             .unwrap()
             .max_bounces = 1;
     });
+    let sun = t
+        .app
+        .world_mut()
+        .query_filtered::<Entity, With<DirectionalLight>>()
+        .single(t.app.world())
+        .unwrap();
+    assert_restarts(&mut t, "light turned", |app| {
+        app.world_mut()
+            .get_mut::<Transform>(sun)
+            .unwrap()
+            .rotate_y(0.3);
+    });
+    assert_restarts(&mut t, "light dimmed", |app| {
+        app.world_mut()
+            .get_mut::<DirectionalLight>(sun)
+            .unwrap()
+            .illuminance *= 0.5;
+    });
+    assert_restarts(&mut t, "rect light added", |app| {
+        app.world_mut().spawn((
+            bevy::light::RectLight {
+                intensity: 20_000.0,
+                ..default()
+            },
+            Transform::from_xyz(0.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y),
+        ));
+    });
+    // Lights that cannot be traced are skipped: no NaN, and no restart in every frame (NaN is
+    // unequal to itself, so a NaN light would look changed in each).
+    t.app.world_mut().spawn((
+        PointLight::default(),
+        Transform::from_xyz(f32::NAN, 1.0, 0.0),
+    ));
+    t.app.world_mut().spawn((
+        SpotLight::default(),
+        Transform::from_xyz(0.0, 2.0, 0.0).with_scale(Vec3::ZERO),
+    ));
+    let s = run_to(&mut t.app, t.camera, 2);
+    for _ in 0..5 {
+        t.app.update();
+    }
+    let later = stats(&t.app, t.camera);
+    assert_eq!(later.resets, s.resets, "bad lights restarted accumulation");
+    assert_eq!(later.samples, s.samples + 5);
+    let image = read_accumulation(&mut t.app, t.camera).unwrap();
+    assert_finite(image.radiance.iter().copied(), "bad lights");
     // The manual reset does not change the image; it only restarts it, then clears itself.
     let before = run_to(&mut t.app, t.camera, 4);
     t.app

@@ -1,6 +1,6 @@
 #define_import_path bevy_path_tracer::lights
 
-#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, lights, scene_info, instances, load_triangle, vertices, materials}
+#import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, LIGHT_KIND_RECT, lights, scene_info, instances, load_triangle, vertices, materials}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::bvh::transform_point
 #import bevy_path_tracer::sampling::orthonormal_basis
@@ -134,6 +134,9 @@ fn sample_punctual_light(light: PunctualLight, p: vec3<f32>, u: vec2<f32>) -> Li
     }
     let to_centre = light.position - p;
     let d2 = dot(to_centre, to_centre);
+    if light.kind == LIGHT_KIND_RECT {
+        return sample_rect_light(light, p, d2, u);
+    }
     if d2 <= 0.0 {
         return s;
     }
@@ -175,7 +178,7 @@ fn sample_punctual_light(light: PunctualLight, p: vec3<f32>, u: vec2<f32>) -> Li
 fn hit_sphere_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> LightSample {
     var s: LightSample;
     s.pdf = 0.0;
-    if light.radius <= 0.0 || light.kind == LIGHT_KIND_DIRECTIONAL {
+    if light.radius <= 0.0 || light.kind == LIGHT_KIND_DIRECTIONAL || light.kind == LIGHT_KIND_RECT {
         return s;
     }
     let oc = o - light.position;
@@ -208,11 +211,92 @@ fn hit_sphere_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32
     return s;
 }
 
-/// Whether `light`, seen from `p`, is a sphere that BSDF rays can find (`hit_sphere_light`),
-/// rather than a delta light.
-fn is_sphere_light(light: PunctualLight, p: vec3<f32>) -> bool {
+/// Rect lights nearer than this cosine to edge-on are left out by both strategies alike, so that
+/// the area-to-solid-angle density d² / (A cos) stays finite.
+const RECT_MIN_COS: f32 = 1e-6;
+
+/// A uniform point on rect light `light` seen from `p` (`d2` its squared distance to the
+/// centre), as a direction with solid-angle density d² / (A cos θ_light) (pbrt-v4 §6.5.2,
+/// the area-to-solid-angle change of measure). Only the emitting face, −Z in the light's frame,
+/// shines.
+fn sample_rect_light(light: PunctualLight, p: vec3<f32>, d2: f32, u: vec2<f32>) -> LightSample {
+    var s: LightSample;
+    s.pdf = 0.0;
+    let falloff = range_falloff(d2, light.inverse_range_squared);
+    let q = light.position + (2.0 * u.x - 1.0) * light.half_width + (2.0 * u.y - 1.0) * light.half_height;
+    let to_light = q - p;
+    let distance_squared = dot(to_light, to_light);
+    if falloff <= 0.0 || distance_squared <= 0.0 {
+        return s;
+    }
+    s.distance = sqrt(distance_squared);
+    s.direction = to_light / s.distance;
+    let cos_light = -dot(s.direction, light.direction);
+    if cos_light <= RECT_MIN_COS {
+        return s;
+    }
+    let area = 4.0 * length(cross(light.half_height, light.half_width));
+    s.radiance = light.intensity * falloff;
+    s.pdf = distance_squared / (area * cos_light);
+    return s;
+}
+
+/// Where a ray o + t·d (unit d) meets the emitting face of rect light `light` before `t_max`:
+/// its radiance, the distance, and `sample_rect_light`'s density from o (pdf 0: no hit).
+fn hit_rect_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> LightSample {
+    var s: LightSample;
+    s.pdf = 0.0;
+    let cos_light = -dot(d, light.direction);
+    if light.kind != LIGHT_KIND_RECT || cos_light <= RECT_MIN_COS {
+        return s;
+    }
+    let oc = o - light.position;
+    let t = dot(oc, light.direction) / cos_light;
+    if t <= 0.0 || t >= t_max {
+        return s;
+    }
+    // The hit's coordinates along the two edge vectors, which a transform may skew: solve the
+    // 2×2 Gram system rather than project on each.
+    let q = oc + t * d;
+    let e1 = light.half_width;
+    let e2 = light.half_height;
+    let g11 = dot(e1, e1);
+    let g22 = dot(e2, e2);
+    let g12 = dot(e1, e2);
+    let det = g11 * g22 - g12 * g12;
+    let q1 = dot(q, e1);
+    let q2 = dot(q, e2);
+    let a = (q1 * g22 - q2 * g12) / det;
+    let b = (q2 * g11 - q1 * g12) / det;
+    if !(abs(a) <= 1.0 && abs(b) <= 1.0) {
+        return s;
+    }
+    let falloff = range_falloff(dot(oc, oc), light.inverse_range_squared);
+    if falloff <= 0.0 {
+        return s;
+    }
+    let area = 4.0 * length(cross(e2, e1));
+    s.direction = d;
+    s.distance = t;
+    s.radiance = light.intensity * falloff;
+    s.pdf = t * t / (area * cos_light);
+    return s;
+}
+
+/// A sphere or rect light that a BSDF ray may meet, before `t_max`.
+fn hit_area_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32) -> LightSample {
+    if light.kind == LIGHT_KIND_RECT {
+        return hit_rect_light(light, o, d, t_max);
+    }
+    return hit_sphere_light(light, o, d, t_max);
+}
+
+/// Whether `light`, seen from `p`, is an area (a sphere or a rectangle) that BSDF rays can find
+/// (`hit_area_light`), rather than a delta light.
+fn is_area_light(light: PunctualLight, p: vec3<f32>) -> bool {
     let to_centre = light.position - p;
-    return light.kind != LIGHT_KIND_DIRECTIONAL && light.radius > 0.0 && dot(to_centre, to_centre) > light.radius * light.radius;
+    let sphere = light.radius > 0.0 && dot(to_centre, to_centre) > light.radius * light.radius;
+    return light.kind == LIGHT_KIND_RECT || (light.kind != LIGHT_KIND_DIRECTIONAL && sphere);
 }
 
 /// The sun disc of a directional light with an angular size, if the escaping direction `d`

@@ -13,7 +13,7 @@
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_path_tracer::sampling::orthonormal_basis
 #import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, Lobes, material_lobes, material_eval_lobes, material_pdf_lobes, material_sample_lobes, material_is_delta}
-#import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light, hit_sphere_light, hit_sun_disc, is_sphere_light}
+#import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light, hit_area_light, hit_sun_disc, is_area_light}
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
 
 @group(1) @binding(0) var<uniform> view: View;
@@ -247,16 +247,17 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
     let use_lights = view.light_sampling != LIGHT_SAMPLING_BSDF && scene_info.light_count > 0u;
     let use_environment = view.light_sampling != LIGHT_SAMPLING_BSDF && environment.total > 0.0;
     let use_bsdf_hits = view.light_sampling != LIGHT_SAMPLING_LIGHTS;
-    // Sphere lights and sun discs are light-sampled unless BSDF sampling alone is asked for.
-    let use_punctual_spheres = view.light_sampling != LIGHT_SAMPLING_BSDF;
-    // Sphere lights (a PointLight or SpotLight with a radius) are not in the BVH and do not
-    // occlude, as in raster; a ray that passes through one collects its radiance, weighed
+    // Sphere and rect lights and sun discs are light-sampled unless BSDF sampling alone is asked
+    // for.
+    let use_area_lights = view.light_sampling != LIGHT_SAMPLING_BSDF;
+    // Sphere lights (a PointLight or SpotLight with a radius) and rect lights are not in the BVH
+    // and do not occlude, as in raster; a ray that meets one collects its radiance, weighed
     // against light sampling. The camera does not see them, as raster does not.
     if bounce > 0u {
         for (var i = 0u; i < punctual_lights.count; i += 1u) {
-            let ls = hit_sphere_light(punctual_lights.lights[i], o, d, hit.t);
+            let ls = hit_area_light(punctual_lights.lights[i], o, d, hit.t);
             if ls.pdf > 0.0 {
-                let weight = bsdf_hit_weight(use_punctual_spheres, ls.pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
+                let weight = bsdf_hit_weight(use_area_lights, ls.pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
                 (*p).radiance += (*p).throughput * ls.radiance * weight;
             }
         }
@@ -276,7 +277,7 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
             for (var i = 0u; i < punctual_lights.count; i += 1u) {
                 let ls = hit_sun_disc(punctual_lights.lights[i], d);
                 if ls.pdf > 0.0 {
-                    sky += ls.radiance * bsdf_hit_weight(use_punctual_spheres, ls.pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
+                    sky += ls.radiance * bsdf_hit_weight(use_area_lights, ls.pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
                 }
             }
         }
@@ -312,9 +313,9 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
 
     if !material_is_delta(s.material) {
         // One light sample per strategy: emissive triangles (slot 0), the environment (slot 1),
-        // then each punctual light. Delta lights have only light sampling; sphere lights and sun
-        // discs, which BSDF rays also find (above and at the environment), are weighed by MIS,
-        // or left to BSDF sampling alone when it is asked for. One call site, so the shadow
+        // then each punctual light. Delta lights have only light sampling; sphere and rect
+        // lights and sun discs, which BSDF rays also find (above and at the environment), are
+        // weighed by MIS, or left to BSDF sampling alone when it is asked for. One call site, so the shadow
         // ray's traversal is compiled once, not once per kind of light.
         for (var k = 0u; k < 2u + punctual_lights.count; k += 1u) {
             var ls: LightSample;
@@ -333,11 +334,11 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
             } else {
                 let light = punctual_lights.lights[k - 2u];
                 ls = sample_punctual_light(light, s.position, rand_vec2(rng));
-                let sphere = is_sphere_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
-                if sphere && !use_punctual_spheres {
+                let area = is_area_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
+                if area && !use_area_lights {
                     continue;
                 }
-                mis = sphere && use_bsdf_hits;
+                mis = area && use_bsdf_hits;
             }
             let shadow = direct_light(s, lobes, frame, wo, ls, mis);
             if any(shadow.contribution != vec3(0.0)) {

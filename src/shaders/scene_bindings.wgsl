@@ -168,11 +168,13 @@ struct SceneInfo {
     single_instance: Instance,
 }
 
-/// A Bevy point, spot or directional light, sampled by next-event estimation only (rays never
-/// hit it, as in Bevy's raster). `intensity` is linear RGB times candela (point, spot: Bevy's
-/// lumens / 4π) or lux (directional). `direction` is the spot's axis, or the direction towards a
-/// directional light. A sphere light has `radius` > 0; a sun disc has
-/// `one_minus_cos_angular_radius` > 0. 64 bytes.
+/// A Bevy point, spot, directional or rect light, which rays never hit as scene geometry (as in
+/// Bevy's raster, it neither occludes nor shows to the camera). `intensity` is linear RGB times
+/// candela (point, spot: Bevy's lumens / 4π), lux (directional) or nits (rect: Bevy's lumens /
+/// (π · area), the radiance of a one-sided Lambertian emitter). `direction` is the spot's axis,
+/// the direction towards a directional light, or the unit normal of a rect light's emitting
+/// face. A sphere light has `radius` > 0; a sun disc has `one_minus_cos_angular_radius` > 0; a
+/// rect light spans `position` ± `half_width` ± `half_height`. 96 bytes.
 struct PunctualLight {
     position: vec3<f32>,
     kind: u32,
@@ -180,18 +182,23 @@ struct PunctualLight {
     radius: f32,
     direction: vec3<f32>,
     inverse_range_squared: f32,
+    half_width: vec3<f32>,
     spot_scale: f32,
+    half_height: vec3<f32>,
     spot_offset: f32,
     one_minus_cos_angular_radius: f32,
-    _pad: u32,
+    _pad_a: u32,
+    _pad_b: u32,
+    _pad_c: u32,
 }
 
 const LIGHT_KIND_POINT: u32 = 0u;
 const LIGHT_KIND_SPOT: u32 = 1u;
 const LIGHT_KIND_DIRECTIONAL: u32 = 2u;
+const LIGHT_KIND_RECT: u32 = 3u;
 const MAX_PUNCTUAL_LIGHTS: u32 = 64u;
 
-/// 4112 bytes.
+/// 6160 bytes.
 struct PunctualLights {
     lights: array<PunctualLight, 64>,
     count: u32,
