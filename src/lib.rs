@@ -309,6 +309,19 @@ fn extract_path_tracer_views(
             render_entity.remove::<ExtractedEnvironment>();
             continue;
         };
+        // NaN is unequal to itself, so a NaN intensity would also look changed in every frame.
+        if !(intensity.is_finite() && intensity >= 0.0 && rotation.is_finite()) {
+            if warned.insert(main_entity) {
+                warn!(
+                    "path tracer: camera {main_entity}'s environment is unusable (intensity \
+                     {intensity}, rotation {rotation}: each must be finite, the intensity \
+                     non-negative); escaping rays see the clear colour"
+                );
+            }
+            cache.remove(&main_entity);
+            render_entity.remove::<ExtractedEnvironment>();
+            continue;
+        }
         let stale = cache.get(&main_entity).is_none_or(|c| {
             c.image != id
                 || c.intensity != intensity

@@ -168,11 +168,12 @@ pub struct RenderedImage {
     pub size: UVec2,
     /// Samples per pixel.
     pub samples: u32,
-    /// Mean radiance per pixel, row-major from the top-left. Non-finite samples count as zero.
+    /// Mean radiance per pixel, row-major from the top-left. Rejected samples count as zero.
     pub radiance: Vec<Vec3>,
     /// Mean of squared luminance per pixel, for Monte Carlo error estimates.
     pub luminance_second_moment: Vec<f32>,
-    /// Samples per pixel rejected as NaN or infinite.
+    /// Samples per pixel rejected as NaN, infinite, or brighter than 10¹⁶ nits in a channel
+    /// (which would overflow the running sums).
     pub rejected: Vec<u32>,
     /// Rays traced for this image (camera, bounce and shadow rays), counted on the GPU.
     pub rays: u64,

@@ -714,6 +714,45 @@ fn hard_materials_render_without_nan() {
     assert!(image.radiance.iter().any(|l| luminance(*l) > 0.0));
 }
 
+/// An emitter of 10²⁰ nits is finite, but its squared luminance is not, and a long run would
+/// overflow its radiance sum into ∞ − ∞ = NaN in the compensated sum: its samples are rejected
+/// and counted instead, and the image and its error estimate stay finite.
+#[test]
+fn overbright_samples_are_rejected_rather_than_overflowing_the_sums() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(
+        UVec2::new(8, 8),
+        Vec3::new(0.0, 0.0, 3.0),
+        Vec3::ZERO,
+        PathTracer {
+            max_bounces: 1,
+            ..default()
+        },
+    );
+    t.app.insert_resource(ClearColor(Color::BLACK));
+    spawn_mesh(
+        &mut t.app,
+        Plane3d::new(Vec3::Z, Vec2::splat(10.0)).mesh().build(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            emissive: LinearRgba::rgb(1e20, 1e20, 1e20),
+            ..lambert()
+        },
+        Transform::default(),
+    );
+    let image = render(&mut t.app, t.camera, 8).unwrap();
+    assert_finite(image.radiance.iter().copied(), "overbright emitter");
+    assert!(
+        image.luminance_second_moment.iter().all(|m| m.is_finite()),
+        "the squared-luminance sums overflowed"
+    );
+    assert!(
+        image.rejected.iter().all(|&r| r == image.samples),
+        "every sample sees the emitter: {:?}",
+        &image.rejected[..8]
+    );
+}
+
 /// Toggling raster ⇄ path traced keeps the look: three spheres (plastic, metal, rough
 /// dielectric) under one directional light, direct light only (no environment, no ambient), so
 /// both renderers evaluate the same integral. Their mean brightness per sphere agrees within

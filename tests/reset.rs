@@ -341,12 +341,40 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
         SpotLight::default(),
         Transform::from_xyz(0.0, 2.0, 0.0).with_scale(Vec3::ZERO),
     ));
+    // So is an environment of NaN intensity.
+    let texel: Vec<u8> = [1.0f32; 4].iter().flat_map(|v| v.to_ne_bytes()).collect();
+    let sky = t
+        .app
+        .world_mut()
+        .resource_mut::<Assets<Image>>()
+        .add(Image::new_fill(
+            Extent3d {
+                width: 4,
+                height: 2,
+                depth_or_array_layers: 1,
+            },
+            bevy::render::render_resource::TextureDimension::D2,
+            &texel,
+            bevy::render::render_resource::TextureFormat::Rgba32Float,
+            bevy::asset::RenderAssetUsages::all(),
+        ));
+    t.app
+        .world_mut()
+        .entity_mut(t.camera)
+        .insert(PathTracedEnvironment {
+            image: sky,
+            intensity: f32::NAN,
+            rotation: Quat::IDENTITY,
+        });
     let s = run_to(&mut t.app, t.camera, 2);
     for _ in 0..5 {
         t.app.update();
     }
     let later = stats(&t.app, t.camera);
-    assert_eq!(later.resets, s.resets, "bad lights restarted accumulation");
+    assert_eq!(
+        later.resets, s.resets,
+        "bad lights or environment restarted accumulation"
+    );
     assert_eq!(later.samples, s.samples + 5);
     let image = read_accumulation(&mut t.app, t.camera).unwrap();
     assert_finite(image.radiance.iter().copied(), "bad lights");

@@ -395,6 +395,12 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
     return true;
 }
 
+/// A sample brighter than this in any channel is rejected as a non-finite one is: the running
+/// sums, and the squared-luminance sum above all, then stay finite for millions of samples, where
+/// a finite but huge emitter would overflow them to infinity and the compensated sum to NaN
+/// (∞ − ∞). It is 10⁷ times the Sun's surface (1.6·10⁹ nits), beyond any physical scene.
+const MAX_SAMPLE_RADIANCE: f32 = 1e16;
+
 /// Adds one finished path's radiance to a thread's share of its block's samples.
 fn add_sample(radiance: vec3<f32>, share: ptr<function, vec4<f32>>, rejected: ptr<function, f32>) {
     var l = radiance;
@@ -402,7 +408,7 @@ fn add_sample(radiance: vec3<f32>, share: ptr<function, vec4<f32>>, rejected: pt
         let y = luminance(l);
         l *= select(1.0, view.firefly_clamp / y, y > view.firefly_clamp);
     }
-    if is_finite_vec3(l) {
+    if is_finite_vec3(l) && all(l <= vec3(MAX_SAMPLE_RADIANCE)) {
         let y = luminance(l);
         *share += vec4(l, y * y);
     } else {

@@ -53,7 +53,8 @@ const LIGHT_SAMPLING_BSDF: u32 = 2u;
 
 /// One accumulated pixel: a compensated (Kahan) sum of radiance in `sum.rgb`, the plain sum of
 /// squared luminance in `sum.a` (for error estimates), the running compensation in
-/// `compensation.rgb`, and the number of rejected non-finite samples in `compensation.a`.
+/// `compensation.rgb`, and the number of rejected samples (non-finite, or beyond
+/// `MAX_SAMPLE_RADIANCE` in `path.wgsl`) in `compensation.a`.
 /// 32 bytes.
 struct AccumulatedPixel {
     sum: vec4<f32>,
