@@ -815,6 +815,14 @@ pub fn prepare_scene(
 fn convert_and_build(id: AssetId<Mesh>, source: MeshSource) -> Result<Blas, String> {
     let start = std::time::Instant::now();
     let geometry = MeshGeometry::from_source(source).map_err(|e| e.to_string())?;
+    if geometry.repaired_normals > 0 {
+        warn!(
+            "path tracer: mesh {id}: {} of its {} normals are zero or not finite; they are \
+             traced as the faces' area-weighted normals",
+            geometry.repaired_normals,
+            geometry.normals.len()
+        );
+    }
     debug!(
         "path tracer: mesh {id} ({} triangles) converted in {:?}",
         geometry.triangles.len(),

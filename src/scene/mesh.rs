@@ -16,6 +16,9 @@ pub struct MeshGeometry {
     /// Empty when the mesh has neither tangents nor UVs to generate them from.
     pub tangents: Vec<Vec4>,
     pub triangles: Vec<[u32; 3]>,
+    /// How many of the mesh's own normals were zero or not finite and were replaced by the
+    /// faces' area-weighted normal, so that the caller can warn.
+    pub repaired_normals: usize,
 }
 
 /// Why a mesh cannot be traced.
@@ -207,9 +210,24 @@ impl MeshGeometry {
         if triangles.is_empty() {
             return Err(MeshError::Empty);
         }
-        let normals = match source.normals {
-            Some(n) => n.into_iter().map(Vec3::from).collect(),
-            None => compute_vertex_normals(&positions, &triangles),
+        let (normals, repaired_normals) = match source.normals {
+            Some(n) => {
+                let mut normals: Vec<Vec3> = n.into_iter().map(Vec3::from).collect();
+                // Encoded as they are, these would shade as +z in object space whatever the
+                // face's orientation.
+                let bad = |n: &Vec3| n.try_normalize().is_none();
+                let repaired = normals.iter().filter(|n| bad(n)).count();
+                if repaired > 0 {
+                    let computed = compute_vertex_normals(&positions, &triangles);
+                    for (n, c) in normals.iter_mut().zip(computed) {
+                        if bad(n) {
+                            *n = c;
+                        }
+                    }
+                }
+                (normals, repaired)
+            }
+            None => (compute_vertex_normals(&positions, &triangles), 0),
         };
         let Some(uvs) = source.uvs else {
             return Ok(Self {
@@ -218,6 +236,7 @@ impl MeshGeometry {
                 normals,
                 tangents: Vec::new(),
                 triangles,
+                repaired_normals,
             });
         };
         let uvs: Vec<Vec2> = uvs.into_iter().map(Vec2::from).collect();
@@ -231,6 +250,7 @@ impl MeshGeometry {
             uvs,
             tangents,
             triangles,
+            repaired_normals,
         })
     }
 
@@ -252,8 +272,7 @@ impl MeshGeometry {
 }
 
 /// Area-weighted vertex normals: the sum of unnormalised face normals (whose length is twice the
-/// area). Vertices no triangle uses, or whose faces cancel, get +z so decoding stays finite; the
-/// shader falls back to the geometric normal wherever the interpolated normal vanishes.
+/// area). Vertices no triangle uses, or whose faces cancel, get +z so decoding stays finite.
 fn compute_vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
     let mut normals = vec![Vec3::ZERO; positions.len()];
     for t in triangles {
@@ -553,6 +572,18 @@ mod tests {
                 vertices: 3
             }
         ));
+        // Zero and NaN normals are repaired from the faces, and counted.
+        // A floor triangle, facing +y: not the +z a bad normal used to become.
+        let floor = vec![[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]];
+        let bad_normals = mesh_with(floor, None).with_inserted_attribute(
+            Mesh::ATTRIBUTE_NORMAL,
+            vec![[0.0f32, 0.0, 0.0], [f32::NAN, 0.0, 1.0], [1.0, 0.0, 0.0]],
+        );
+        let g = MeshGeometry::from_mesh(&bad_normals).unwrap();
+        assert_eq!(g.repaired_normals, 2);
+        assert!((g.normals[0] - Vec3::Y).length() < 1e-6, "{:?}", g.normals);
+        assert!((g.normals[1] - Vec3::Y).length() < 1e-6, "{:?}", g.normals);
+        assert_eq!(g.normals[2], Vec3::X, "good normals are kept");
         // Every error explains itself.
         assert!(MeshError::Empty.to_string().contains("no triangles"));
     }
