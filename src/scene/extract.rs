@@ -217,8 +217,8 @@ pub fn extract_scene(
             let ignored = ignored_fields(material);
             if !ignored.is_empty() && scene.warned_materials.insert(material_id) {
                 warn!(
-                    "path tracer: material {material_id} (on entity {entity}) uses fields the \
-                     path tracer ignores: {}",
+                    "path tracer: material {material_id} (on entity {entity}) has fields the \
+                     path tracer ignores, or values it clamps or replaces: {}",
                     ignored.join(", ")
                 );
             }

@@ -138,7 +138,7 @@ pub fn extract_material(material: &StandardMaterial) -> ExtractedMaterial {
 
 /// What the tracer does not model in `material`, by field name, so the user can be told once
 /// instead of seeing it silently dropped. Values that are out of range or not finite are named
-/// too, since they are replaced.
+/// too, since extraction clamps or replaces them.
 pub fn ignored_fields(material: &StandardMaterial) -> Vec<&'static str> {
     let defaults = StandardMaterial::default();
     let mut out = Vec::new();
@@ -198,6 +198,43 @@ pub fn ignored_fields(material: &StandardMaterial) -> Vec<&'static str> {
     check(
         "uv_transform (not finite)",
         !material.uv_transform.is_finite(),
+    );
+    let unit_colour = |c: Color| {
+        let c = c.to_linear();
+        [c.red, c.green, c.blue, c.alpha]
+            .iter()
+            .any(|&v| invalid(v, 0.0, 1.0))
+    };
+    check(
+        "base_color (a channel outside [0, 1])",
+        unit_colour(material.base_color),
+    );
+    check(
+        "specular_tint (a channel outside [0, 1])",
+        unit_colour(material.specular_tint),
+    );
+    check(
+        "attenuation_color (a channel outside [0, 1])",
+        unit_colour(material.attenuation_color),
+    );
+    let e = material.emissive;
+    check(
+        "emissive (negative or not finite)",
+        [e.red, e.green, e.blue]
+            .iter()
+            .any(|&v| invalid(v, 0.0, f32::MAX)),
+    );
+    check(
+        "thickness (negative or not finite)",
+        invalid(material.thickness, 0.0, f32::MAX),
+    );
+    check(
+        "attenuation_distance (not positive)",
+        material.attenuation_distance.is_nan() || material.attenuation_distance <= 0.0,
+    );
+    check(
+        "alpha_mode (Mask cutoff outside [0, 1])",
+        matches!(material.alpha_mode, AlphaMode::Mask(c) if invalid(c, 0.0, 1.0)),
     );
     out
 }
@@ -271,6 +308,25 @@ mod tests {
         assert_eq!(
             ignored_fields(&m),
             vec!["clearcoat", "metallic (outside [0, 1])"]
+        );
+        // Values that extraction replaces are named too.
+        let m = StandardMaterial {
+            base_color: Color::linear_rgb(2.0, 0.5, 0.5),
+            emissive: LinearRgba::rgb(f32::NAN, 1.0, 1.0),
+            thickness: -1.0,
+            attenuation_distance: 0.0,
+            alpha_mode: AlphaMode::Mask(f32::NAN),
+            ..default()
+        };
+        assert_eq!(
+            ignored_fields(&m),
+            vec![
+                "base_color (a channel outside [0, 1])",
+                "emissive (negative or not finite)",
+                "thickness (negative or not finite)",
+                "attenuation_distance (not positive)",
+                "alpha_mode (Mask cutoff outside [0, 1])",
+            ]
         );
     }
 }
