@@ -235,16 +235,22 @@ struct CachedEnvironment {
 }
 
 /// Where a camera's environment comes from, in order of precedence: the path tracer's own
-/// equirectangular [`PathTracedEnvironment`], then Bevy's `EnvironmentMapLight` (what lights the
-/// raster image), then its `Skybox` (what raster shows behind everything). Returns the image,
-/// its radiance scale, its rotation and whether it is a cubemap.
+/// equirectangular [`PathTracedEnvironment`], then Bevy's `GeneratedEnvironmentMapLight` (whose
+/// source cubemap is on the CPU, where the `EnvironmentMapLight` Bevy filters from it lives on
+/// the GPU only), then `EnvironmentMapLight` (what lights the raster image), then its `Skybox`
+/// (what raster shows behind everything). Returns the image, its radiance scale, its rotation
+/// and whether it is a cubemap.
 fn environment_source(
     traced: Option<&PathTracedEnvironment>,
+    generated: Option<&bevy::light::GeneratedEnvironmentMapLight>,
     light: Option<&bevy::light::EnvironmentMapLight>,
     skybox: Option<&bevy::light::Skybox>,
 ) -> Option<(AssetId<Image>, f32, Quat, bool)> {
     if let Some(e) = traced {
         return Some((e.image.id(), e.intensity, e.rotation, false));
+    }
+    if let Some(g) = generated {
+        return Some((g.environment_map.id(), g.intensity, g.rotation, true));
     }
     if let Some(l) = light {
         return Some((l.specular_map.id(), l.intensity, l.rotation, true));
@@ -264,6 +270,7 @@ fn extract_path_tracer_views(
             &Camera,
             Option<&PathTracer>,
             Option<&PathTracedEnvironment>,
+            Option<&bevy::light::GeneratedEnvironmentMapLight>,
             Option<&bevy::light::EnvironmentMapLight>,
             Option<&bevy::light::Skybox>,
             Has<ReadAccumulation>,
@@ -284,7 +291,7 @@ fn extract_path_tracer_views(
             _ => None,
         })
         .collect();
-    for (main_entity, entity, camera, tracer, traced, light, skybox, read) in &cameras {
+    for (main_entity, entity, camera, tracer, traced, generated, light, skybox, read) in &cameras {
         let Ok(mut render_entity) = commands.get_entity(entity) else {
             continue;
         };
@@ -303,7 +310,8 @@ fn extract_path_tracer_views(
         } else {
             render_entity.remove::<ReadbackRequest>();
         }
-        let Some((id, intensity, rotation, cubemap)) = environment_source(traced, light, skybox)
+        let Some((id, intensity, rotation, cubemap)) =
+            environment_source(traced, generated, light, skybox)
         else {
             cache.remove(&main_entity);
             render_entity.remove::<ExtractedEnvironment>();

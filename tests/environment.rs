@@ -231,4 +231,28 @@ fn skybox_cubemap_matches_raster_face_for_face() {
         seams < (size.x * size.y) as usize / 8,
         "{seams} seam pixels"
     );
+
+    // The same cubemap as the source of a `GeneratedEnvironmentMapLight` is traced as the same
+    // sky: Bevy's filtered map lives on the GPU only, its source on the CPU.
+    let rotation = Quat::from_rotation_y(0.6) * Quat::from_rotation_x(0.2);
+    let sky = t
+        .app
+        .world_mut()
+        .entity_mut(t.camera)
+        .take::<bevy::light::Skybox>()
+        .unwrap();
+    t.app
+        .world_mut()
+        .entity_mut(t.camera)
+        .insert(bevy::light::GeneratedEnvironmentMapLight {
+            environment_map: sky.image.unwrap(),
+            intensity: 1.0,
+            rotation,
+            ..default()
+        });
+    let generated = render(&mut t.app, t.camera, 4).unwrap();
+    assert_eq!(
+        generated.radiance, image.radiance,
+        "a generated environment's source is traced unlike the same Skybox"
+    );
 }
