@@ -17,7 +17,25 @@ use bevy_path_tracer::scenes::{VeachMis, spawn_in};
 fn square_light_over_lambert_point_agrees_for_every_strategy() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let rho = 0.5;
-    let expected = rho * 0.239456;
+    let mut t = point_below_light(rho);
+    spawn_mesh(
+        &mut t.app,
+        Rectangle::new(1.0, 1.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::BLACK,
+            emissive: LinearRgba::rgb(1.0, 1.0, 1.0),
+            ..lambert()
+        },
+        Transform::from_xyz(0.0, 1.0, 0.0)
+            .with_rotation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2)),
+    );
+    assert_every_strategy_converges(&mut t, rho * 0.239456, "square light");
+}
+
+/// A camera looking straight down from height 0.5 at a Lambert plane of albedo ρ through a
+/// field of view of half a degree, so that it sees a patch a few millimetres wide around the
+/// origin; single scattering only.
+fn point_below_light(rho: f32) -> crate::common::TestApp {
     let tracer = PathTracer {
         max_bounces: 1,
         russian_roulette_depth: 0,
@@ -47,48 +65,42 @@ fn square_light_over_lambert_point_agrees_for_every_strategy() {
         },
         Transform::default(),
     );
-    spawn_mesh(
-        &mut t.app,
-        Rectangle::new(1.0, 1.0).mesh().build(),
-        StandardMaterial {
-            base_color: Color::BLACK,
-            emissive: LinearRgba::rgb(1.0, 1.0, 1.0),
-            ..lambert()
-        },
-        Transform::from_xyz(0.0, 1.0, 0.0)
-            .with_rotation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2)),
-    );
+    t
+}
+
+/// BSDF sampling, light sampling and MIS each converge to `expected` within 4σ of their own
+/// samples; light sampling and MIS have at most half BSDF sampling's per-sample σ, as they
+/// should for a light of this size.
+fn assert_every_strategy_converges(t: &mut crate::common::TestApp, expected: f32, what: &str) {
     let mut sigmas = Vec::new();
     for (strategy, samples) in [
         (LightSampling::Bsdf, 512),
         (LightSampling::Lights, 64),
         (LightSampling::Mis, 64),
     ] {
-        let image = render_with(&mut t, strategy, samples);
-        assert_finite(image.radiance.iter().copied(), "square light");
+        let image = render_with(t, strategy, samples);
+        assert_finite(image.radiance.iter().copied(), what);
         let (mean, sigma) = image.mean_luminance();
         assert!(
             sigma > 0.0,
-            "{strategy:?}: no noise at all is suspicious here"
+            "{what}, {strategy:?}: no noise at all is suspicious here"
         );
         assert!(
             (mean - expected).abs() <= 4.0 * sigma + 1e-5,
-            "{strategy:?}: {mean} vs {expected} (σ = {sigma})"
+            "{what}, {strategy:?}: {mean} vs {expected} (σ = {sigma})"
         );
         // Per-sample standard deviation, comparable across sample counts.
         sigmas.push(sigma * (samples as f32 * image.radiance.len() as f32).sqrt());
     }
-    // Light sampling beats BSDF sampling by a wide margin for a light this size; MIS keeps
-    // most of that gain.
     assert!(
         sigmas[1] < 0.5 * sigmas[0],
-        "NEE σ {} vs BSDF σ {}",
+        "{what}: NEE σ {} vs BSDF σ {}",
         sigmas[1],
         sigmas[0]
     );
     assert!(
         sigmas[2] < 0.5 * sigmas[0],
-        "MIS σ {} vs BSDF σ {}",
+        "{what}: MIS σ {} vs BSDF σ {}",
         sigmas[2],
         sigmas[0]
     );
@@ -120,36 +132,7 @@ fn rect_light_over_lambert_point_agrees_for_every_strategy() {
     let window = (1.0 - (1.0 / (range * range)).powi(2))
         .clamp(0.0, 1.0)
         .powi(2);
-    let expected = rho * 4.0 * quarter as f32 * nits * window;
-    let tracer = PathTracer {
-        max_bounces: 1,
-        russian_roulette_depth: 0,
-        ..default()
-    };
-    let mut t = test_app(
-        UVec2::new(16, 16),
-        Vec3::new(0.0, 0.5, 0.0),
-        Vec3::ZERO,
-        tracer,
-    );
-    t.app.insert_resource(ClearColor(Color::BLACK));
-    let mut camera = t.app.world_mut().entity_mut(t.camera);
-    camera.get_mut::<Transform>().unwrap().rotation =
-        Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
-    camera.insert(Projection::Perspective(PerspectiveProjection {
-        fov: 0.5f32.to_radians(),
-        near: 0.01,
-        ..default()
-    }));
-    spawn_mesh(
-        &mut t.app,
-        Plane3d::new(Vec3::Y, Vec2::splat(10.0)).mesh().build(),
-        StandardMaterial {
-            base_color: Color::linear_rgb(rho, rho, rho),
-            ..lambert()
-        },
-        Transform::default(),
-    );
+    let mut t = point_below_light(rho);
     // Local −Z, the emitting side, turned to point down.
     let down = Quat::from_rotation_y(0.6) * Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
     let light = t
@@ -168,37 +151,8 @@ fn rect_light_over_lambert_point_agrees_for_every_strategy() {
                 .with_scale(Vec3::new(scale, 1.0, 1.0)),
         ))
         .id();
-    let mut sigmas = Vec::new();
-    for (strategy, samples) in [
-        (LightSampling::Bsdf, 512),
-        (LightSampling::Lights, 64),
-        (LightSampling::Mis, 64),
-    ] {
-        let image = render_with(&mut t, strategy, samples);
-        assert_finite(image.radiance.iter().copied(), "rect light");
-        let (mean, sigma) = image.mean_luminance();
-        assert!(
-            sigma > 0.0,
-            "{strategy:?}: no noise at all is suspicious here"
-        );
-        assert!(
-            (mean - expected).abs() <= 4.0 * sigma + 1e-5,
-            "{strategy:?}: {mean} vs {expected} (σ = {sigma})"
-        );
-        sigmas.push(sigma * (samples as f32 * image.radiance.len() as f32).sqrt());
-    }
-    assert!(
-        sigmas[1] < 0.5 * sigmas[0],
-        "NEE σ {} vs BSDF σ {}",
-        sigmas[1],
-        sigmas[0]
-    );
-    assert!(
-        sigmas[2] < 0.5 * sigmas[0],
-        "MIS σ {} vs BSDF σ {}",
-        sigmas[2],
-        sigmas[0]
-    );
+    let expected = rho * 4.0 * quarter as f32 * nits * window;
+    assert_every_strategy_converges(&mut t, expected, "rect light");
 
     // Its back face is dark to both strategies.
     t.app
