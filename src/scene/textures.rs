@@ -115,6 +115,9 @@ pub fn decode_texture(
         height,
         bytes: data.len(),
     };
+    if width == 0 || height == 0 {
+        return Err(size_error());
+    }
     let mut flags = sampler_flags(image, default_sampler);
     let texels = match format {
         TextureFormat::Rgba8Unorm | TextureFormat::Rgba8UnormSrgb => {
@@ -142,7 +145,7 @@ pub fn decode_texture(
         }
         _ => {
             // Everything else Bevy can read texel by texel, in linear values.
-            if texel_count == 0 || image.get_color_at(0, 0).is_err() {
+            if image.get_color_at(0, 0).is_err() {
                 return Err(TextureError::Format(format));
             }
             let mut texels = Vec::with_capacity(texel_count * 4);
@@ -161,21 +164,14 @@ pub fn decode_texture(
             if matches!(format, TextureFormat::Rg16Unorm | TextureFormat::Rg16Float) {
                 flags |= TEXTURE_TWO_CHANNEL;
             }
-            return if width == 0 || height == 0 {
-                Err(size_error())
-            } else {
-                Ok(DecodedTexture {
-                    width,
-                    height,
-                    texels,
-                    flags,
-                })
-            };
+            return Ok(DecodedTexture {
+                width,
+                height,
+                texels,
+                flags,
+            });
         }
     };
-    if width == 0 || height == 0 {
-        return Err(size_error());
-    }
     if format.is_srgb() {
         flags |= TEXTURE_SRGB;
     }
@@ -466,6 +462,13 @@ mod tests {
             decode_texture(&float, &linear).unwrap().texels,
             vec![128, 255, 0, 255]
         );
+        // A zero-sized image says so, whatever its format.
+        let mut empty = float.clone();
+        empty.texture_descriptor.size.width = 0;
+        assert!(matches!(
+            decode_texture(&empty, &linear),
+            Err(TextureError::Size { width: 0, .. })
+        ));
 
         let mut compressed = rg.clone();
         compressed.texture_descriptor.format = TextureFormat::Bc1RgbaUnorm;
