@@ -236,10 +236,10 @@ struct CachedEnvironment {
 
 /// Where a camera's environment comes from, in order of precedence: the path tracer's own
 /// equirectangular [`PathTracedEnvironment`], then Bevy's `GeneratedEnvironmentMapLight` (whose
-/// source cubemap is on the CPU, where the `EnvironmentMapLight` Bevy filters from it lives on
-/// the GPU only), then `EnvironmentMapLight` (what lights the raster image), then its `Skybox`
-/// (what raster shows behind everything). Returns the image, its radiance scale, its rotation
-/// and whether it is a cubemap.
+/// source cubemap is on the CPU unless the GPU writes it, where the `EnvironmentMapLight` Bevy
+/// filters from it lives on the GPU only), then `EnvironmentMapLight` (what lights the raster
+/// image), then its `Skybox` (what raster shows behind everything). Returns the image, its
+/// radiance scale, its rotation and whether it is a cubemap.
 fn environment_source(
     traced: Option<&PathTracedEnvironment>,
     generated: Option<&bevy::light::GeneratedEnvironmentMapLight>,
@@ -339,7 +339,19 @@ fn extract_path_tracer_views(
         if stale {
             cache.remove(&main_entity);
             let decoded = images.get(id).map(|image| {
-                if cubemap {
+                let gpu_written = image
+                    .texture_descriptor
+                    .usage
+                    .contains(bevy::render::render_resource::TextureUsages::STORAGE_BINDING);
+                if gpu_written {
+                    // Bevy's atmosphere renders its sky into such an image, whose CPU copy
+                    // stays as it was created (black).
+                    Err(
+                        "it is written on the GPU (by an atmosphere, say), so its pixels on \
+                         the CPU are not what raster shows"
+                            .to_string(),
+                    )
+                } else if cubemap {
                     EnvironmentMap::from_cubemap(image, intensity)
                 } else {
                     EnvironmentMap::from_image(image, intensity)

@@ -255,4 +255,47 @@ fn skybox_cubemap_matches_raster_face_for_face() {
         generated.radiance, image.radiance,
         "a generated environment's source is traced unlike the same Skybox"
     );
+
+    // Unless the GPU writes that source (as Bevy's atmosphere does): its CPU pixels are not
+    // the sky, and the clear colour stands in, uniform.
+    let mut texels: Vec<u8> = Vec::new();
+    for face in faces {
+        for _ in 0..n * n {
+            for c in [face[0], face[1], face[2], 255] {
+                texels.extend((c as f32 / 255.0).to_ne_bytes());
+            }
+        }
+    }
+    let mut written_cube = Image::new(
+        Extent3d {
+            width: n,
+            height: n,
+            depth_or_array_layers: 6,
+        },
+        TextureDimension::D2,
+        texels,
+        TextureFormat::Rgba32Float,
+        RenderAssetUsages::default(),
+    );
+    written_cube.texture_view_descriptor = Some(TextureViewDescriptor {
+        dimension: Some(TextureViewDimension::Cube),
+        ..default()
+    });
+    written_cube.texture_descriptor.usage |=
+        bevy::render::render_resource::TextureUsages::STORAGE_BINDING;
+    let written_cube = t
+        .app
+        .world_mut()
+        .resource_mut::<Assets<Image>>()
+        .add(written_cube);
+    t.app
+        .world_mut()
+        .get_mut::<bevy::light::GeneratedEnvironmentMapLight>(t.camera)
+        .unwrap()
+        .environment_map = written_cube;
+    let written = render(&mut t.app, t.camera, 4).unwrap();
+    assert!(
+        written.radiance.iter().all(|&l| l == written.radiance[0]),
+        "a GPU-written environment was traced"
+    );
 }

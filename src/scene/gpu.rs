@@ -301,7 +301,7 @@ pub struct GpuScene {
     pub blas_build_time: Duration,
     /// Emissive triangles in the light list.
     pub light_count: u32,
-    /// Bevy lights (point, spot, directional) in the punctual light block.
+    /// Bevy lights (point, spot, directional, rect) in the punctual light block.
     pub punctual_count: u32,
     /// What the scene's materials need from the shader.
     pub features: SceneFeatures,

@@ -126,10 +126,12 @@ fn radiant(color: Color, intensity: f32, unit: &str) -> Result<Vec3, String> {
     }
     let c = color.to_linear();
     let c = Vec3::new(c.red, c.green, c.blue);
-    if !(c.is_finite() && c.min_element() >= 0.0) {
-        return Err(format!("colour {c} is not finite and non-negative"));
+    if !c.is_finite() {
+        return Err(format!("colour {c} is not finite"));
     }
-    let v = c * intensity;
+    // Out-of-gamut colours (from Oklab or Oklch, say) can have slightly negative linear
+    // channels; a light cannot emit negative light.
+    let v = c.max(Vec3::ZERO) * intensity;
     if !v.is_finite() {
         return Err(format!("intensity {intensity} {unit} overflows"));
     }
@@ -163,11 +165,12 @@ fn inverse_range_squared(range: f32) -> Result<f32, String> {
     Ok((1.0 / (range * range)).min(f32::MAX))
 }
 
+/// A negative radius is a point, as 0 is.
 fn radius(radius: f32) -> Result<f32, String> {
-    if radius.is_finite() && radius >= 0.0 {
-        Ok(radius)
+    if radius.is_finite() {
+        Ok(radius.max(0.0))
     } else {
-        Err(format!("radius {radius} is not finite and non-negative"))
+        Err(format!("radius {radius} is not finite"))
     }
 }
 
@@ -224,13 +227,11 @@ pub fn directional_light(
 ) -> Result<GpuPunctualLight, String> {
     let a = affine(transform)?;
     let diameter = disc.map_or(0.0, |d| d.angular_diameter);
-    if !(diameter.is_finite() && diameter >= 0.0) {
-        return Err(format!(
-            "sun disc diameter {diameter} is not finite and non-negative"
-        ));
+    if diameter.is_nan() {
+        return Err("its sun disc's diameter is NaN".to_string());
     }
     // 1 − cos(θ/2) = 2 sin²(θ/4), which keeps precision for discs of a fraction of a degree.
-    let half = diameter.min(std::f32::consts::PI) / 2.0;
+    let half = diameter.clamp(0.0, std::f32::consts::PI) / 2.0;
     let one_minus_cos = 2.0 * (half / 2.0).sin().powi(2);
     Ok(GpuPunctualLight {
         kind: LIGHT_KIND_DIRECTIONAL,
@@ -263,6 +264,10 @@ pub fn rect_light(
         return Err("its transform flattens the rectangle to nothing".to_string());
     };
     let area = 4.0 * quarter.length();
+    // Below this, f32 loses the rectangle: its sampled densities and hit test underflow.
+    if area < 1e-10 {
+        return Err(format!("its area, {area} m², is too small to sample"));
+    }
     let radiance = radiant(light.color, light.intensity, "lm")? / (std::f32::consts::PI * area);
     if !radiance.is_finite() {
         return Err(format!(
@@ -275,7 +280,13 @@ pub fn rect_light(
         kind: LIGHT_KIND_RECT,
         intensity: radiance.to_array(),
         direction: normal.to_array(),
-        inverse_range_squared: inverse_range_squared(light.range)?,
+        // Raster's rect lights clamp the range to 1 cm (`rect_light` in `pbr_lighting.wgsl`), so
+        // a zero range still lights its first 10 cm there.
+        inverse_range_squared: if light.range.is_nan() {
+            return Err("range NaN lights nothing".to_string());
+        } else {
+            1.0 / (light.range * light.range).max(1e-4)
+        },
         half_width: half_width.to_array(),
         half_height: half_height.to_array(),
         ..default()

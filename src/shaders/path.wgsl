@@ -395,10 +395,10 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
     return true;
 }
 
-/// A sample brighter than this in any channel is rejected as a non-finite one is: the running
-/// sums, and the squared-luminance sum above all, then stay finite for millions of samples, where
-/// a finite but huge emitter would overflow them to infinity and the compensated sum to NaN
-/// (∞ − ∞). It is 10⁷ times the Sun's surface (1.6·10⁹ nits), beyond any physical scene.
+/// A sample brighter than this in any channel is rejected as a non-finite one is, where a
+/// finite but huge emitter would overflow the running sums to infinity and the compensated sum
+/// to NaN (∞ − ∞). At the cap the squared-luminance sum stays finite for 3·10⁶ samples of it.
+/// It is 6·10⁶ times the Sun's surface (1.6·10⁹ nits), beyond any physical scene.
 const MAX_SAMPLE_RADIANCE: f32 = 1e16;
 
 /// Adds one finished path's radiance to a thread's share of its block's samples.
