@@ -262,6 +262,25 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
         let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
         materials.get_mut(&material).unwrap().base_color = Color::linear_rgb(0.2, 0.8, 0.2);
     });
+    let texture = t
+        .app
+        .world_mut()
+        .resource_mut::<Assets<Image>>()
+        .add(Image::new_fill(
+            Extent3d::default(),
+            bevy::render::render_resource::TextureDimension::D2,
+            &[255, 255, 255, 255],
+            bevy::render::render_resource::TextureFormat::Rgba8UnormSrgb,
+            bevy::asset::RenderAssetUsages::all(),
+        ));
+    assert_restarts(&mut t, "texture assigned", |app| {
+        let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+        materials.get_mut(&material).unwrap().base_color_texture = Some(texture.clone());
+    });
+    assert_restarts(&mut t, "texture edited", |app| {
+        let mut images = app.world_mut().resource_mut::<Assets<Image>>();
+        images.get_mut(&texture).unwrap().data = Some(vec![40, 40, 255, 255]);
+    });
     assert_restarts(&mut t, "camera transform", |app| {
         let camera = t_camera(app);
         app.world_mut()
@@ -303,6 +322,19 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
             .get_mut::<PathTracer>(camera)
             .unwrap()
             .max_bounces = 1;
+    });
+    assert_restarts(&mut t, "firefly clamp", |app| {
+        let camera = t_camera(app);
+        app.world_mut()
+            .get_mut::<PathTracer>(camera)
+            .unwrap()
+            .firefly_clamp = 0.05;
+    });
+    assert_restarts(&mut t, "ambient light", |app| {
+        app.insert_resource(bevy::light::GlobalAmbientLight {
+            brightness: 500.0,
+            ..default()
+        });
     });
     let sun = t
         .app
