@@ -215,7 +215,8 @@ pub struct GpuPunctualLight {
     pub half_height: [f32; 3],
     pub spot_offset: f32,
     pub one_minus_cos_angular_radius: f32,
-    pub _pad: [u32; 3],
+    pub area: f32,
+    pub _pad: [u32; 2],
 }
 
 /// `PunctualLight::kind` of a point light.

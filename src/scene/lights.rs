@@ -289,6 +289,7 @@ pub fn rect_light(
         },
         half_width: half_width.to_array(),
         half_height: half_height.to_array(),
+        area,
         ..default()
     })
 }
@@ -299,13 +300,7 @@ fn power(light: &GpuPunctualLight) -> f32 {
     match light.kind {
         // Directional lights light everything: keep them first.
         LIGHT_KIND_DIRECTIONAL => f32::INFINITY,
-        LIGHT_KIND_RECT => {
-            let area = 4.0
-                * Vec3::from(light.half_height)
-                    .cross(Vec3::from(light.half_width))
-                    .length();
-            y * std::f32::consts::PI * area
-        }
+        LIGHT_KIND_RECT => y * std::f32::consts::PI * light.area,
         _ => y * 4.0 * std::f32::consts::PI,
     }
 }
@@ -381,9 +376,7 @@ pub fn extract_punctual_lights(
             warn!("path tracer: not tracing {why}");
         }
     }
-    if skipped != extracted.skipped {
-        extracted.skipped = skipped;
-    }
+    extracted.skipped = skipped;
     lights.sort_by_key(|(e, _)| *e);
     if lights.len() > MAX_PUNCTUAL_LIGHTS {
         lights.sort_by(|a, b| power(&b.1).total_cmp(&power(&a.1)));
@@ -508,6 +501,7 @@ mod tests {
         assert!((Vec3::from(r.direction) - Vec3::NEG_Y).length() < 1e-6);
         assert!((Vec3::from(r.half_width) - Vec3::new(1.5, 0.0, 0.0)).length() < 1e-6);
         assert!((Vec3::from(r.half_height) - Vec3::new(0.0, 0.0, -0.5)).length() < 1e-6);
+        assert!((r.area - 3.0).abs() < 1e-5, "{}", r.area);
         // Φ / (π A) with A = 3 × 1: 2 nits.
         assert!((r.intensity[0] - 2.0).abs() < 1e-5, "{:?}", r.intensity);
         // A negative range acts as its magnitude, as in raster's 1 / range².

@@ -235,9 +235,8 @@ fn sample_rect_light(light: PunctualLight, p: vec3<f32>, d2: f32, u: vec2<f32>) 
     if cos_light <= RECT_MIN_COS {
         return s;
     }
-    let area = 4.0 * length(cross(light.half_height, light.half_width));
     s.radiance = light.intensity * falloff;
-    s.pdf = distance_squared / (area * cos_light);
+    s.pdf = distance_squared / (light.area * cos_light);
     return s;
 }
 
@@ -275,11 +274,10 @@ fn hit_rect_light(light: PunctualLight, o: vec3<f32>, d: vec3<f32>, t_max: f32) 
     if falloff <= 0.0 {
         return s;
     }
-    let area = 4.0 * length(cross(e2, e1));
     s.direction = d;
     s.distance = t;
     s.radiance = light.intensity * falloff;
-    s.pdf = t * t / (area * cos_light);
+    s.pdf = t * t / (light.area * cos_light);
     return s;
 }
 

@@ -174,7 +174,7 @@ struct SceneInfo {
 /// (π · area), the radiance of a one-sided Lambertian emitter). `direction` is the spot's axis,
 /// the direction towards a directional light, or the unit normal of a rect light's emitting
 /// face. A sphere light has `radius` > 0; a sun disc has `one_minus_cos_angular_radius` > 0; a
-/// rect light spans `position` ± `half_width` ± `half_height`. 96 bytes.
+/// rect light spans `position` ± `half_width` ± `half_height`, of `area` m². 96 bytes.
 struct PunctualLight {
     position: vec3<f32>,
     kind: u32,
@@ -187,9 +187,9 @@ struct PunctualLight {
     half_height: vec3<f32>,
     spot_offset: f32,
     one_minus_cos_angular_radius: f32,
+    area: f32,
     _pad_a: u32,
     _pad_b: u32,
-    _pad_c: u32,
 }
 
 const LIGHT_KIND_POINT: u32 = 0u;
