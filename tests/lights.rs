@@ -704,6 +704,57 @@ fn mis_variance_is_at_most_the_better_strategy_in_every_region() {
 /// the mean within 4σ, and MIS is less noisy than BSDF sampling alone.
 #[test]
 fn sphere_lights_and_sun_discs_are_found_by_both_strategies() {
+    assert_strategies_agree_over_a_glossy_plane("sphere lights", |world| {
+        world.spawn((
+            PointLight {
+                intensity: 4.0 * std::f32::consts::PI * 3.0,
+                radius: 0.4,
+                range: 100.0,
+                ..default()
+            },
+            Transform::from_xyz(0.4, 1.2, -0.3),
+        ));
+        world.spawn((
+            DirectionalLight {
+                illuminance: 2.0,
+                ..default()
+            },
+            SunDisc {
+                angular_diameter: 0.3,
+            },
+            Transform::default().looking_to(Vec3::new(0.3, -1.0, 0.2), Vec3::Y),
+        ));
+    });
+}
+
+/// A `RectLight` mirrored in a glossy plane, where its MIS weights meet a lobe much narrower
+/// than the Lambert test's: tilted, stretched by its scale, and seen in the camera's reflection,
+/// every strategy still agrees with the others.
+#[test]
+fn rect_lights_are_found_by_both_strategies_over_a_glossy_plane() {
+    assert_strategies_agree_over_a_glossy_plane("rect light", |world| {
+        // Local −Z, the emitting side, turned down and then tilted towards the camera's view.
+        let down =
+            Quat::from_rotation_z(0.35) * Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+        world.spawn((
+            bevy::light::RectLight {
+                intensity: 6.0,
+                width: 0.6,
+                height: 0.4,
+                range: 100.0,
+                ..default()
+            },
+            Transform::from_xyz(-0.3, 1.1, 0.25)
+                .with_rotation(down)
+                .with_scale(Vec3::new(1.5, 1.0, 1.0)),
+        ));
+    });
+}
+
+/// A glossy metal plane (perceptual roughness 0.4), where BSDF sampling finds a light often
+/// enough to be measured, lit by what `spawn` adds: BSDF sampling alone, light sampling alone
+/// and MIS agree on the mean within 4σ, and MIS is less noisy than BSDF sampling alone.
+fn assert_strategies_agree_over_a_glossy_plane(what: &str, spawn: impl FnOnce(&mut World)) {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let size = UVec2::new(24, 24);
     let projection = Projection::Perspective(PerspectiveProjection {
@@ -712,7 +763,6 @@ fn sphere_lights_and_sun_discs_are_found_by_both_strategies() {
         ..default()
     });
     let mut t = plane_scene(size, projection, 3.0, 0.5);
-    // A glossy plane, where BSDF sampling finds the light often enough to be measured.
     spawn_mesh(
         &mut t.app,
         Plane3d::new(Vec3::Y, Vec2::splat(20.0)).mesh().build(),
@@ -724,25 +774,7 @@ fn sphere_lights_and_sun_discs_are_found_by_both_strategies() {
         },
         Transform::from_xyz(0.0, 0.001, 0.0),
     );
-    t.app.world_mut().spawn((
-        PointLight {
-            intensity: 4.0 * std::f32::consts::PI * 3.0,
-            radius: 0.4,
-            range: 100.0,
-            ..default()
-        },
-        Transform::from_xyz(0.4, 1.2, -0.3),
-    ));
-    t.app.world_mut().spawn((
-        DirectionalLight {
-            illuminance: 2.0,
-            ..default()
-        },
-        SunDisc {
-            angular_diameter: 0.3,
-        },
-        Transform::default().looking_to(Vec3::new(0.3, -1.0, 0.2), Vec3::Y),
-    ));
+    spawn(t.app.world_mut());
     let mut results = Vec::new();
     for strategy in [
         LightSampling::Bsdf,
@@ -750,20 +782,21 @@ fn sphere_lights_and_sun_discs_are_found_by_both_strategies() {
         LightSampling::Mis,
     ] {
         let image = render_with(&mut t, strategy, 256);
-        assert_finite(image.radiance.iter().copied(), "sphere lights");
+        assert_finite(image.radiance.iter().copied(), what);
         results.push((strategy, image.mean_luminance()));
     }
     let (mis_mean, mis_sigma) = results[2].1;
+    assert!(mis_mean > 0.0, "{what}: nothing lit");
     for &(strategy, (mean, sigma)) in &results[..2] {
         let tolerance = 4.0 * (sigma * sigma + mis_sigma * mis_sigma).sqrt();
         assert!(
             (mean - mis_mean).abs() <= tolerance,
-            "{strategy:?}: {mean} vs MIS {mis_mean} (±{tolerance})"
+            "{what}, {strategy:?}: {mean} vs MIS {mis_mean} (±{tolerance})"
         );
     }
     assert!(
         mis_sigma < results[0].1.1,
-        "MIS σ {mis_sigma} vs BSDF σ {}",
+        "{what}: MIS σ {mis_sigma} vs BSDF σ {}",
         results[0].1.1
     );
 }

@@ -151,7 +151,7 @@ fn affine(transform: &GlobalTransform) -> Result<bevy::math::Affine3A, String> {
 
 /// Where the transform's local `axis` points, as a unit vector.
 fn unit_axis(affine: &bevy::math::Affine3A, axis: Vec3) -> Result<Vec3, String> {
-    Vec3::from(affine.matrix3 * axis)
+    (affine.matrix3 * axis)
         .try_normalize()
         .ok_or_else(|| format!("its transform has no direction along local {axis}"))
 }
