@@ -79,6 +79,7 @@ fn main() {
         "veach-mis",
         "glass",
         "outdoor",
+        "lights",
         "veach-mis-sphere-lights",
     ];
     let Some(index) = scene

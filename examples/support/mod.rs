@@ -4,9 +4,14 @@
 pub mod camera;
 pub mod scenes;
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
+use bevy::render::render_resource::PipelineCache;
 use bevy::render::view::screenshot::{Screenshot, save_to_disk};
+use bevy::render::{Render, RenderApp, RenderSystems};
 use bevy::window::WindowResolution;
 use bevy_egui::{EguiContexts, EguiPrimaryContextPass, egui};
 use bevy_path_tracer::prelude::*;
@@ -32,10 +37,12 @@ pub struct Demo {
     screenshot: Option<String>,
     samples: u32,
     keep_panel: bool,
+    /// Start in raster rather than path traced, to compare the two.
+    raster: bool,
     taken: bool,
 }
 
-/// Parses `--screenshot FILE --samples N --panel --scene NAME` (and nothing else).
+/// Parses `--screenshot FILE --samples N --panel --raster --scene NAME` (and nothing else).
 fn parse_args(demo: &mut Demo) {
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
@@ -48,6 +55,7 @@ fn parse_args(demo: &mut Demo) {
                     .unwrap_or(demo.samples)
             }
             "--panel" => demo.keep_panel = true,
+            "--raster" => demo.raster = true,
             "--scene" if demo.switchable => {
                 let name = args.next().unwrap_or_default();
                 match DemoScene::ALL
@@ -68,7 +76,7 @@ fn parse_args(demo: &mut Demo) {
             }
             other => {
                 eprintln!(
-                    "unknown argument {other}; use --screenshot FILE --samples N [--panel]{}",
+                    "unknown argument {other}; use --screenshot FILE --samples N [--panel] [--raster]{}",
                     if demo.switchable {
                         " [--scene NAME]"
                     } else {
@@ -91,6 +99,7 @@ pub fn app(scene: DemoScene, switchable: bool) -> App {
         screenshot: None,
         samples: 1024,
         keep_panel: false,
+        raster: false,
         taken: false,
     };
     parse_args(&mut demo);
@@ -121,6 +130,13 @@ pub fn app(scene: DemoScene, switchable: bool) -> App {
     })
     .add_systems(Startup, setup)
     .add_systems(Update, (sync_stand_ins, screenshot_when_done));
+    let ready = PipelinesReady::default();
+    app.insert_resource(ready.clone());
+    if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
+        render_app
+            .insert_resource(ready)
+            .add_systems(Render, note_pipelines_ready.in_set(RenderSystems::Cleanup));
+    }
     if switchable {
         app.add_systems(EguiPrimaryContextPass, scene_picker);
     }
@@ -154,6 +170,7 @@ fn setup(
         Camera3d::default(),
         Msaa::Off,
         PathTracer {
+            enabled: !demo.raster,
             max_samples: demo.samples.max(1),
             max_bounces: view.max_bounces,
             ..default()
@@ -217,6 +234,7 @@ type SceneEntityFilter = Or<(
     With<Mesh3d>,
     With<PointLight>,
     With<SpotLight>,
+    With<RectLight>,
     With<DirectionalLight>,
 )>;
 
@@ -267,10 +285,23 @@ fn scene_picker(
     Ok(())
 }
 
+/// Whether the render world has no pipeline left to compile, so that a raster screenshot is not
+/// taken while the meshes' shaders compile, which can take seconds on a CPU adapter.
+#[derive(Resource, Clone, Default)]
+struct PipelinesReady(Arc<AtomicBool>);
+
+fn note_pipelines_ready(cache: Res<PipelineCache>, ready: Res<PipelinesReady>) {
+    ready.0.store(
+        cache.waiting_pipelines().next().is_none(),
+        Ordering::Relaxed,
+    );
+}
+
 fn screenshot_when_done(
     mut commands: Commands,
     mut demo: ResMut<Demo>,
-    cameras: Query<&PathTracerStats, With<DemoCamera>>,
+    ready: Res<PipelinesReady>,
+    cameras: Query<(&PathTracer, Option<&PathTracerStats>), With<DemoCamera>>,
     mut frames_since: Local<u32>,
     mut exit: MessageWriter<AppExit>,
 ) {
@@ -285,9 +316,20 @@ fn screenshot_when_done(
         }
         return;
     }
-    // A few frames after convergence, so the panel's text (drawn with --panel) has settled.
-    if cameras.single().is_ok_and(|s| s.converged) {
+    // A few frames after convergence, so the panel's text (drawn with --panel) has settled. A
+    // raster view has nothing to converge: it waits as many frames with every pipeline compiled.
+    let done = cameras.single().is_ok_and(|(tracer, stats)| {
+        if tracer.enabled {
+            stats.is_some_and(|s| s.converged)
+        } else {
+            ready.0.load(Ordering::Relaxed)
+        }
+    });
+    if done {
         *frames_since += 1;
+    } else if !cameras.single().is_ok_and(|(tracer, _)| tracer.enabled) {
+        // A pipeline queued late (a shadow map's) starts the count again.
+        *frames_since = 0;
     }
     if *frames_since > 5 {
         *frames_since = 0;
