@@ -448,10 +448,7 @@ pub fn prepare_accumulation(
             .map_or(UVec2::ZERO, |v| v.physical_position);
         let world_from_clip = view.world_from_view.to_matrix() * view.clip_from_view.inverse();
         let environment = environment.filter(|e| {
-            // The CDF texture is a row taller than the image (its marginal row).
-            let fits = e.map.size.x <= max_texture
-                && e.map.size.y < max_texture
-                && e.map.cdf_width <= max_texture;
+            let fits = e.map.fits_texture_limit(max_texture);
             if !fits {
                 warn_once!(
                     "path tracer: an environment of {}×{} texels (and its CDF, a row taller) \

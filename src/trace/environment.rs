@@ -200,6 +200,13 @@ impl EnvironmentMap {
         }
     }
 
+    /// Whether the radiance and CDF textures fit a GPU whose 2D textures are at most
+    /// `max_texture` texels a side. The CDF texture is a row taller than the image (its
+    /// marginal row), so an image exactly `max_texture` tall does not fit.
+    pub fn fits_texture_limit(&self, max_texture: u32) -> bool {
+        self.size.x <= max_texture && self.size.y < max_texture && self.cdf_width <= max_texture
+    }
+
     /// The uniform block the shader reads alongside the two textures.
     pub fn gpu(&self, rotation: Quat) -> GpuEnvironment {
         GpuEnvironment {
@@ -364,6 +371,23 @@ mod tests {
             let (back, _) = direction_to_uv(uv_to_direction(uv));
             assert!((back - uv).length() < 1e-4, "{uv} → {back}");
         }
+    }
+
+    /// An image at the texture limit fits unless it is that tall, since its CDF needs a row
+    /// more; the CDF, which leaves out the leading 0, is never wider than the image.
+    #[test]
+    fn texture_limit_counts_the_cdf_row() {
+        let map = |w: u32, h: u32| {
+            EnvironmentMap::from_texels(
+                UVec2::new(w, h),
+                vec![[1.0, 1.0, 1.0, 1.0]; (w * h) as usize],
+            )
+        };
+        assert!(map(8, 3).fits_texture_limit(8));
+        assert_eq!(map(8, 3).cdf_width, 8);
+        assert!(!map(9, 3).fits_texture_limit(8));
+        assert!(map(4, 7).fits_texture_limit(8));
+        assert!(!map(4, 8).fits_texture_limit(8));
     }
 
     /// The tables are a probability distribution over the sphere: the solid-angle pdf
