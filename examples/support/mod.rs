@@ -316,18 +316,19 @@ fn screenshot_when_done(
         }
         return;
     }
-    // A few frames after convergence, so the panel's text (drawn with --panel) has settled. A
-    // raster view has nothing to converge: it waits as many frames with every pipeline compiled.
-    let done = cameras.single().is_ok_and(|(tracer, stats)| {
-        if tracer.enabled {
-            stats.is_some_and(|s| s.converged)
-        } else {
-            ready.0.load(Ordering::Relaxed)
+    let Ok((tracer, stats)) = cameras.single() else {
+        return;
+    };
+    if tracer.enabled {
+        // A few frames after convergence, so the panel's text (drawn with --panel) has settled.
+        if stats.is_some_and(|s| s.converged) {
+            *frames_since += 1;
         }
-    });
-    if done {
+    } else if ready.0.load(Ordering::Relaxed) {
+        // A raster view has nothing to converge: it waits as many frames with every pipeline
+        // compiled.
         *frames_since += 1;
-    } else if !cameras.single().is_ok_and(|(tracer, _)| tracer.enabled) {
+    } else {
         // A pipeline queued late (a shadow map's) starts the count again.
         *frames_since = 0;
     }

@@ -275,18 +275,18 @@ pub fn rect_light(
             light.intensity
         ));
     }
+    if light.range.is_nan() {
+        return Err("range NaN lights nothing".to_string());
+    }
+    // Raster's rect lights clamp the range to 1 cm (`rect_light` in `pbr_lighting.wgsl`), so a
+    // zero range still lights its first 10 cm there.
+    let inverse_range_squared = 1.0 / (light.range * light.range).max(1e-4);
     Ok(GpuPunctualLight {
         position: a.translation.to_array(),
         kind: LIGHT_KIND_RECT,
         intensity: radiance.to_array(),
         direction: normal.to_array(),
-        // Raster's rect lights clamp the range to 1 cm (`rect_light` in `pbr_lighting.wgsl`), so
-        // a zero range still lights its first 10 cm there.
-        inverse_range_squared: if light.range.is_nan() {
-            return Err("range NaN lights nothing".to_string());
-        } else {
-            1.0 / (light.range * light.range).max(1e-4)
-        },
+        inverse_range_squared,
         half_width: half_width.to_array(),
         half_height: half_height.to_array(),
         area,
