@@ -12,7 +12,7 @@
 //! perspective camera in node order (default 0); a file without cameras is seen from
 //! `scene_file::fallback_camera`. `--seed` picks the random sequence (`PathTracer::seed`):
 //! renders with different seeds are independent. Bevy's ambient light is off. `--stats` gives
-//! `gpu_seconds`, the trace passes' time from timestamp queries (`PathTracerDispatch::gpu_time`;
+//! `gpu_seconds`, the trace passes' time from timestamp queries (`PathTracerTimings::total`;
 //! on lavapipe, the time its threads ran the trace work), or `null` where the adapter has none,
 //! with the exact ray count, the triangle and instance counts and the BLAS build time. Bad input exits non-zero with a message,
 //! never a panic.
@@ -21,8 +21,11 @@ use bevy::camera::Exposure;
 use bevy::light::GlobalAmbientLight;
 use bevy::prelude::*;
 use bevy::render::{RenderApp, renderer::RenderAdapterInfo};
+use bevy_path_tracer::diagnostics::{
+    PathTracerDiagnosticsPlugin, PathTracerTimings, trace_gpu_seconds,
+};
 use bevy_path_tracer::offline::{
-    gltf_camera, headless_app, read_accumulation, read_image_target, spawn_gltf,
+    gltf_camera, headless_app_with, read_accumulation, read_image_target, spawn_gltf,
 };
 use bevy_path_tracer::output::write_exr;
 use bevy_path_tracer::prelude::*;
@@ -172,9 +175,10 @@ fn main() -> ExitCode {
 fn run(o: &Options) -> Result<(), String> {
     check_scene_path(&o.scene).map_err(|e| e.to_string())?;
     let started = Instant::now();
-    let mut app = headless_app();
-    app.insert_resource(PathTracerDispatch {
-        gpu_time: true,
+    // The GPU time in the JSON summary comes from the diagnostics' timer.
+    let mut app = headless_app_with(PathTracerDiagnosticsPlugin);
+    app.insert_resource(PathTracerTimings {
+        total: true,
         ..default()
     });
     app.insert_resource(GlobalAmbientLight {
@@ -289,7 +293,7 @@ fn run(o: &Options) -> Result<(), String> {
             "max_bounces": o.max_bounces,
             "wall_seconds": wall,
             "trace_seconds": trace_started.elapsed().as_secs_f64(),
-            "gpu_seconds": image.gpu_seconds,
+            "gpu_seconds": trace_gpu_seconds(&mut app, camera),
             "rays": image.rays,
             "triangles": stats.triangles,
             "instances": stats.instances,

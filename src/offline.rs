@@ -4,17 +4,18 @@
 //! The app runs without pipelined rendering, so after `App::update` the render world holds the
 //! frame just rendered and its buffers can be read back directly.
 
-use crate::gpu_types::{
-    GpuAccumulatedPixel, GpuCastHit, GpuCastRay, GpuProbeQuery, GpuProbeResult, NO_HIT,
-};
-use crate::scene::gpu::GpuScene;
+pub use crate::maths::luminance;
+pub use crate::view::readback::RenderedImage;
+
+use crate::scene::GpuScene;
 use crate::scene_file::{
     CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
 };
-use crate::trace::accumulate::{ACCUMULATION_HEADER_BYTES, ViewAccumulation, accumulation_bytes};
-use crate::trace::dispatch::{PathTracerDispatch, TraceSchedule};
-use crate::trace::kernel_times::{TOTALS_BYTES, TraceTimeTotal};
-use crate::trace::pass::{CAST_WORKGROUP, PathTracePipelines};
+use crate::settings::{PathTracerDispatch, TraceSchedule};
+use crate::trace::pipelines::PathTracePipelines;
+use crate::trace::schedule::TRACE_WORKGROUP_SIZE;
+use crate::view::accumulation::{ViewAccumulation, accumulation_bytes};
+use crate::view::readback::decode_accumulation;
 use crate::{MotionPreview, PathTracer, PathTracerPlugin, PathTracerStats};
 use bevy::app::{PluginGroupBuilder, Plugins};
 use bevy::asset::UnapprovedPathMode;
@@ -26,12 +27,11 @@ use bevy::render::{
     pipelined_rendering::PipelinedRenderingPlugin,
     render_asset::RenderAssets,
     render_resource::{
-        BindGroupEntries, BindGroupLayoutDescriptor, Buffer, BufferDescriptor,
-        BufferInitDescriptor, BufferUsages, CachedComputePipelineId, CachedPipelineState,
-        CommandEncoderDescriptor, ComputePassDescriptor, Extent3d, MapMode, PipelineCache,
-        PollType, TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat, TextureUsages,
+        Buffer, BufferDescriptor, BufferUsages, CachedComputePipelineId, CachedPipelineState,
+        CommandEncoderDescriptor, Extent3d, MapMode, PipelineCache, PollType, TexelCopyBufferInfo,
+        TexelCopyBufferLayout, TextureFormat, TextureUsages,
     },
-    renderer::{RenderAdapterInfo, RenderDevice, RenderQueue},
+    renderer::{RenderDevice, RenderQueue},
     sync_world::MainEntity,
     texture::GpuImage,
 };
@@ -44,7 +44,7 @@ use std::time::{Duration, Instant};
 
 /// How long a render may go without a new sample before it is given up (pipelines compiling on
 /// a CPU driver take seconds, not minutes).
-const STALL_TIMEOUT: Duration = Duration::from_secs(60);
+pub(crate) const STALL_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Bevy's default plugins, set up to render without a window or an event loop, one frame per
 /// `App::update`.
@@ -161,63 +161,12 @@ pub fn image_target(app: &mut App, size: UVec2) -> Handle<Image> {
     app.world_mut().resource_mut::<Assets<Image>>().add(image)
 }
 
-/// A converged (or partial) path-traced image, scene-referred: radiance in Bevy's units before
-/// exposure and tonemapping.
-#[derive(Clone, Debug)]
-pub struct RenderedImage {
-    pub size: UVec2,
-    /// Samples per pixel.
-    pub samples: u32,
-    /// Mean radiance per pixel, row-major from the top-left. Rejected samples count as zero.
-    pub radiance: Vec<Vec3>,
-    /// Mean of squared luminance per pixel, for Monte Carlo error estimates.
-    pub luminance_second_moment: Vec<f32>,
-    /// Samples per pixel rejected as NaN, infinite, or brighter than 10¹⁶ nits in a channel
-    /// (which would overflow the running sums).
-    pub rejected: Vec<u32>,
-    /// Rays traced for this image (camera, bounce and shadow rays), counted on the GPU.
-    pub rays: u64,
-    /// GPU seconds the trace passes took for this image, from the adapter's timestamps: `None`
-    /// unless [`PathTracerDispatch::gpu_time`] (or `kernel_timings`) was on for every frame
-    /// since the image last restarted. On a CPU adapter (lavapipe) it is the time the driver's
-    /// threads ran the trace work.
-    pub gpu_seconds: Option<f64>,
-}
-
-impl RenderedImage {
-    /// The mean luminance over all pixels and its standard error, from each pixel's sample
-    /// variance (pixels are independent: each draws its own random numbers).
-    pub fn mean_luminance(&self) -> (f32, f32) {
-        let n = self.radiance.len() as f32;
-        let mean = self.radiance.iter().map(|l| luminance(*l)).sum::<f32>() / n;
-        let variance: f32 = (0..self.radiance.len())
-            .map(|p| self.luminance_variance(p))
-            .sum();
-        (mean, (variance / self.samples.max(1) as f32).sqrt() / n)
-    }
-
-    /// The unbiased sample variance of one pixel's luminance.
-    pub fn luminance_variance(&self, pixel: usize) -> f32 {
-        let n = self.samples as f32;
-        if n < 2.0 {
-            return 0.0;
-        }
-        let mean = luminance(self.radiance[pixel]);
-        ((self.luminance_second_moment[pixel] - mean * mean) * n / (n - 1.0)).max(0.0)
-    }
-}
-
-/// Rec. 709 luminance, as the shader computes it.
-pub fn luminance(c: Vec3) -> f32 {
-    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
-}
-
 /// Why a headless render failed.
 #[derive(Debug, Clone, PartialEq)]
 pub enum OfflineError {
     /// The camera entity has no `Camera`.
     NotACamera(Entity),
-    /// No new sample arrived for [`STALL_TIMEOUT`]: the path tracer is disabled on this GPU, the
+    /// No new sample arrived for a minute: the path tracer is disabled on this GPU, the
     /// scene never loaded, or the camera does not render.
     Stalled { samples: u32, wanted: u32 },
     /// The GPU refused the work.
@@ -240,39 +189,6 @@ impl fmt::Display for OfflineError {
 
 impl std::error::Error for OfflineError {}
 
-/// The trace pass's GPU times in milliseconds, one per traced frame, that Bevy's render
-/// diagnostics have read back since `seen` (which moves past them). Empty unless the app has
-/// `RenderDiagnosticsPlugin` and the adapter has timestamp queries, and always empty on a CPU
-/// adapter (lavapipe's pass timestamps once gave the same time for any amount of work; the
-/// image's own total tracks it). Readbacks lag a frame or two behind the frame they time, and
-/// Bevy keeps only the newest frame that has reached the CPU, so some frames' times never
-/// arrive: fine for a median per frame, not for a total, which [`RenderedImage::gpu_seconds`]
-/// gives instead.
-pub fn trace_gpu_times(app: &App, seen: &mut Option<Instant>) -> Vec<f64> {
-    if is_cpu_adapter(app) {
-        return Vec::new();
-    }
-    let Some(d) = app
-        .world()
-        .get_resource::<bevy::diagnostic::DiagnosticsStore>()
-        .and_then(|store| {
-            store.get(&bevy::diagnostic::DiagnosticPath::const_new(
-                "render/path_tracer/trace/elapsed_gpu",
-            ))
-        })
-    else {
-        return Vec::new();
-    };
-    let mut times = Vec::new();
-    for m in d.measurements() {
-        if seen.is_none_or(|s| m.time > s) {
-            times.push(m.value);
-            *seen = Some(m.time);
-        }
-    }
-    times
-}
-
 /// Blocks until the GPU has finished all the work submitted so far. A clock stopped after it
 /// counts the GPU's work, where one stopped after `app.update()` counts only its submission.
 pub fn wait_for_gpu(app: &App) -> Result<(), OfflineError> {
@@ -285,13 +201,6 @@ pub fn wait_for_gpu(app: &App) -> Result<(), OfflineError> {
         })
         .map(|_| ())
         .map_err(|e| OfflineError::Gpu(e.to_string()))
-}
-
-/// Whether the app renders on a CPU adapter (lavapipe, say), or has no adapter.
-fn is_cpu_adapter(app: &App) -> bool {
-    app.get_sub_app(RenderApp)
-        .and_then(|r| r.world().get_resource::<RenderAdapterInfo>())
-        .is_none_or(|a| a.device_type == wgpu_types::DeviceType::Cpu)
 }
 
 /// Loads an equirectangular HDR image (or any image Bevy reads) from `path`, anywhere on disk,
@@ -340,7 +249,7 @@ pub fn batch_samples(size: UVec2, dispatch: &PathTracerDispatch) -> u32 {
     let (paths, most) = match dispatch.schedule {
         TraceSchedule::Megakernel => (
             dispatch.target_threads.max(1) as u64,
-            crate::trace::dispatch::TRACE_WORKGROUP_SIZE as u64,
+            TRACE_WORKGROUP_SIZE as u64,
         ),
         TraceSchedule::Wavefront => (WAVEFRONT_BATCH_PATHS, 1024),
     };
@@ -410,15 +319,23 @@ pub fn run_until_samples(app: &mut App, camera: Entity, samples: u32) -> Result<
 }
 
 /// Fails fast when a path-tracer pipeline failed to compile, with the compiler's message.
-fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
+pub(crate) fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
     let world = app.sub_app(RenderApp).world();
-    let (Some(pipelines), Some(cache)) = (
-        world.get_resource::<PathTracePipelines>(),
-        world.get_resource::<PipelineCache>(),
-    ) else {
+    let Some(pipelines) = world.get_resource::<PathTracePipelines>() else {
         return Ok(());
     };
-    for id in pipelines.all_compute_pipelines() {
+    compute_pipeline_errors(world, pipelines.all_compute_pipelines())
+}
+
+/// The first compile error among `ids`, as an [`OfflineError`].
+pub(crate) fn compute_pipeline_errors(
+    world: &World,
+    ids: impl IntoIterator<Item = CachedComputePipelineId>,
+) -> Result<(), OfflineError> {
+    let Some(cache) = world.get_resource::<PipelineCache>() else {
+        return Ok(());
+    };
+    for id in ids {
         match cache.get_compute_pipeline_state(id) {
             // Shaders still loading: the cache retries these.
             CachedPipelineState::Err(
@@ -440,7 +357,7 @@ fn render_world_building(app: &App) -> bool {
     app.sub_app(RenderApp)
         .world()
         .get_resource::<GpuScene>()
-        .is_some_and(GpuScene::building)
+        .is_some_and(|s| s.building)
 }
 
 fn render_world_samples(app: &mut App, camera: Entity) -> u32 {
@@ -450,130 +367,6 @@ fn render_world_samples(app: &mut App, camera: Entity) -> u32 {
         .iter(world)
         .find(|(m, _)| m.id() == camera)
         .map_or(0, |(_, a)| a.samples)
-}
-
-/// Runs a one-thread-per-element compute pipeline (workgroups of 64, group 0 the scene, group 1
-/// the input and output arrays) over `inputs`, and reads the outputs back.
-fn run_batch<In: bytemuck::Pod, Out: bytemuck::Pod>(
-    world: &World,
-    pipeline: CachedComputePipelineId,
-    layout: &BindGroupLayoutDescriptor,
-    inputs: &[In],
-) -> Result<Vec<Out>, OfflineError> {
-    let (device, queue) = (
-        world.resource::<RenderDevice>(),
-        world.resource::<RenderQueue>(),
-    );
-    let cache = world.resource::<PipelineCache>();
-    let scene = world.resource::<GpuScene>();
-    let (Some(pipeline), Some(scene_bind_group)) =
-        (cache.get_compute_pipeline(pipeline), &scene.bind_group)
-    else {
-        return Err(OfflineError::Gpu(
-            "the pipeline or scene is not ready".into(),
-        ));
-    };
-    let input_buffer = device.create_buffer_with_data(&BufferInitDescriptor {
-        label: Some("path_tracer_batch_input"),
-        contents: bytemuck::cast_slice(inputs),
-        usage: BufferUsages::STORAGE,
-    });
-    let output_bytes = (inputs.len() * size_of::<Out>()) as u64;
-    let output_buffer = device.create_buffer(&BufferDescriptor {
-        label: Some("path_tracer_batch_output"),
-        size: output_bytes,
-        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
-    let bind_group = device.create_bind_group(
-        "path_tracer_batch_bind_group",
-        &cache.get_bind_group_layout(layout),
-        &BindGroupEntries::sequential((
-            input_buffer.as_entire_binding(),
-            output_buffer.as_entire_binding(),
-        )),
-    );
-    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
-    {
-        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
-            label: Some("path_tracer_batch"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, scene_bind_group, &[]);
-        pass.set_bind_group(1, &bind_group, &[]);
-        let groups = (inputs.len() as u32).div_ceil(CAST_WORKGROUP);
-        // Dispatches are limited to 65535 groups a dimension: spread large batches over y.
-        let (x, y) = if groups <= 65535 {
-            (groups, 1)
-        } else {
-            (65535, groups.div_ceil(65535))
-        };
-        pass.dispatch_workgroups(x, y, 1);
-    }
-    queue.submit([encoder.finish()]);
-    let data = read_buffer(world, &output_buffer, output_bytes)?;
-    Ok(bytemuck::cast_slice(&data).to_vec())
-}
-
-/// Runs frames until the compute pipeline that `queue` names (queueing it if needed) has
-/// compiled and the scene bind group exists, failing fast on shader errors.
-pub(crate) fn wait_for_batch_pipeline(
-    app: &mut App,
-    queue: impl Fn(&mut PathTracePipelines, &PipelineCache, &GpuScene) -> CachedComputePipelineId,
-) -> Result<CachedComputePipelineId, OfflineError> {
-    let started = Instant::now();
-    loop {
-        app.update();
-        let world = app.sub_app_mut(RenderApp).world_mut();
-        let id = world.contains_resource::<PathTracePipelines>().then(|| {
-            world.resource_scope(|world, mut p: Mut<PathTracePipelines>| {
-                queue(
-                    &mut p,
-                    world.resource::<PipelineCache>(),
-                    world.resource::<GpuScene>(),
-                )
-            })
-        });
-        let world = app.sub_app(RenderApp).world();
-        if let Some(id) = id
-            && world
-                .resource::<PipelineCache>()
-                .get_compute_pipeline(id)
-                .is_some()
-            && world.resource::<GpuScene>().bind_group.is_some()
-            && !world.resource::<GpuScene>().building()
-        {
-            return Ok(id);
-        }
-        pipeline_errors(app)?;
-        if started.elapsed() > STALL_TIMEOUT {
-            return Err(OfflineError::Stalled {
-                samples: 0,
-                wanted: 0,
-            });
-        }
-    }
-}
-
-/// Queries per probe dispatch, keeping each buffer well under the 128 MiB binding limit.
-const PROBE_BATCH: usize = 1 << 18;
-
-/// Runs the BSDF lobes of `bsdf.wgsl` on the GPU for each query: samples with the query's
-/// random numbers and evaluates at its `wi` (see `ProbeQuery` in `types.wgsl`). The probe's
-/// pipeline compiles on first use.
-pub fn probe_bsdf(
-    app: &mut App,
-    queries: &[GpuProbeQuery],
-) -> Result<Vec<GpuProbeResult>, OfflineError> {
-    let probe = wait_for_batch_pipeline(app, |p, cache, _| p.queue_probe(cache))?;
-    let world = app.sub_app(RenderApp).world();
-    let layout = &world.resource::<PathTracePipelines>().probe_layout;
-    let mut results = Vec::with_capacity(queries.len());
-    for chunk in queries.chunks(PROBE_BATCH) {
-        results.extend(run_batch::<_, GpuProbeResult>(world, probe, layout, chunk)?);
-    }
-    Ok(results)
 }
 
 /// Copies a GPU buffer's first `size` bytes back to the CPU, blocking until done.
@@ -623,39 +416,7 @@ pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage>
     let (_, acc) = views.iter(world).find(|(m, _)| m.id() == camera)?;
     let (size, samples) = (acc.size, acc.samples);
     let data = read_buffer(world, &acc.buffer, accumulation_bytes(size)).ok()?;
-    let mut image = decode_accumulation(size, samples, &data);
-    if let Some(timer) = &acc.kernel_timer
-        && acc.traced_frames > 0
-        && let Ok(bytes) = read_buffer(world, timer.totals(), TOTALS_BYTES)
-    {
-        let total = TraceTimeTotal::decode(&bytes);
-        let period_ns = world.resource::<RenderQueue>().get_timestamp_period() as f64;
-        image.gpu_seconds =
-            (total.frames == acc.traced_frames).then_some(total.ticks as f64 * period_ns * 1e-9);
-    }
-    Some(image)
-}
-
-/// The image in the bytes of an accumulation buffer (header included) holding `samples`
-/// samples per pixel.
-pub(crate) fn decode_accumulation(size: UVec2, samples: u32, data: &[u8]) -> RenderedImage {
-    let (header, pixels) = data.split_at(ACCUMULATION_HEADER_BYTES as usize);
-    let pixels: &[GpuAccumulatedPixel] = bytemuck::cast_slice(pixels);
-    let words: &[u32] = bytemuck::cast_slice(header);
-    let rays = words[0] as u64 | (words[1] as u64) << 32;
-    let n = samples.max(1) as f32;
-    RenderedImage {
-        size,
-        samples,
-        radiance: pixels
-            .iter()
-            .map(|p| Vec3::from_slice(&p.sum[..3]) / n)
-            .collect(),
-        luminance_second_moment: pixels.iter().map(|p| p.sum[3] / n).collect(),
-        rejected: pixels.iter().map(|p| p.compensation[3] as u32).collect(),
-        rays,
-        gpu_seconds: None,
-    }
+    Some(decode_accumulation(size, samples, &data))
 }
 
 /// The displayed pixels of an 8-bit RGBA render-target image (what the camera last showed,
@@ -697,57 +458,4 @@ pub fn read_image_target(app: &mut App, image: &Handle<Image>) -> Option<(UVec2,
         .flat_map(|r| r[..row as usize].iter().copied())
         .collect();
     Some((UVec2::new(w, h), pixels))
-}
-
-/// The closest hit of a cast ray.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RayHit {
-    pub entity: Entity,
-    /// The triangle's index in its mesh (as in the mesh's index list).
-    pub triangle: u32,
-    pub t: f32,
-    /// Barycentric weights of the triangle's second and third vertex.
-    pub barycentrics: Vec2,
-}
-
-/// Casts world-space rays `(origin, direction, t_max)` against the traced scene on the GPU,
-/// with the traversal the path tracer uses. Runs frames until the scene and pipeline are ready.
-pub fn cast_rays(
-    app: &mut App,
-    rays: &[(Vec3, Vec3, f32)],
-) -> Result<Vec<Option<RayHit>>, OfflineError> {
-    if rays.is_empty() {
-        return Ok(Vec::new());
-    }
-    let cast = wait_for_batch_pipeline(app, |p, cache, scene| {
-        p.queue_scene(cache, scene.features).cast
-    })?;
-    let gpu_rays: Vec<GpuCastRay> = rays
-        .iter()
-        .map(|(o, d, t)| GpuCastRay {
-            origin: o.to_array(),
-            t_max: *t,
-            direction: d.to_array(),
-            _pad: 0,
-        })
-        .collect();
-    let world = app.sub_app(RenderApp).world();
-    let layout = &world.resource::<PathTracePipelines>().cast_layout;
-    let hits: Vec<GpuCastHit> = run_batch(world, cast, layout, &gpu_rays)?;
-    let scene = world.resource::<GpuScene>();
-    Ok(hits
-        .iter()
-        .map(|h| {
-            if h.instance == NO_HIT {
-                return None;
-            }
-            let (entity, blas) = scene.instances.get(h.instance as usize)?.as_ref()?;
-            Some(RayHit {
-                entity: *entity,
-                triangle: *blas.source_triangles.get(h.triangle as usize)?,
-                t: h.t,
-                barycentrics: Vec2::from(h.barycentrics),
-            })
-        })
-        .collect())
 }

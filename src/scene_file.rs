@@ -111,7 +111,7 @@ fn first_line(message: &str) -> String {
 /// light a point, gives a spot light its range as radius, and a directional light no disc. Lights without that key keep what the loader
 /// gave them. Runs in `PostUpdate` (added by [`crate::PathTracerPlugin`]), after the scene
 /// spawner, so a spawned file is traced with its radii from its first frame.
-pub fn apply_gltf_light_extras(
+pub(crate) fn apply_gltf_light_extras(
     mut commands: Commands,
     mut lights: Query<
         (
@@ -144,7 +144,7 @@ pub fn apply_gltf_light_extras(
 
 /// The sun disc's angular diameter in a directional light's glTF `extras`, in radians, if the
 /// file says one (finite, in [0, π]).
-pub fn extras_sun_disc(extras: &str) -> Option<f32> {
+pub(crate) fn extras_sun_disc(extras: &str) -> Option<f32> {
     let value: serde_json::Value = serde_json::from_str(extras).ok()?;
     let angle = value
         .get(EXTRAS_KEY)?
@@ -154,7 +154,7 @@ pub fn extras_sun_disc(extras: &str) -> Option<f32> {
 }
 
 /// The sphere radius in a light's glTF `extras`, if the file says one (finite, ≥ 0).
-pub fn extras_light_radius(extras: &str) -> Option<f32> {
+pub(crate) fn extras_light_radius(extras: &str) -> Option<f32> {
     let value: serde_json::Value = serde_json::from_str(extras).ok()?;
     let radius = value.get(EXTRAS_KEY)?.get("radius")?.as_f64()? as f32;
     (radius >= 0.0 && radius.is_finite()).then_some(radius)
@@ -169,7 +169,7 @@ pub fn main_scene(gltf: &Gltf) -> Option<Handle<WorldAsset>> {
 
 /// The perspective cameras under `root`, in depth-first node order (the order the glTF file
 /// lists them in its node tree; the first is the one Bevy's loader makes active).
-pub fn scene_cameras(world: &World, root: Entity) -> Vec<Entity> {
+pub(crate) fn scene_cameras(world: &World, root: Entity) -> Vec<Entity> {
     let mut found = Vec::new();
     let mut stack = vec![root];
     while let Some(entity) = stack.pop() {

@@ -1,4 +1,5 @@
-//! The user-facing camera components: what to trace, and what has been traced so far.
+//! The user-facing settings: the camera components (what to trace, and what has been traced so
+//! far) and the resources for the scene as a whole and for how dispatches use the GPU.
 
 use bevy::camera::{CameraMainTextureUsages, Hdr};
 use bevy::ecs::{lifecycle::HookContext, world::DeferredWorld};
@@ -46,7 +47,7 @@ pub struct PathTracer {
     /// throughput falls, and survivors are reweighted (Russian roulette): unbiased, and cheaper
     /// per sample. 0 turns it off. It does not change the converged image. The default, 5, is
     /// Mitsuba 3's; from bounce 3 the glTF Cornell box reached a relMSE of 1e-3 1.9× later on an
-    /// H100 (docs/BENCHMARKS.md).
+    /// H100 (docs/notes/optimisation.md).
     pub russian_roulette_depth: u32,
     /// Caps the luminance of each sample at this value, scaling its colour down, to remove rare
     /// very bright samples ("fireflies") early in a render. Biased: the image converges to a
@@ -175,19 +176,56 @@ pub struct PathTracerSceneOptions {
     /// get faster (a quarter faster on a five-object Cornell box); images do not change beyond
     /// rounding, and a moved instance leaves the merged BVH in the same frame. Default `true`.
     pub merge_static_instances: bool,
-    /// Keep each triangle's vertices in all three cyclic axis orders, so that the watertight
-    /// ray/triangle test reads them in the order its ray needs instead of permuting them per
-    /// test, for scenes of up to [`crate::scene::gpu::AXIS_ORDER_COPIES_MAX_TRIANGLES`] triangles
-    /// (larger ones never get them). It triples the triangles' GPU memory (48 → 144 bytes a
-    /// triangle) for about 3 % of ray throughput on small scenes. Default `true`.
-    pub axis_order_copies: bool,
 }
 
 impl Default for PathTracerSceneOptions {
     fn default() -> Self {
         Self {
             merge_static_instances: true,
-            axis_order_copies: true,
         }
     }
+}
+
+/// How trace dispatches use the GPU. None of these change the image beyond the order of
+/// floating-point sums.
+#[derive(Resource, ExtractResource, Clone, Copy, Debug, PartialEq, Eq, Reflect)]
+#[reflect(Resource, Default, Clone)]
+pub struct PathTracerDispatch {
+    /// How many threads a megakernel dispatch aims for: images with fewer pixels than this
+    /// share each pixel's samples between several threads. The default, 2¹⁸, is about what a
+    /// large desktop GPU keeps resident (an H100: 132 SMs × 2048). Set it lower for a small GPU.
+    pub target_threads: u32,
+    /// How paths are scheduled on the GPU.
+    pub schedule: TraceSchedule,
+    /// The most GPU memory, in bytes, the wavefront schedule keeps per view for paths in
+    /// flight; a frame with more paths traces them in several waves. The default, 768 MiB, holds
+    /// one sample of a 1080p view with three light slots in one wave.
+    pub wave_memory: u64,
+}
+
+impl Default for PathTracerDispatch {
+    fn default() -> Self {
+        Self {
+            target_threads: 1 << 18,
+            schedule: TraceSchedule::default(),
+            wave_memory: 768 << 20,
+        }
+    }
+}
+
+/// How a frame's paths are scheduled on the GPU. The wavefront schedule is the default: on an
+/// H200 it traced the Cornell box at 1080p, depth 8, 3.3–4.1× faster than the megakernel
+/// (docs/notes/optimisation.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Reflect)]
+pub enum TraceSchedule {
+    /// One kernel traces each path from the camera to its end, shading and shadow rays
+    /// included (`path_trace.wgsl`).
+    Megakernel,
+    /// Each bounce runs apart: a kernel traces every live path's ray and the shadow rays the
+    /// last bounce queued, one shades the hits and queues shadow rays (`wavefront.wgsl`). Paths
+    /// wait in GPU memory between kernels, in waves of at most
+    /// [`PathTracerDispatch::wave_memory`] bytes. Falls back to the megakernel on adapters with
+    /// fewer than 13 storage buffers per shader stage (WebGPU's default is 8).
+    #[default]
+    Wavefront,
 }

@@ -7,9 +7,10 @@
 
 use crate::common::{GPU, Rng};
 use bevy::prelude::*;
-use bevy_path_tracer::gpu_types::*;
-use bevy_path_tracer::offline::{headless_app, probe_bsdf};
-use bevy_path_tracer::scene::energy::directional_albedo;
+use bevy_path_tracer::diagnostics::gpu_types::*;
+use bevy_path_tracer::diagnostics::{PathTracerDiagnosticsPlugin, probe_bsdf};
+use bevy_path_tracer::offline::headless_app_with;
+use bevy_path_tracer::testing::directional_albedo;
 use std::f64::consts::PI;
 
 const THETA_BINS: usize = 80;
@@ -344,7 +345,7 @@ fn assert_fits(name: &str, fit: &Fit) {
 }
 
 fn probe_app() -> App {
-    headless_app()
+    headless_app_with(PathTracerDiagnosticsPlugin)
 }
 
 #[test]

@@ -4,9 +4,10 @@ use bevy::app::Plugins;
 use bevy::camera::RenderTarget;
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
+use bevy_path_tracer::diagnostics::PathTracerDiagnosticsPlugin;
 use bevy_path_tracer::offline::{headless_app_with, image_target};
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scene::gpu::GpuScene;
+use bevy_path_tracer::testing::GpuScene;
 use std::sync::Mutex;
 
 /// GPU tests share one device and two cores; running them one at a time keeps each fast and
@@ -33,7 +34,7 @@ pub fn test_app_with<M>(
     tracer: PathTracer,
     plugins: impl Plugins<M>,
 ) -> TestApp {
-    let mut app = headless_app_with(plugins);
+    let mut app = headless_app_with((PathTracerDiagnosticsPlugin, plugins));
     // Bevy's default ambient light (80 nits) would light every escaping bounce; tests that want
     // it set it themselves.
     app.insert_resource(bevy::light::GlobalAmbientLight {
@@ -94,7 +95,7 @@ fn run_until_scene(
             .sub_app(bevy::render::RenderApp)
             .world()
             .resource::<GpuScene>();
-        if done(scene) && !scene.building() {
+        if done(scene) && !scene.building {
             return;
         }
     }
@@ -118,26 +119,8 @@ pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
     );
 }
 
-/// Sets [`PathTracerSceneOptions::axis_order_copies`] and runs frames until the render world's
-/// scene has repacked its triangles accordingly.
-pub fn set_axis_copies(app: &mut App, enabled: bool) {
-    app.world_mut()
-        .resource_mut::<PathTracerSceneOptions>()
-        .axis_order_copies = enabled;
-    run_until_scene(
-        app,
-        |s| {
-            format!(
-                "axis-order copies {}, not {enabled}",
-                s.features.axis_order_copies
-            )
-        },
-        |s| s.features.axis_order_copies == enabled,
-    );
-}
-
 /// The scene features the render world's pipelines are compiled for now.
-pub fn scene_features(app: &App) -> bevy_path_tracer::scene::gpu::SceneFeatures {
+pub fn scene_features(app: &App) -> bevy_path_tracer::testing::SceneFeatures {
     app.sub_app(bevy::render::RenderApp)
         .world()
         .resource::<GpuScene>()

@@ -13,9 +13,9 @@ use bevy_path_tracer::offline::{
     RenderedImage, gltf_camera, headless_app, luminance, render, spawn_gltf,
 };
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scene::lights::{directional_light, point_light, spot_light};
 use bevy_path_tracer::scene_file::CameraSource;
 use bevy_path_tracer::scenes::{CornellBox, VeachMis, spawn_in};
+use bevy_path_tracer::testing::{directional_light, point_light, spot_light};
 use std::path::Path;
 
 const FIXTURE: &str = "tests/fixtures/reference/measured_cornell_box.glb";

@@ -1,4 +1,4 @@
-//! Kernel timings (`trace::kernel_times`): with them on, the trace pass reports a GPU time for
+//! Kernel timings (`diagnostics::kernel_times`): with them on, the trace pass reports a GPU time for
 //! each kernel its schedule dispatches and for no other, every time finite, not negative and
 //! within the trace pass's own; the image is the same with them off (up to rounding). The GPU
 //! time read with an image covers exactly the frames since it restarted.
@@ -7,9 +7,11 @@ use crate::common::{GPU, TestApp, lambert, spawn_mesh, test_app, test_app_with};
 use bevy::diagnostic::{DiagnosticPath, DiagnosticsStore};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;
+use bevy_path_tracer::diagnostics::{
+    PathTracerTimings, TraceKernel, kernel_time_history, trace_gpu_seconds,
+};
 use bevy_path_tracer::offline::{read_accumulation, render, run_until_samples};
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::trace::kernel_times::{TraceKernel, kernel_time_history};
 
 /// A lit floor and an emissive sphere.
 fn spawn_scene(app: &mut App) {
@@ -45,7 +47,10 @@ fn traced(schedule: TraceSchedule, kernel_timings: bool) -> (Vec<Vec3>, App) {
     );
     t.app.insert_resource(PathTracerDispatch {
         schedule,
-        kernel_timings,
+        ..default()
+    });
+    t.app.insert_resource(PathTracerTimings {
+        per_kernel: kernel_timings,
         ..default()
     });
     spawn_scene(&mut t.app);
@@ -133,7 +138,7 @@ fn kernel_timings_report_each_dispatched_kernel_within_the_trace_pass() {
     }
 }
 
-/// With `PathTracerDispatch::gpu_time`, an image carries the GPU time of exactly the frames that
+/// With `PathTracerTimings::total`, an image carries the GPU time of exactly the frames that
 /// made it: none while the time is off, none when it was turned on partway (the first frames went
 /// untimed), a positive time within the wall clock from its first frame on, one that restarts
 /// with the image (a total kept across the restart would count more frames than the image has)
@@ -155,17 +160,18 @@ fn the_gpu_time_covers_every_frame_since_the_image_restarted() {
             Vec3::ZERO,
             tracer,
         );
-        let dispatch = |gpu_time| PathTracerDispatch {
+        let timings = |total| PathTracerTimings { total, ..default() };
+        app.insert_resource(PathTracerDispatch {
             schedule,
-            gpu_time,
             ..default()
-        };
-        app.insert_resource(dispatch(false));
+        });
+        app.insert_resource(timings(false));
         spawn_scene(&mut app);
-        let off = render(&mut app, camera, 8).unwrap();
-        assert_eq!(off.gpu_seconds, None, "{schedule:?}: timed while off");
+        render(&mut app, camera, 8).unwrap();
+        let off = trace_gpu_seconds(&mut app, camera);
+        assert_eq!(off, None, "{schedule:?}: timed while off");
 
-        app.insert_resource(dispatch(true));
+        app.insert_resource(timings(true));
         app.world_mut()
             .get_mut::<PathTracer>(camera)
             .unwrap()
@@ -174,24 +180,23 @@ fn the_gpu_time_covers_every_frame_since_the_image_restarted() {
         let partly = read_accumulation(&mut app, camera).unwrap();
         assert_eq!(partly.samples, 16);
         assert_eq!(
-            partly.gpu_seconds, None,
+            trace_gpu_seconds(&mut app, camera),
+            None,
             "{schedule:?}: a time for an image whose first frames went untimed"
         );
 
         let started = std::time::Instant::now();
-        let timed = render(&mut app, camera, 16).unwrap();
+        render(&mut app, camera, 16).unwrap();
         let wall = started.elapsed().as_secs_f64();
-        let seconds = timed
-            .gpu_seconds
+        let seconds = trace_gpu_seconds(&mut app, camera)
             .unwrap_or_else(|| panic!("{schedule:?}: no time for an image timed throughout"));
         assert!(
             seconds.is_finite() && seconds > 0.0 && seconds <= wall,
             "{schedule:?}: {seconds} s of GPU time in {wall} s"
         );
 
-        let restarted = render(&mut app, camera, 4).unwrap();
-        let first = restarted
-            .gpu_seconds
+        render(&mut app, camera, 4).unwrap();
+        let first = trace_gpu_seconds(&mut app, camera)
             .unwrap_or_else(|| panic!("{schedule:?}: the total did not restart with the image"));
         app.world_mut()
             .get_mut::<PathTracer>(camera)
@@ -200,8 +205,7 @@ fn the_gpu_time_covers_every_frame_since_the_image_restarted() {
         run_until_samples(&mut app, camera, 8).unwrap();
         let more = read_accumulation(&mut app, camera).unwrap();
         assert_eq!(more.samples, 8);
-        let later = more
-            .gpu_seconds
+        let later = trace_gpu_seconds(&mut app, camera)
             .unwrap_or_else(|| panic!("{schedule:?}: no time after going on"));
         assert!(
             later > first,

@@ -1,24 +1,32 @@
 //! Rust and WGSL agree on every shared struct's size and on the traversal's mirrored constants.
 
-use bevy_path_tracer::gpu_types::SHARED_LAYOUTS;
-use bevy_path_tracer::scene::bvh::{CWBVH_PAD, SLAB_EXIT_SCALE};
+use bevy_path_tracer::diagnostics::gpu_types::DIAGNOSTIC_LAYOUTS;
+use bevy_path_tracer::testing::SHARED_LAYOUTS;
+use bevy_path_tracer::testing::{CWBVH_PAD, SLAB_EXIT_SCALE};
 
 #[test]
 fn wgsl_struct_sizes_match_rust() {
     let source = [
         include_str!("../src/shaders/types.wgsl"),
         include_str!("../src/shaders/scene_bindings.wgsl"),
+        include_str!("../src/diagnostics/shaders/types.wgsl"),
     ]
     .join("\n");
+    // One module: the imports between these files name structs that are all in it.
     let source = source
         .lines()
-        .filter(|l| !l.starts_with("#define_import_path"))
+        .filter(|l| !l.starts_with("#define_import_path") && !l.starts_with("#import"))
         .collect::<Vec<_>>()
         .join("\n");
     let module = naga::front::wgsl::parse_str(&source).expect("the shared WGSL parses");
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).unwrap();
-    for &(name, rust_size) in SHARED_LAYOUTS {
+    let layouts: Vec<(&str, usize)> = SHARED_LAYOUTS
+        .iter()
+        .chain(DIAGNOSTIC_LAYOUTS)
+        .copied()
+        .collect();
+    for &(name, rust_size) in &layouts {
         let (handle, _) = module
             .types
             .iter()
@@ -32,7 +40,7 @@ fn wgsl_struct_sizes_match_rust() {
         .iter()
         .filter(|(_, t)| matches!(t.inner, naga::TypeInner::Struct { .. }))
         .count();
-    assert_eq!(structs, SHARED_LAYOUTS.len());
+    assert_eq!(structs, layouts.len());
 }
 
 /// The node test's margin and exit scale exist twice: in `bvh.wgsl`, and in Rust, whose CPU mirror

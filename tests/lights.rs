@@ -5,7 +5,8 @@ use crate::common::{
     GPU, assert_finite, lambert, render_with, settled_raster, spawn_mesh, test_app,
 };
 use bevy::prelude::*;
-use bevy_path_tracer::offline::{cast_rays, luminance, render};
+use bevy_path_tracer::diagnostics::cast_rays;
+use bevy_path_tracer::offline::{luminance, render};
 use bevy_path_tracer::prelude::*;
 use bevy_path_tracer::scenes::{VeachMis, spawn_in};
 

@@ -6,9 +6,10 @@ use crate::common::{
 };
 use bevy::prelude::*;
 use bevy::render::render_resource::Extent3d;
-use bevy_path_tracer::offline::{cast_rays, read_accumulation, read_image_target};
+use bevy_path_tracer::diagnostics::cast_rays;
+use bevy_path_tracer::offline::{read_accumulation, read_image_target};
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::trace::dispatch::WaveLayout;
+use bevy_path_tracer::testing::WaveLayout;
 
 fn stats(app: &App, camera: Entity) -> PathTracerStats {
     app.world().get::<PathTracerStats>(camera).cloned().unwrap()
@@ -647,7 +648,7 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
         offset = 3.0 - offset;
         let edited = sphere().translated_by(Vec3::new(offset, 0.0, 0.0));
         let started = std::time::Instant::now();
-        bevy_path_tracer::scene::mesh::MeshGeometry::from_mesh(&edited).unwrap();
+        bevy_path_tracer::testing::MeshGeometry::from_mesh(&edited).unwrap();
         let conversion = started.elapsed();
         let before = run_to(&mut t.app, t.camera, 4);
         *t.app
@@ -712,7 +713,7 @@ fn bvh_builds_never_block_a_frame_and_restart_only_when_they_swap_in() {
     assert_eq!(centre(&mut t), expected, "{what}");
 }
 
-/// How a dispatch spreads its paths over threads (`trace::dispatch`) must not change the image:
+/// How a dispatch spreads its paths over threads (`trace::schedule`) must not change the image:
 /// sample i of a pixel draws the same random numbers however the samples are batched and laid
 /// out. One sample per frame, one thread per pixel, is held against batches shared by 16 lanes,
 /// by 4 lanes (one of them tracing two samples, then a last batch of 1) and by 2 (a lower

@@ -2,15 +2,17 @@
 //! naga: a broken import or a type error fails here in milliseconds, with the compiler's message,
 //! before any GPU test runs.
 
-use bevy_path_tracer::scene::gpu::{InstanceLevel, SceneFeatures};
+use bevy_path_tracer::testing::{InstanceLevel, SceneFeatures};
 use naga_oil::compose::{
     ComposableModuleDescriptor, Composer, NagaModuleDescriptor, ShaderDefValue,
 };
 use std::collections::HashMap;
 
-/// Libraries in dependency order (a library must be added after those it imports).
+/// Libraries in dependency order (a library must be added after those it imports), after
+/// Bevy's `bevy_render::maths`.
 const LIBRARIES: &[&str] = &[
     "types",
+    "maths",
     "rng",
     "sampling",
     "scene_bindings",
@@ -21,21 +23,61 @@ const LIBRARIES: &[&str] = &[
     "lights",
     "environment",
     "path",
+    "diagnostics/types",
 ];
 const ENTRY_POINTS: &[&str] = &[
     "path_trace",
     "wavefront",
-    "ray_cast",
-    "ray_bench",
     "resolve",
-    "bsdf_probe",
-    "kernel_times",
+    "diagnostics/ray_cast",
+    "diagnostics/ray_bench",
+    "diagnostics/bsdf_probe",
+    "diagnostics/kernel_times",
 ];
 
+/// The product's shaders live in `src/shaders/`, the diagnostics' in `src/diagnostics/shaders/`.
 fn source(name: &str) -> (String, String) {
-    let path = format!("{}/src/shaders/{name}.wgsl", env!("CARGO_MANIFEST_DIR"));
+    let root = env!("CARGO_MANIFEST_DIR");
+    let path = match name.strip_prefix("diagnostics/") {
+        Some(name) => format!("{root}/src/diagnostics/shaders/{name}.wgsl"),
+        None => format!("{root}/src/shaders/{name}.wgsl"),
+    };
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     (path, text)
+}
+
+/// Bevy's WGSL library that ours imports (`bevy_render::maths`), read from the bevy_render
+/// source cargo built: the version `Cargo.lock` names, in cargo's registry.
+fn bevy_maths() -> (String, String) {
+    static MATHS: std::sync::OnceLock<(String, String)> = std::sync::OnceLock::new();
+    MATHS.get_or_init(read_bevy_maths).clone()
+}
+
+fn read_bevy_maths() -> (String, String) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let lock = std::fs::read_to_string(root.join("Cargo.lock")).expect("Cargo.lock");
+    let version = lock
+        .split("[[package]]")
+        .find(|p| p.contains("name = \"bevy_render\"\n"))
+        .and_then(|p| p.split("version = \"").nth(1)?.split('"').next())
+        .expect("bevy_render in Cargo.lock");
+    let cargo_home = std::env::var_os("CARGO_HOME")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(std::env::var_os("HOME").unwrap()).join(".cargo")
+        });
+    let registry = cargo_home.join("registry/src");
+    let path = std::fs::read_dir(&registry)
+        .unwrap_or_else(|e| panic!("{registry:?}: {e}"))
+        .map(|e| {
+            e.unwrap()
+                .path()
+                .join(format!("bevy_render-{version}/src/maths.wgsl"))
+        })
+        .find(|p| p.is_file())
+        .unwrap_or_else(|| panic!("bevy_render {version}'s maths.wgsl under {registry:?}"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    (path.display().to_string(), text)
 }
 
 /// Composes and validates every entry point with the shader defs of `features`.
@@ -50,8 +92,8 @@ fn compose_all(features: SceneFeatures) {
         })
         .collect();
     let mut composer = Composer::default();
-    for name in LIBRARIES {
-        let (path, text) = source(name);
+    let bevy = bevy_maths();
+    for (path, text) in std::iter::once(bevy).chain(LIBRARIES.iter().map(|n| source(n))) {
         let added = composer.add_composable_module(ComposableModuleDescriptor {
             source: &text,
             file_path: &path,
@@ -66,7 +108,7 @@ fn compose_all(features: SceneFeatures) {
     // the ray benchmark is compiled with and without its ray counters.
     let variants = ENTRY_POINTS.iter().map(|&name| (name, None)).chain([
         ("resolve", Some("RESOLVE_TO_STORAGE")),
-        ("ray_bench", Some("COUNT_RAYS")),
+        ("diagnostics/ray_bench", Some("COUNT_RAYS")),
     ]);
     for (name, def) in variants {
         let (path, text) = source(name);
@@ -119,37 +161,28 @@ fn every_shader_composes_and_validates_with_every_feature_set() {
             });
         }
     }
-    // Triangles in every axis order, with the hit filters that read them as they are.
-    for (alpha, culling) in [(false, false), (true, true)] {
-        for instances in [InstanceLevel::Tree, InstanceLevel::SingleWorldSpace] {
-            compose_all(SceneFeatures {
-                alpha,
-                culling,
-                instances,
-                axis_order_copies: true,
-                ..SceneFeatures::default()
-            });
-        }
-    }
     // Every stack size a scene can ask for.
-    for &blas in &bevy_path_tracer::scene::gpu::STACK_SIZES {
+    for &blas in &bevy_path_tracer::testing::STACK_SIZES {
         compose_all(SceneFeatures::default().with_stacks(blas as usize, blas as usize));
     }
 }
 
 #[test]
 fn every_shader_file_is_listed() {
-    let dir = format!("{}/src/shaders", env!("CARGO_MANIFEST_DIR"));
-    let mut on_disk: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| {
-            e.unwrap()
-                .file_name()
-                .to_string_lossy()
-                .trim_end_matches(".wgsl")
-                .to_string()
-        })
-        .collect();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let mut on_disk: Vec<String> = [
+        ("src/shaders", ""),
+        ("src/diagnostics/shaders", "diagnostics/"),
+    ]
+    .into_iter()
+    .flat_map(|(dir, prefix)| {
+        std::fs::read_dir(format!("{root}/{dir}"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter_map(|f| Some(format!("{prefix}{}", f.strip_suffix(".wgsl")?)))
+            .collect::<Vec<_>>()
+    })
+    .collect();
     on_disk.sort();
     let mut listed: Vec<String> = LIBRARIES
         .iter()

@@ -5,9 +5,9 @@
 
 use crate::common::{GPU, lambert, spawn_mesh, test_app};
 use bevy::prelude::*;
-use bevy_path_tracer::offline::cast_rays;
+use bevy_path_tracer::diagnostics::cast_rays;
+use bevy_path_tracer::diagnostics::throughput::{ThroughputCamera, measure, trace_distances};
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::throughput::{ThroughputCamera, measure, trace_distances};
 
 const SIZE: UVec2 = UVec2::new(40, 24);
 

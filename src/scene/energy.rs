@@ -9,6 +9,13 @@
 
 use crate::gpu_types::{GpuSpecularAlbedo, SPECULAR_ALBEDO_SIZE};
 use bevy::math::DVec3;
+use bevy::render::{
+    render_resource::{
+        Extent3d, TextureDataOrder, TextureDescriptor, TextureDimension, TextureFormat,
+        TextureUsages, TextureView, TextureViewDescriptor,
+    },
+    renderer::{RenderDevice, RenderQueue},
+};
 use std::f64::consts::PI;
 use std::sync::OnceLock;
 
@@ -61,7 +68,7 @@ pub fn directional_albedo(mu: f64, alpha: f64) -> f64 {
 /// entry (μ index i, roughness index j) is E(i/(N−1), r²) with r = j/(N−1), row-major by
 /// roughness, as `ggx_directional_albedo` reads it. The μ = 0 column holds E at μ = 10⁻³, where
 /// the lobe is still defined.
-pub fn specular_albedo_table() -> &'static GpuSpecularAlbedo {
+pub(crate) fn specular_albedo_table() -> &'static GpuSpecularAlbedo {
     static TABLE: OnceLock<GpuSpecularAlbedo> = OnceLock::new();
     TABLE.get_or_init(|| {
         let n = SPECULAR_ALBEDO_SIZE;
@@ -77,6 +84,31 @@ pub fn specular_albedo_table() -> &'static GpuSpecularAlbedo {
         }
         table
     })
+}
+
+/// The table as the texture the shader reads (binding 9 of the scene bind group).
+pub(crate) fn specular_albedo_texture(device: &RenderDevice, queue: &RenderQueue) -> TextureView {
+    let size = SPECULAR_ALBEDO_SIZE as u32;
+    let texture = device.create_texture_with_data(
+        queue,
+        &TextureDescriptor {
+            label: Some("path_tracer_specular_albedo"),
+            size: Extent3d {
+                width: size,
+                height: size,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: TextureDimension::D2,
+            format: TextureFormat::R32Float,
+            usage: TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        },
+        TextureDataOrder::LayerMajor,
+        bytemuck::bytes_of(specular_albedo_table()),
+    );
+    texture.create_view(&TextureViewDescriptor::default())
 }
 
 #[cfg(test)]

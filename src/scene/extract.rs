@@ -1,6 +1,11 @@
-//! Change-driven extraction: meshes are converted when they change, materials when they change,
-//! and the instance list is rebuilt only when an instance, its transform or its visibility
-//! changed. A frame where nothing changed costs one pass over the instances' change ticks.
+//! Change-driven extraction: it reads the main world and nothing else. Meshes are copied when
+//! first used and again when their asset changes, materials when they change, and the instance
+//! list is rebuilt only when an instance, its transform or its visibility changed. A frame where
+//! nothing changed costs one pass over the instances' change ticks.
+//!
+//! What it copies waits here until `prepare_scene` takes it: mesh copies go to the BLAS library
+//! (`scene::blas`), the instance list and materials to the instance buffers, the decoded
+//! textures to the atlas.
 
 use super::material::{ExtractedMaterial, extract_material, ignored_fields, material_images};
 use super::mesh::MeshSource;
@@ -16,52 +21,41 @@ use bevy::render::Extract;
 use bevy::render::render_resource::DefaultImageSamplerDescriptor;
 use std::sync::Arc;
 
-/// A mesh as the render world holds it.
-#[derive(Clone, Debug)]
-pub enum MeshState {
-    /// Copied out of the main world, waiting for `prepare_scene` to start its conversion and
-    /// BLAS build, which run off the render thread.
-    Queued(MeshSource),
-    /// Converting and building; the number names the build, so that a stale one is ignored.
-    Building(u64),
-    /// BLAS built and ready to pack.
-    Ready(Arc<super::bvh::Blas>),
-    /// Cannot be traced, for this reason; instances of it are skipped with a warning.
-    Failed(String),
-}
-
 /// One traced mesh instance, as extracted.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ExtractedInstance {
+pub(crate) struct ExtractedInstance {
     pub entity: Entity,
     pub mesh: AssetId<Mesh>,
     pub material: AssetId<StandardMaterial>,
     pub world_from_object: Affine3A,
 }
 
-/// The scene as the render world knows it, and what changed since the GPU last saw it.
+/// A mesh copied out of the main world for its BLAS build, or why it cannot be traced.
+pub(crate) struct MeshCopy {
+    pub mesh: AssetId<Mesh>,
+    pub source: Result<MeshSource, String>,
+}
+
+/// The scene as the main world last showed it, and what changed since `prepare_scene` last
+/// took it.
 #[derive(Resource, Default)]
-pub struct ExtractedScene {
-    pub meshes: HashMap<AssetId<Mesh>, MeshState>,
-    /// The last BLAS of each mesh whose asset changed, traced in its place until the new one
-    /// is built, so that an edit never shows the mesh missing.
-    pub previous: HashMap<AssetId<Mesh>, Arc<super::bvh::Blas>>,
-    pub materials: HashMap<AssetId<StandardMaterial>, ExtractedMaterial>,
+pub(crate) struct ExtractedScene {
+    /// Every visible instance whose mesh and material have loaded.
     pub instances: Vec<ExtractedInstance>,
+    pub materials: HashMap<AssetId<StandardMaterial>, ExtractedMaterial>,
     /// Images that the scene's materials reference, decoded; an image that cannot be used maps
     /// to `None` (and was warned about).
     pub textures: HashMap<AssetId<Image>, Option<Arc<DecodedTexture>>>,
-    /// Increments whenever anything that changes the traced image changes.
-    pub generation: u64,
-    /// Set when meshes were converted or dropped: the BLAS buffers must be repacked.
-    pub geometry_dirty: bool,
-    /// Set when the instance list or materials changed: TLAS and instance buffers must rebuild.
-    pub instances_dirty: bool,
-    /// Set when a texture was decoded, changed or dropped: the atlas must be rebuilt.
-    pub textures_dirty: bool,
-    /// Set when a mesh's conversion or build failed after extraction queued it: the next
-    /// extraction walks the instances again, to skip (and name) the entities that use it.
-    pub meshes_failed: bool,
+    /// Set when the instance list or a material changed.
+    pub instances_changed: bool,
+    /// Set when a texture was decoded, changed or dropped.
+    pub textures_changed: bool,
+    /// Meshes copied since the last take: new, or edited.
+    pub mesh_copies: Vec<MeshCopy>,
+    /// Meshes whose asset changed or went away since the last take.
+    pub changed_meshes: Vec<AssetId<Mesh>>,
+    /// Meshes copied and not changed since, so that a hidden instance shown again costs no copy.
+    copied: HashSet<AssetId<Mesh>>,
     entities_seen: usize,
     /// Images materials use that have not loaded yet.
     waiting_images: HashSet<AssetId<Image>>,
@@ -103,60 +97,26 @@ fn changed_assets<A: Asset>(events: &mut MessageReader<AssetEvent<A>>) -> Vec<As
         .collect()
 }
 
-/// The main world's asset events the scene follows.
+/// The main world's assets the scene reads, and their events.
 #[derive(SystemParam)]
-pub struct SceneAssetEvents<'w, 's> {
-    meshes: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<Mesh>>>,
-    materials: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<StandardMaterial>>>,
-    images: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<Image>>>,
+pub(crate) struct SceneAssets<'w, 's> {
+    meshes: Extract<'w, 's, Res<'static, Assets<Mesh>>>,
+    materials: Extract<'w, 's, Res<'static, Assets<StandardMaterial>>>,
+    images: Extract<'w, 's, Res<'static, Assets<Image>>>,
+    mesh_events: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<Mesh>>>,
+    material_events: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<StandardMaterial>>>,
+    image_events: Extract<'w, 's, MessageReader<'static, 'static, AssetEvent<Image>>>,
+    default_sampler: Option<Res<'w, DefaultImageSamplerDescriptor>>,
 }
 
 /// Copies what changed in the main world's meshes, materials and instances.
-pub fn extract_scene(
+pub(crate) fn extract_scene(
     mut scene: ResMut<ExtractedScene>,
     instances: Extract<InstanceQuery>,
-    meshes: Extract<Res<Assets<Mesh>>>,
-    materials: Extract<Res<Assets<StandardMaterial>>>,
-    images: Extract<Res<Assets<Image>>>,
-    mut events: SceneAssetEvents,
-    default_sampler: Option<Res<DefaultImageSamplerDescriptor>>,
+    mut assets: SceneAssets,
 ) {
     let scene = &mut *scene;
-    let (mesh_events, material_events, image_events) = (
-        &mut events.meshes,
-        &mut events.materials,
-        &mut events.images,
-    );
-    // Asset events invalidate cached conversions; the instance pass below converts again
-    // whatever is still referenced.
-    let mut assets_changed = std::mem::take(&mut scene.meshes_failed);
-    for id in changed_assets(mesh_events) {
-        assets_changed = true;
-        match scene.meshes.remove(&id) {
-            Some(MeshState::Ready(blas)) => {
-                scene.previous.insert(id, blas);
-                scene.geometry_dirty = true;
-            }
-            Some(_) => scene.geometry_dirty = true,
-            None => {}
-        }
-    }
-    for id in changed_assets(material_events) {
-        assets_changed = true;
-        if scene.materials.remove(&id).is_some() {
-            scene.instances_dirty = true;
-        }
-    }
-    for id in changed_assets(image_events) {
-        // A texture that finished loading, changed or went away: decode again what is still used.
-        if scene.textures.remove(&id).is_some() {
-            scene.textures_dirty = true;
-            assets_changed = true;
-        } else if scene.waiting_images.contains(&id) {
-            assets_changed = true;
-        }
-    }
-
+    let assets_changed = scene.follow_asset_events(&mut assets);
     let entities = instances.iter().len();
     let instances_changed = entities != scene.entities_seen
         || instances
@@ -171,98 +131,131 @@ pub fn extract_scene(
         return;
     }
     scene.entities_seen = entities;
-
-    let mut list = Vec::with_capacity(entities);
-    let mut used_materials = HashSet::new();
-    let mut used_images = HashSet::new();
-    let mut visible = EntityHashSet::default();
-    for (entity, mesh, material, transform, visibility) in &instances {
-        if !visibility.get() {
-            continue;
-        }
-        let (mesh_id, material_id) = (mesh.id(), material.id());
-        let world_from_object = transform.affine();
-        if !world_from_object.is_finite() || world_from_object.matrix3.determinant() == 0.0 {
-            scene.warn_once(
-                entity,
-                "its GlobalTransform is singular or not finite".into(),
-            );
-            continue;
-        }
-
-        if !scene.meshes.contains_key(&mesh_id) {
-            match meshes.get(mesh_id) {
-                // Still loading: the Added event brings it in later.
-                None => continue,
-                Some(mesh) => {
-                    let state = match MeshSource::from_mesh(mesh) {
-                        Ok(source) => MeshState::Queued(source),
-                        Err(error) => MeshState::Failed(error.to_string()),
-                    };
-                    scene.meshes.insert(mesh_id, state);
-                }
-            }
-            scene.geometry_dirty = true;
-        }
-        if let Some(MeshState::Failed(reason)) = scene.meshes.get(&mesh_id) {
-            let reason = format!("its mesh {mesh_id} cannot be traced: {reason}");
-            scene.warn_once(entity, reason);
-            continue;
-        }
-
-        if !scene.materials.contains_key(&material_id) {
-            let Some(material) = materials.get(material_id) else {
-                continue;
-            };
-            let ignored = ignored_fields(material);
-            if !ignored.is_empty() && scene.warned_materials.insert(material_id) {
-                warn!(
-                    "path tracer: material {material_id} (on entity {entity}) has fields the \
-                     path tracer ignores, or values it clamps or replaces: {}",
-                    ignored.join(", ")
-                );
-            }
-            scene
-                .materials
-                .insert(material_id, extract_material(material));
-            scene.instances_dirty = true;
-        }
-        if let Some(material) = materials.get(material_id) {
-            for image in material_images(material) {
-                used_images.insert(image);
-            }
-        }
-
-        used_materials.insert(material_id);
-        visible.insert(entity);
-        list.push(ExtractedInstance {
-            entity,
-            mesh: mesh_id,
-            material: material_id,
-            world_from_object,
-        });
-    }
-
-    // Meshes stay cached while their asset lives (a hidden instance shown again costs no BLAS
-    // build); materials are cheap and are dropped once unused.
+    let (list, used_images) = scene.walk_instances(&instances, &assets);
+    let used_materials: HashSet<_> = list.iter().map(|i| i.material).collect();
+    // Materials are cheap, and are dropped once unused.
     scene.materials.retain(|id, _| used_materials.contains(id));
-    let used_meshes: HashSet<AssetId<Mesh>> = list.iter().map(|i| i.mesh).collect();
-    scene.previous.retain(|id, _| used_meshes.contains(id));
-    let default_sampler =
-        default_sampler.map_or_else(ImageSamplerDescriptor::linear, |d| d.0.clone());
-    scene.update_textures(&used_images, &images, &default_sampler);
-    scene.warned.retain(|(entity, _)| !visible.contains(entity));
-
+    let default_sampler = assets
+        .default_sampler
+        .as_ref()
+        .map_or_else(ImageSamplerDescriptor::linear, |d| d.0.clone());
+    scene.update_textures(&used_images, &assets.images, &default_sampler);
     if list != scene.instances {
         scene.instances = list;
-        scene.instances_dirty = true;
-    }
-    if scene.instances_dirty || scene.geometry_dirty || scene.textures_dirty {
-        scene.generation += 1;
+        scene.instances_changed = true;
     }
 }
 
 impl ExtractedScene {
+    /// Asset events invalidate cached copies; the instance walk copies again whatever is still
+    /// referenced. Returns whether any asset the scene uses (or waits for) changed.
+    fn follow_asset_events(&mut self, assets: &mut SceneAssets) -> bool {
+        let mut changed = false;
+        for id in changed_assets(&mut assets.mesh_events) {
+            changed = true;
+            if self.copied.remove(&id) {
+                self.changed_meshes.push(id);
+            }
+        }
+        for id in changed_assets(&mut assets.material_events) {
+            changed = true;
+            if self.materials.remove(&id).is_some() {
+                self.instances_changed = true;
+            }
+        }
+        for id in changed_assets(&mut assets.image_events) {
+            // A texture that finished loading, changed or went away: decode again what is
+            // still used.
+            if self.textures.remove(&id).is_some() {
+                self.textures_changed = true;
+                changed = true;
+            } else if self.waiting_images.contains(&id) {
+                changed = true;
+            }
+        }
+        changed
+    }
+
+    /// The visible instances whose mesh and material have loaded, copying meshes and materials
+    /// not copied yet; and the images their materials use.
+    fn walk_instances(
+        &mut self,
+        instances: &InstanceQuery,
+        assets: &SceneAssets,
+    ) -> (Vec<ExtractedInstance>, HashSet<AssetId<Image>>) {
+        let mut list = Vec::with_capacity(self.entities_seen);
+        let mut used_images = HashSet::new();
+        let mut listed = EntityHashSet::default();
+        for (entity, mesh, material, transform, visibility) in instances {
+            if !visibility.get() {
+                continue;
+            }
+            let (mesh_id, material_id) = (mesh.id(), material.id());
+            let world_from_object = transform.affine();
+            if !world_from_object.is_finite() || world_from_object.matrix3.determinant() == 0.0 {
+                self.warn_once(
+                    entity,
+                    "its GlobalTransform is singular or not finite".into(),
+                );
+                continue;
+            }
+            // Still loading: the Added events bring them in later.
+            if !self.copy_mesh(mesh_id, &assets.meshes) {
+                continue;
+            }
+            let Some(material) = assets.materials.get(material_id) else {
+                continue;
+            };
+            self.copy_material(entity, material_id, material);
+            used_images.extend(material_images(material));
+            listed.insert(entity);
+            list.push(ExtractedInstance {
+                entity,
+                mesh: mesh_id,
+                material: material_id,
+                world_from_object,
+            });
+        }
+        // An entity that recovers is warned about again if it breaks again.
+        self.warned.retain(|(entity, _)| !listed.contains(entity));
+        (list, used_images)
+    }
+
+    /// Copies mesh `id` for its BLAS build unless it already was; false while it is loading.
+    fn copy_mesh(&mut self, id: AssetId<Mesh>, meshes: &Assets<Mesh>) -> bool {
+        if self.copied.contains(&id) {
+            return true;
+        }
+        let Some(mesh) = meshes.get(id) else {
+            return false;
+        };
+        let source = MeshSource::from_mesh(mesh).map_err(|e| e.to_string());
+        self.mesh_copies.push(MeshCopy { mesh: id, source });
+        self.copied.insert(id);
+        true
+    }
+
+    fn copy_material(
+        &mut self,
+        entity: Entity,
+        id: AssetId<StandardMaterial>,
+        material: &StandardMaterial,
+    ) {
+        if self.materials.contains_key(&id) {
+            return;
+        }
+        let ignored = ignored_fields(material);
+        if !ignored.is_empty() && self.warned_materials.insert(id) {
+            warn!(
+                "path tracer: material {id} (on entity {entity}) has fields the path tracer \
+                 ignores, or values it clamps or replaces: {}",
+                ignored.join(", ")
+            );
+        }
+        self.materials.insert(id, extract_material(material));
+        self.instances_changed = true;
+    }
+
     /// Decodes the used images not decoded yet and drops the unused ones. Images still loading
     /// are remembered, so that their arrival brings the scene up to date.
     fn update_textures(
@@ -274,7 +267,7 @@ impl ExtractedScene {
         let before = self.textures.len();
         self.textures.retain(|id, _| used.contains(id));
         if self.textures.len() != before {
-            self.textures_dirty = true;
+            self.textures_changed = true;
         }
         self.waiting_images.clear();
         for &id in used {
@@ -293,7 +286,7 @@ impl ExtractedScene {
                 }
             };
             self.textures.insert(id, decoded);
-            self.textures_dirty = true;
+            self.textures_changed = true;
         }
     }
 }

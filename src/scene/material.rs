@@ -13,7 +13,7 @@ use bevy::render::render_resource::Face;
 /// fill them once the atlas is packed (`GpuScene`), in the order base colour, emissive,
 /// metallic-roughness, normal map.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ExtractedMaterial {
+pub(crate) struct ExtractedMaterial {
     pub gpu: GpuMaterial,
     pub textures: [Option<AssetId<Image>>; 4],
 }
@@ -21,7 +21,10 @@ pub struct ExtractedMaterial {
 impl ExtractedMaterial {
     /// The GPU material with each texture slot pointing into the atlas (`refs` gives an image's
     /// place; images that are not there leave the slot empty, which reads as white).
-    pub fn resolve(&self, refs: impl Fn(AssetId<Image>) -> Option<GpuTextureRef>) -> GpuMaterial {
+    pub(crate) fn resolve(
+        &self,
+        refs: impl Fn(AssetId<Image>) -> Option<GpuTextureRef>,
+    ) -> GpuMaterial {
         let mut m = self.gpu;
         let slot = |i: usize| self.textures[i].and_then(&refs).unwrap_or_default();
         m.base_color_texture = slot(0);
@@ -40,7 +43,7 @@ fn finite_or(v: f32, fallback: f32) -> f32 {
 /// Bevy's defaults. Emissive is radiance in Bevy's units (nits); unlike raster with the default
 /// `emissive_exposure_weight` of 0, the path tracer always applies the camera's exposure to it,
 /// since emitted light must light the scene in the same units as everything else.
-pub fn extract_material(material: &StandardMaterial) -> ExtractedMaterial {
+pub(crate) fn extract_material(material: &StandardMaterial) -> ExtractedMaterial {
     let defaults = StandardMaterial::default();
     let unit = |v: f32, d: f32| finite_or(v, d).clamp(0.0, 1.0);
     let base = material.base_color.to_linear();
@@ -139,7 +142,7 @@ pub fn extract_material(material: &StandardMaterial) -> ExtractedMaterial {
 /// What the tracer does not model in `material`, by field name, so the user can be told once
 /// instead of seeing it silently dropped. Values that are out of range or not finite are named
 /// too, since extraction clamps or replaces them.
-pub fn ignored_fields(material: &StandardMaterial) -> Vec<&'static str> {
+pub(crate) fn ignored_fields(material: &StandardMaterial) -> Vec<&'static str> {
     let defaults = StandardMaterial::default();
     let mut out = Vec::new();
     let mut check = |name: &'static str, ignored: bool| {
@@ -240,7 +243,9 @@ pub fn ignored_fields(material: &StandardMaterial) -> Vec<&'static str> {
 }
 
 /// The images a material samples, so that their changes can restart accumulation.
-pub fn material_images(material: &StandardMaterial) -> impl Iterator<Item = AssetId<Image>> + '_ {
+pub(crate) fn material_images(
+    material: &StandardMaterial,
+) -> impl Iterator<Item = AssetId<Image>> + '_ {
     [
         &material.base_color_texture,
         &material.emissive_texture,

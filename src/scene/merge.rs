@@ -5,7 +5,7 @@
 //! enters most instances and walks each of their BLASes from the root. Merging them into one
 //! BLAS lets its builder split the triangles where they are, not where the entities are. On
 //! tray_racing's Cornell box as five entities that cost a quarter of the ray rate
-//! (docs/BENCHMARKS.md).
+//! (docs/notes/optimisation.md, "Kept").
 //!
 //! What merges: instances whose material is opaque (alpha tests read the source's vertices) and
 //! whose transform has not changed for [`STATIC_FRAMES`] frames, smallest meshes first, up to
@@ -17,7 +17,9 @@
 //! shows a stale position. A merge changes no image beyond rounding, so swapping one in or out
 //! never restarts accumulation.
 
-use super::bvh::{Blas, BvhError, blas_build_params, build_merged_blas};
+use super::bvh::{
+    Blas, BvhError, THOROUGH_BUILD_MAX_TRIANGLES, blas_build_params, build_merged_blas,
+};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, block_on};
@@ -25,14 +27,14 @@ use std::sync::Arc;
 
 /// Frames an instance's transform must stay unchanged before it merges: long enough that an
 /// object being moved or animated is not rebuilt into the merged BLAS every frame.
-pub const STATIC_FRAMES: u64 = 30;
+pub(crate) const STATIC_FRAMES: u64 = 30;
 /// The most triangles merged: the merged BLAS copies its sources' triangles, so very large
 /// meshes, which gain least from merging, keep their own BLAS.
-pub const MAX_MERGED_TRIANGLES: usize = 1 << 20;
+pub(crate) const MAX_MERGED_TRIANGLES: usize = THOROUGH_BUILD_MAX_TRIANGLES;
 
 /// An instance as the merge sees it.
 #[derive(Clone, Debug)]
-pub struct MergeCandidate {
+pub(crate) struct MergeCandidate {
     /// The instance's entity, which names it from one plan to the next.
     pub entity: Entity,
     /// The BLAS of its mesh as packed now; a different one (an edited mesh) is a change.
@@ -61,7 +63,7 @@ impl PartialEq for Source {
 
 /// A merged BLAS and the instances it was built from, in its source order.
 #[derive(Clone, Debug)]
-pub struct MergedBlas {
+pub(crate) struct MergedBlas {
     sources: Vec<Source>,
     /// The merged BLAS (`build_merged_blas`), its triangles in world space.
     pub blas: Arc<Blas>,
@@ -69,7 +71,7 @@ pub struct MergedBlas {
 
 /// Which instances are static, and the merged BLAS of those that are.
 #[derive(Default)]
-pub struct InstanceMerging {
+pub(crate) struct InstanceMerging {
     frame: u64,
     /// Per entity: its transform when last planned and the frame it last changed.
     moved: HashMap<Entity, (Mat4, u64)>,
@@ -83,13 +85,13 @@ pub struct InstanceMerging {
 
 impl InstanceMerging {
     /// Counts a frame; returns whether an instance became static, so the plan must be redone.
-    pub fn tick(&mut self) -> bool {
+    pub(crate) fn tick(&mut self) -> bool {
         self.frame += 1;
         self.recheck_at.is_some_and(|f| self.frame >= f)
     }
 
     /// Takes a finished build; returns whether a merged BLAS landed.
-    pub fn poll(&mut self) -> bool {
+    pub(crate) fn poll(&mut self) -> bool {
         if !self.build.as_ref().is_some_and(|(_, t)| t.is_finished()) {
             return false;
         }
@@ -115,12 +117,12 @@ impl InstanceMerging {
     }
 
     /// Whether a merged BLAS is building.
-    pub fn building(&self) -> bool {
+    pub(crate) fn building(&self) -> bool {
         self.build.is_some()
     }
 
     /// The merged BLAS that [`InstanceMerging::plan`] may use, to pack into the BLAS buffers.
-    pub fn ready(&self) -> Option<&MergedBlas> {
+    pub(crate) fn ready(&self) -> Option<&MergedBlas> {
         self.ready.as_ref()
     }
 
@@ -128,7 +130,11 @@ impl InstanceMerging {
     /// instances the ready merged BLAS covers, in its source order, or `None` where it cannot be
     /// used (none is ready, or one of its sources changed). Starts a build whenever the static
     /// set differs from what is ready or building.
-    pub fn plan(&mut self, candidates: &[MergeCandidate], enabled: bool) -> Option<Vec<usize>> {
+    pub(crate) fn plan(
+        &mut self,
+        candidates: &[MergeCandidate],
+        enabled: bool,
+    ) -> Option<Vec<usize>> {
         let frame = self.frame;
         let mut moved = HashMap::with_capacity(candidates.len());
         for c in candidates {

@@ -94,7 +94,7 @@ impl std::error::Error for MeshError {}
 /// [`MeshGeometry::from_source`]. The copy is what Bevy's own extraction makes of every changed
 /// mesh.
 #[derive(Clone, Default)]
-pub struct MeshSource {
+pub(crate) struct MeshSource {
     positions: Vec<[f32; 3]>,
     normals: Option<Vec<[f32; 3]>>,
     uvs: Option<Vec<[f32; 2]>>,
@@ -171,6 +171,7 @@ impl MeshSource {
 
 impl MeshGeometry {
     /// Converts a Bevy mesh: [`MeshSource::from_mesh`], then [`MeshGeometry::from_source`].
+    #[cfg(any(test, feature = "testing"))]
     pub fn from_mesh(mesh: &Mesh) -> Result<Self, MeshError> {
         Self::from_source(MeshSource::from_mesh(mesh)?)
     }
@@ -178,7 +179,7 @@ impl MeshGeometry {
     /// Converts a copied mesh. Missing normals are computed (area-weighted, from the indexed
     /// triangles); missing UVs are zero; missing tangents are generated with MikkTSpace, as
     /// Bevy's glTF loader generates them, when there are UVs.
-    pub fn from_source(source: MeshSource) -> Result<Self, MeshError> {
+    pub(crate) fn from_source(source: MeshSource) -> Result<Self, MeshError> {
         let positions: Vec<Vec3> = source.positions.into_iter().map(Vec3::from).collect();
         let vertices = positions.len();
         if let Some(vertex) = positions.iter().position(|p| !p.is_finite()) {
@@ -255,7 +256,7 @@ impl MeshGeometry {
     }
 
     /// Axis-aligned bounds of the positions that triangles use.
-    pub fn bounds(&self) -> (Vec3, Vec3) {
+    pub(crate) fn bounds(&self) -> (Vec3, Vec3) {
         let empty = || (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
         // In parallel: for a mesh of millions of triangles, a serial pass is a noticeable part of
         // its BVH build on a many-core machine.
@@ -321,100 +322,6 @@ fn generate_tangents(
     }
 }
 
-/// Duff et al.'s orthonormal basis around unit `n`, as `orthonormal_basis` in `sampling.wgsl`
-/// builds it: (tangent, bitangent).
-pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
-    let s = if n.z >= 0.0 { 1.0 } else { -1.0 };
-    let a = -1.0 / (s + n.z);
-    let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
-        Vec3::new(b, s + n.y * n.y * a, -n.y),
-    )
-}
-
-/// Bit 16 of an encoded tangent: present.
-pub const TANGENT_PRESENT: u32 = 0x10000;
-/// Bit 15 of an encoded tangent: the bitangent is −N × T.
-pub const TANGENT_NEGATIVE_BITANGENT: u32 = 0x8000;
-
-/// A tangent as its angle about the vertex's encoded normal, in the frame `orthonormal_basis`
-/// builds from the normal the shader decodes, so that both sides agree: 15 bits of angle
-/// (0.011°), the bitangent sign, and a presence bit. 0 for no usable tangent.
-pub fn encode_tangent(normal: u32, tangent: Vec4) -> u32 {
-    let n = decode_octahedral(normal);
-    let t = tangent.truncate();
-    if !t.is_finite() {
-        return 0;
-    }
-    let t = t - n * n.dot(t);
-    if t.length_squared() < 1e-12 {
-        return 0;
-    }
-    let (x, y) = orthonormal_basis(n);
-    let angle = t.dot(y).atan2(t.dot(x)).rem_euclid(std::f32::consts::TAU);
-    let q = ((angle / std::f32::consts::TAU * 32768.0).round() as u32) % 32768;
-    let sign = if tangent.w < 0.0 {
-        TANGENT_NEGATIVE_BITANGENT
-    } else {
-        0
-    };
-    q | sign | TANGENT_PRESENT
-}
-
-/// The inverse of [`encode_tangent`], for tests and CPU references.
-pub fn decode_tangent(normal: u32, packed: u32) -> Option<Vec4> {
-    if packed & TANGENT_PRESENT == 0 {
-        return None;
-    }
-    let n = decode_octahedral(normal);
-    let (x, y) = orthonormal_basis(n);
-    let angle = (packed & 0x7fff) as f32 * std::f32::consts::TAU / 32768.0;
-    let sign = if packed & TANGENT_NEGATIVE_BITANGENT != 0 {
-        -1.0
-    } else {
-        1.0
-    };
-    Some((angle.cos() * x + angle.sin() * y).extend(sign))
-}
-
-/// Octahedral encoding of a unit vector into two snorm16 values (Cigolle et al., JCGT 2014);
-/// decoded by `decode_octahedral` in `surface.wgsl`. Non-unit or non-finite input maps to +z.
-pub fn encode_octahedral(n: Vec3) -> u32 {
-    let n = if n.is_finite() {
-        n.try_normalize().unwrap_or(Vec3::Z)
-    } else {
-        Vec3::Z
-    };
-    let l1 = n.x.abs() + n.y.abs() + n.z.abs();
-    let mut e = Vec2::new(n.x, n.y) / l1;
-    if n.z < 0.0 {
-        let sign = Vec2::new(
-            if e.x >= 0.0 { 1.0 } else { -1.0 },
-            if e.y >= 0.0 { 1.0 } else { -1.0 },
-        );
-        e = (Vec2::ONE - Vec2::new(e.y.abs(), e.x.abs())) * sign;
-    }
-    let q = |x: f32| ((x.clamp(-1.0, 1.0) * 32767.0).round() as i16) as u16 as u32;
-    q(e.x) | (q(e.y) << 16)
-}
-
-/// The exact inverse of [`encode_octahedral`] on the CPU, for tests and CPU references.
-pub fn decode_octahedral(packed: u32) -> Vec3 {
-    let d = |x: u32| ((x as u16 as i16) as f32 / 32767.0).max(-1.0);
-    let e = Vec2::new(d(packed & 0xffff), d(packed >> 16));
-    let mut n = Vec3::new(e.x, e.y, 1.0 - e.x.abs() - e.y.abs());
-    if n.z < 0.0 {
-        let sign = Vec2::new(
-            if n.x >= 0.0 { 1.0 } else { -1.0 },
-            if n.y >= 0.0 { 1.0 } else { -1.0 },
-        );
-        let xy = (Vec2::ONE - Vec2::new(n.y.abs(), n.x.abs())) * sign;
-        n = Vec3::new(xy.x, xy.y, n.z);
-    }
-    n.normalize()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -433,35 +340,6 @@ mod tests {
     }
 
     #[test]
-    fn tangents_round_trip_within_a_hundredth_of_a_degree() {
-        let mut state = 7u32;
-        let mut next = || {
-            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-            (state >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0
-        };
-        for _ in 0..2000 {
-            let n = Vec3::new(next(), next(), next()).normalize();
-            let t = n
-                .any_orthonormal_vector()
-                .rotate_towards(n.cross(Vec3::X), next() * 3.0);
-            let t = (t - n * n.dot(t)).normalize();
-            let w = if next() < 0.0 { -1.0 } else { 1.0 };
-            let packed = encode_octahedral(n);
-            let d = decode_tangent(packed, encode_tangent(packed, t.extend(w))).unwrap();
-            let nd = decode_octahedral(packed);
-            let expected = (t - nd * nd.dot(t)).normalize();
-            // |a × b| = sin of the angle, precise where acos of the dot product is not.
-            let error = d.truncate().cross(expected).length();
-            assert!(error < 2e-4, "{t} → {d}: {error}");
-            assert_eq!(d.w, w);
-        }
-        assert_eq!(
-            encode_tangent(encode_octahedral(Vec3::Z), Vec4::new(0.0, 0.0, 1.0, 1.0)),
-            0
-        );
-    }
-
-    #[test]
     fn tangents_are_generated_where_uvs_exist() {
         let sphere = Mesh::from(Sphere::new(1.0));
         let g = MeshGeometry::from_mesh(&sphere).unwrap();
@@ -475,31 +353,6 @@ mod tests {
             None,
         );
         assert!(MeshGeometry::from_mesh(&bare).unwrap().tangents.is_empty());
-    }
-
-    #[test]
-    fn octahedral_round_trip_is_accurate_everywhere() {
-        let mut worst = 0.0f32;
-        for i in 0..2000 {
-            // A Fibonacci sphere covers both hemispheres and the octahedron's folds.
-            let z = 1.0 - 2.0 * (i as f32 + 0.5) / 2000.0;
-            let r = (1.0 - z * z).sqrt();
-            let phi = i as f32 * 2.399963;
-            let n = Vec3::new(r * phi.cos(), r * phi.sin(), z);
-            worst = worst.max((decode_octahedral(encode_octahedral(n)) - n).length());
-        }
-        for n in [
-            Vec3::X,
-            Vec3::NEG_X,
-            Vec3::Y,
-            Vec3::NEG_Y,
-            Vec3::Z,
-            Vec3::NEG_Z,
-        ] {
-            worst = worst.max((decode_octahedral(encode_octahedral(n)) - n).length());
-        }
-        assert!(worst < 1e-4, "worst octahedral error {worst}");
-        assert_eq!(decode_octahedral(encode_octahedral(Vec3::NAN)), Vec3::Z);
     }
 
     #[test]

@@ -16,7 +16,7 @@ use bevy::image::{ImageAddressMode, ImageFilterMode, ImageSampler, ImageSamplerD
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::render_resource::{
-    Extent3d, Origin3d, TexelCopyBufferLayout, TexelCopyTextureInfo, Texture, TextureAspect,
+    Extent3d, Origin3d, TexelCopyBufferLayout, TexelCopyTextureInfo, TextureAspect,
     TextureDescriptor, TextureDimension, TextureFormat, TextureUsages, TextureView,
     TextureViewDescriptor, TextureViewDimension,
 };
@@ -24,11 +24,11 @@ use bevy::render::renderer::{RenderDevice, RenderQueue};
 use std::fmt;
 
 /// Side of an atlas layer, unless the device allows less; larger images are halved to fit.
-pub const MAX_LAYER_SIZE: u32 = 4096;
+pub(crate) const MAX_LAYER_SIZE: u32 = 4096;
 
 /// An image ready for the atlas: rgba8 texels and how the shader samples them.
 #[derive(Clone, Debug, PartialEq)]
-pub struct DecodedTexture {
+pub(crate) struct DecodedTexture {
     pub width: u32,
     pub height: u32,
     pub texels: Vec<u8>,
@@ -38,7 +38,7 @@ pub struct DecodedTexture {
 
 /// Why an image cannot be used as a material texture.
 #[derive(Clone, Debug, PartialEq)]
-pub enum TextureError {
+pub(crate) enum TextureError {
     /// The image's texels were not kept on the CPU (`RenderAssetUsages::RENDER_WORLD` only).
     NoData,
     /// Block-compressed and other formats the tracer does not decode.
@@ -95,7 +95,7 @@ fn sampler_flags(image: &Image, default: &ImageSamplerDescriptor) -> u32 {
 }
 
 /// Decodes the first layer and mip level of `image` into rgba8.
-pub fn decode_texture(
+pub(crate) fn decode_texture(
     image: &Image,
     default_sampler: &ImageSamplerDescriptor,
 ) -> Result<DecodedTexture, TextureError> {
@@ -211,7 +211,7 @@ fn halve(t: &DecodedTexture) -> DecodedTexture {
 
 /// Where each texture went: layer and offset in the array.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct AtlasLayout {
+pub(crate) struct AtlasLayout {
     pub layer_size: u32,
     pub layers: u32,
     /// For each input texture, its placement, or `None` when the array ran out of layers.
@@ -220,7 +220,7 @@ pub struct AtlasLayout {
 
 /// Packs rectangles of `sizes` into square layers of side `layer_size`, at most `max_layers`.
 /// Tallest first into the first layer with room (guillotine allocation per layer).
-pub fn pack(sizes: &[UVec2], layer_size: u32, max_layers: u32) -> AtlasLayout {
+pub(crate) fn pack(sizes: &[UVec2], layer_size: u32, max_layers: u32) -> AtlasLayout {
     let mut order: Vec<usize> = (0..sizes.len()).collect();
     order.sort_by_key(|&i| std::cmp::Reverse((sizes[i].y, sizes[i].x)));
     let side = layer_size as i32;
@@ -251,16 +251,47 @@ pub fn pack(sizes: &[UVec2], layer_size: u32, max_layers: u32) -> AtlasLayout {
     }
 }
 
+/// The scene's material textures on the GPU: the atlas (binding 10 of the scene bind group),
+/// rebuilt whenever a texture the scene uses is decoded, changed or dropped.
+#[derive(Default)]
+pub(crate) struct SceneTextures {
+    pub atlas: Option<TextureAtlas>,
+}
+
+impl SceneTextures {
+    /// Rebuilds the atlas if extraction changed the textures (or none exists yet); returns
+    /// whether it did, which changes every material's texture references.
+    pub(crate) fn update(
+        &mut self,
+        device: &RenderDevice,
+        queue: &RenderQueue,
+        textures: &HashMap<AssetId<Image>, Option<std::sync::Arc<DecodedTexture>>>,
+        changed: bool,
+    ) -> bool {
+        if !changed && self.atlas.is_some() {
+            return false;
+        }
+        let mut decoded: Vec<_> = textures
+            .iter()
+            .filter_map(|(id, t)| Some((*id, t.as_deref()?)))
+            .collect();
+        // A stable order packs the same scene the same way every time.
+        decoded.sort_by_key(|(id, _)| format!("{id:?}"));
+        self.atlas = Some(build_atlas(device, queue, &decoded));
+        true
+    }
+}
+
 /// The atlas on the GPU and where each image lies in it.
-pub struct TextureAtlas {
-    pub texture: Texture,
+pub(crate) struct TextureAtlas {
+    /// The array texture's view (which keeps the texture alive).
     pub view: TextureView,
     pub refs: HashMap<AssetId<Image>, GpuTextureRef>,
 }
 
 /// Packs and uploads `textures`. Images larger than a layer are halved until they fit, and
 /// images beyond the device's layer limit are left out, each with a warning.
-pub fn build_atlas(
+pub(crate) fn build_atlas(
     device: &RenderDevice,
     queue: &RenderQueue,
     textures: &[(AssetId<Image>, &DecodedTexture)],
@@ -356,11 +387,7 @@ pub fn build_atlas(
         dimension: Some(TextureViewDimension::D2Array),
         ..default()
     });
-    TextureAtlas {
-        texture,
-        view,
-        refs,
-    }
+    TextureAtlas { view, refs }
 }
 
 #[cfg(test)]

@@ -1,6 +1,8 @@
 #define_import_path bevy_path_tracer::bsdf
 
-#import bevy_path_tracer::sampling::{PI, INV_PI, sample_cosine_hemisphere, cosine_hemisphere_pdf}
+#import bevy_render::maths::PI
+#import bevy_path_tracer::maths::luminance
+#import bevy_path_tracer::sampling::{INV_PI, sample_cosine_hemisphere, cosine_hemisphere_pdf}
 #import bevy_path_tracer::scene_bindings::{specular_albedo, SPECULAR_ALBEDO_SIZE}
 #import bevy_path_tracer::types::ShadingMaterial
 
@@ -34,10 +36,6 @@ fn invalid_sample() -> BsdfSample {
 
 fn same_hemisphere(wo: vec3<f32>, wi: vec3<f32>) -> bool {
     return wo.z * wi.z > 0.0;
-}
-
-fn luminance(c: vec3<f32>) -> f32 {
-    return dot(c, vec3(0.2126, 0.7152, 0.0722));
 }
 
 // ---------------------------------------------------------------------------------------------

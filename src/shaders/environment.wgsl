@@ -2,24 +2,20 @@
 
 #import bevy_path_tracer::types::Environment
 #import bevy_path_tracer::lights::LightSample
+#import bevy_path_tracer::maths::luminance
+#import bevy_render::maths::PI
 
-// The view's environment and its importance-sampling tables (built by `trace::environment`):
+// The view's environment and its importance-sampling tables (built by `view::environment_map`):
 // radiance per equirectangular texel, a conditional CDF per row, and the marginal CDF over rows
 // in the last row of `environment_cdf`.
 @group(1) @binding(2) var<uniform> environment: Environment;
 @group(1) @binding(3) var environment_radiance: texture_2d<f32>;
 @group(1) @binding(4) var environment_cdf: texture_2d<f32>;
 
-const ENV_PI: f32 = 3.141592653589793;
-
-fn env_luminance(c: vec3<f32>) -> f32 {
-    return dot(c, vec3(0.2126, 0.7152, 0.0722));
-}
-
-/// u = ½ + atan2(x, −z) / 2π, v = acos(y) / π, as `trace::environment::direction_to_uv`.
+/// u = ½ + atan2(x, −z) / 2π, v = acos(y) / π, as `view::environment_map::direction_to_uv`.
 fn env_uv(d_env: vec3<f32>) -> vec2<f32> {
-    let u = fract(0.5 + atan2(d_env.x, -d_env.z) / (2.0 * ENV_PI));
-    let v = acos(clamp(d_env.y, -1.0, 1.0)) / ENV_PI;
+    let u = fract(0.5 + atan2(d_env.x, -d_env.z) / (2.0 * PI));
+    let v = acos(clamp(d_env.y, -1.0, 1.0)) / PI;
     return vec2(u, v);
 }
 
@@ -42,10 +38,10 @@ fn environment_texel_pdf(texel: vec2<u32>, sin_theta: f32) -> f32 {
     if sin_theta <= 0.0 {
         return 0.0;
     }
-    let row_sin = sin(ENV_PI * (f32(texel.y) + 0.5) / f32(environment.size.y));
-    let p = env_luminance(textureLoad(environment_radiance, texel, 0).rgb) * row_sin / environment.total;
+    let row_sin = sin(PI * (f32(texel.y) + 0.5) / f32(environment.size.y));
+    let p = luminance(textureLoad(environment_radiance, texel, 0).rgb) * row_sin / environment.total;
     let texels = f32(environment.size.x) * f32(environment.size.y);
-    return p * texels / (2.0 * ENV_PI * ENV_PI * sin_theta);
+    return p * texels / (2.0 * PI * PI * sin_theta);
 }
 
 /// Solid-angle density with which `sample_environment` returns world direction `d`.
@@ -96,8 +92,8 @@ fn sample_environment(u: vec2<f32>) -> LightSample {
     let c = cdf_bounds(j, i);
     let du = select(0.5, (u.x - c.x) / (c.y - c.x), c.y > c.x);
     let uv = vec2((f32(i) + clamp(du, 0.0, 1.0)) / f32(w), (f32(j) + clamp(dv, 0.0, 1.0)) / f32(h));
-    let phi = (uv.x - 0.5) * 2.0 * ENV_PI;
-    let theta = uv.y * ENV_PI;
+    let phi = (uv.x - 0.5) * 2.0 * PI;
+    let theta = uv.y * PI;
     let d_env = vec3(sin(theta) * sin(phi), cos(theta), -sin(theta) * cos(phi));
     // env_from_world is a rotation: its transpose maps back to the world.
     s.direction = normalize((vec4(d_env, 0.0) * environment.env_from_world).xyz);

@@ -3,7 +3,8 @@
 #import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, LightTriangle, Instance, Triangle, Material, SceneInfo, PunctualLight, LIGHT_KIND_DIRECTIONAL, LIGHT_KIND_SPOT, LIGHT_KIND_RECT, lights, scene_info, instances, load_triangle, vertices, materials}
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::bvh::transform_point
-#import bevy_path_tracer::sampling::orthonormal_basis
+#import bevy_render::maths::orthonormalize
+#import bevy_path_tracer::maths::luminance
 
 // Next-event estimation towards emissive triangles. Both functions give solid-angle densities,
 // so that MIS can weigh them against BSDF sampling with the same measure.
@@ -20,10 +21,6 @@ struct LightSample {
     light_normal: vec3<f32>,
 }
 
-fn light_luminance(c: vec3<f32>) -> f32 {
-    return dot(c, vec3(0.2126, 0.7152, 0.0722));
-}
-
 /// Density of choosing, by `sample_emissive_light`, a direction that reaches an emitter of
 /// emissive factor `le` (without its texture: the table weighs triangles by the factor) at
 /// distance `t` whose geometric normal makes `cos_light` with it:
@@ -33,7 +30,7 @@ fn emissive_light_pdf(le: vec3<f32>, t: f32, cos_light: f32) -> f32 {
     if scene_info.light_count == 0u || cos_light <= 0.0 || scene_info.total_light_power <= 0.0 {
         return 0.0;
     }
-    return light_luminance(le) * t * t / (scene_info.total_light_power * cos_light);
+    return luminance(le) * t * t / (scene_info.total_light_power * cos_light);
 }
 
 /// Picks an emissive triangle by power through the alias table (u.xy), then a uniform point on
@@ -95,7 +92,7 @@ fn sample_cone(axis: vec3<f32>, one_minus_cos_max: f32, u: vec2<f32>) -> vec3<f3
     // sin² = (1 − cos)(1 + cos), exact for tiny cones.
     let sin_theta = sqrt(max(one_minus_cos * (2.0 - one_minus_cos), 0.0));
     let phi = 6.283185307179586 * u.y;
-    return orthonormal_basis(axis) * vec3(sin_theta * cos(phi), sin_theta * sin(phi), cos_theta);
+    return orthonormalize(axis) * vec3(sin_theta * cos(phi), sin_theta * sin(phi), cos_theta);
 }
 
 /// Bevy's smooth range window (`getRangeFalloff` in `bevy_pbr`'s `pbr_lighting.wgsl`), applied so

@@ -1,6 +1,6 @@
 #define_import_path bevy_path_tracer::path
 
-// One path's life, shared by both trace schedules (`trace::dispatch::TraceSchedule`): the
+// One path's life, shared by both trace schedules (`TraceSchedule`): the
 // megakernel (`path_trace.wgsl`) calls `path_step` in a loop, one thread per path; the wavefront
 // schedule (`wavefront.wgsl`) traces each ray in a kernel of its own and calls `shade_hit` in
 // between, so traversal runs apart from shading. With `WAVEFRONT` defined, `shade_hit` queues
@@ -11,7 +11,8 @@
 #import bevy_path_tracer::rng::{rng_seed, rand_f32, rand_vec2}
 #import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
-#import bevy_path_tracer::sampling::orthonormal_basis
+#import bevy_render::maths::orthonormalize
+#import bevy_path_tracer::maths::luminance
 #import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, Lobes, material_lobes, material_eval_lobes, material_pdf_lobes, material_sample_lobes, material_is_delta}
 #import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light, hit_area_light, hit_sun_disc, is_area_light}
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
@@ -73,7 +74,7 @@ struct ShadowRay {
 /// (`shadow_ray_chunk`): a warp's accesses to one chunk are then contiguous, full cache sectors,
 /// where whole structs at a 48-byte stride split into scalar accesses that each touch a sector
 /// per thread.
-@group(1) @binding(8) var<storage, read_write> shadow_rays: array<vec4<u32>>;
+@group(2) @binding(3) var<storage, read_write> shadow_rays: array<vec4<u32>>;
 
 /// Where chunk `k` of shadow-ray slot `slot` is.
 fn shadow_ray_chunk(k: u32, slot: u32) -> u32 {
@@ -106,10 +107,6 @@ var<private> wave_shadow_count: u32;
 fn is_finite_vec3(v: vec3<f32>) -> bool {
     let bits = bitcast<vec3<u32>>(v) & vec3(0x7fffffffu);
     return all(bits < vec3(0x7f800000u));
-}
-
-fn luminance(c: vec3<f32>) -> f32 {
-    return dot(c, vec3(0.2126, 0.7152, 0.0722));
 }
 
 /// The primary ray through a jittered point of pixel `pixel`: two points on the ray are taken
@@ -236,52 +233,40 @@ fn path_step(p: ptr<function, PathState>, rng: ptr<function, u32>) -> bool {
     return shade_hit(p, hit, rng);
 }
 
+/// Which ways of finding light this view uses (`PathTracer::light_sampling`).
+struct Strategies {
+    /// Emissive triangles are light-sampled.
+    lights: bool,
+    /// The environment is light-sampled.
+    sky: bool,
+    /// Emission that BSDF rays reach counts (weighed by MIS where light sampling finds it too).
+    bsdf_hits: bool,
+    /// Sphere and rect lights and sun discs are light-sampled, unless BSDF sampling alone is
+    /// asked for.
+    area_lights: bool,
+}
+
+fn strategies() -> Strategies {
+    let sampled = view.light_sampling != LIGHT_SAMPLING_BSDF;
+    return Strategies(
+        sampled && scene_info.light_count > 0u,
+        sampled && environment.total > 0.0,
+        view.light_sampling != LIGHT_SAMPLING_LIGHTS,
+        sampled,
+    );
+}
+
 /// Scatters the path at `hit`, what its current ray found: adds the emission found there and
 /// one light sample per light slot (traced here, or queued under `WAVEFRONT`), then samples the
 /// next ray. False once the path has ended.
 fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) -> bool {
-    let o = (*p).o;
     let d = (*p).d;
-    let bounce = (*p).bounce;
-    let bsdf_delta = (*p).bsdf_delta != 0u;
-    let use_lights = view.light_sampling != LIGHT_SAMPLING_BSDF && scene_info.light_count > 0u;
-    let use_environment = view.light_sampling != LIGHT_SAMPLING_BSDF && environment.total > 0.0;
-    let use_bsdf_hits = view.light_sampling != LIGHT_SAMPLING_LIGHTS;
-    // Sphere and rect lights and sun discs are light-sampled unless BSDF sampling alone is asked
-    // for.
-    let use_area_lights = view.light_sampling != LIGHT_SAMPLING_BSDF;
-    // Sphere lights (a PointLight or SpotLight with a radius) and rect lights are not in the BVH
-    // and do not occlude, as in raster; a ray that meets one collects its radiance, weighed
-    // against light sampling. The camera does not see them, as raster does not.
-    if bounce > 0u {
-        for (var i = 0u; i < punctual_lights.count; i += 1u) {
-            let ls = hit_area_light(punctual_lights.lights[i], o, d, hit.t);
-            if ls.pdf > 0.0 {
-                let weight = bsdf_hit_weight(use_area_lights, ls.pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
-                (*p).radiance += (*p).throughput * ls.radiance * weight;
-            }
-        }
+    let st = strategies();
+    if (*p).bounce > 0u {
+        collect_area_lights(p, hit.t, st);
     }
     if hit.instance == NO_HIT {
-        // The environment, weighed against its own light sampling; Bevy's ambient light is
-        // never light-sampled, so BSDF sampling carries all of it.
-        // The density lookup reads the CDF textures: only where a weight needs it.
-        var environment_density = 0.0;
-        if use_environment && !bsdf_delta {
-            environment_density = environment_pdf(d);
-        }
-        let weight = bsdf_hit_weight(use_environment, environment_density, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
-        var sky = weight * environment_radiance_from(d);
-        if bounce > 0u {
-            sky += view.ambient;
-            for (var i = 0u; i < punctual_lights.count; i += 1u) {
-                let ls = hit_sun_disc(punctual_lights.lights[i], d);
-                if ls.pdf > 0.0 {
-                    sky += ls.radiance * bsdf_hit_weight(use_area_lights, ls.pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
-                }
-            }
-        }
-        (*p).radiance += (*p).throughput * sky;
+        collect_environment(p, st);
         return false;
     }
 #ifdef TRANSMISSION
@@ -297,68 +282,121 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
         (*p).radiance += (*p).throughput * s.material.base_color / view.exposure;
         return false;
     }
-    let le = s.emission;
-    if any(le > vec3(0.0)) {
-        // Emission found by the camera ray or a delta bounce has no light-sampling
-        // counterpart; otherwise weigh it against next-event estimation's density.
-        let light_pdf = emissive_light_pdf(s.emissive_factor, hit.t, abs(dot(s.geometric_normal, d)));
-        (*p).radiance += (*p).throughput * le * bsdf_hit_weight(use_lights, light_pdf, (*p).bsdf_pdf, bsdf_delta, use_bsdf_hits);
-    }
-    if bounce >= view.max_bounces {
+    collect_emission(p, s, hit.t, st);
+    if (*p).bounce >= view.max_bounces {
         return false;
     }
-    let frame = orthonormal_basis(s.shading_normal);
+    let frame = orthonormalize(s.shading_normal);
     let wo = -d * frame;
     let lobes = material_lobes(s.material, wo);
-
     if !material_is_delta(s.material) {
-        // One light sample per strategy: emissive triangles (slot 0), the environment (slot 1),
-        // then each punctual light. Delta lights have only light sampling; sphere and rect
-        // lights and sun discs, which BSDF rays also find (above and at the environment), are
-        // weighed by MIS, or left to BSDF sampling alone when it is asked for. One call site, so the shadow
-        // ray's traversal is compiled once, not once per kind of light.
-        for (var k = 0u; k < 2u + punctual_lights.count; k += 1u) {
-            var ls: LightSample;
-            var mis = use_bsdf_hits;
-            if k == 0u {
-                if !use_lights {
-                    continue;
-                }
-                ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
-            } else if k == 1u {
-                if !use_environment {
-                    continue;
-                }
-                ls = sample_environment(rand_vec2(rng));
-                ls.distance = RAY_T_FAR;
-            } else {
-                let light = punctual_lights.lights[k - 2u];
-                ls = sample_punctual_light(light, s.position, rand_vec2(rng));
-                let area = is_area_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
-                if area && !use_area_lights {
-                    continue;
-                }
-                mis = area && use_bsdf_hits;
-            }
-            let shadow = direct_light(s, lobes, frame, wo, ls, mis);
-            if any(shadow.contribution != vec3(0.0)) {
-#ifdef WAVEFRONT
-                if wave_shadow_count < view.shadow_slots {
-                    var queued = shadow;
-                    queued.contribution = (*p).throughput * shadow.contribution;
-                    store_shadow_ray(wave_path * view.shadow_slots + wave_shadow_count, queued);
-                    wave_shadow_count += 1u;
-                }
-#else
-                rays_traced += 1u;
-                if !trace_occluded(shadow.origin, shadow.direction, shadow.distance) {
-                    (*p).radiance += (*p).throughput * shadow.contribution;
-                }
-#endif
+        sample_direct_light(p, s, lobes, frame, wo, rng, st);
+    }
+    return scatter(p, s, lobes, frame, wo, rng);
+}
+
+/// Sphere lights (a PointLight or SpotLight with a radius) and rect lights are not in the BVH
+/// and do not occlude, as in raster; a ray that meets one before `t` collects its radiance,
+/// weighed against light sampling. The camera does not see them, as raster does not.
+fn collect_area_lights(p: ptr<function, PathState>, t: f32, st: Strategies) {
+    let bsdf_delta = (*p).bsdf_delta != 0u;
+    for (var i = 0u; i < punctual_lights.count; i += 1u) {
+        let ls = hit_area_light(punctual_lights.lights[i], (*p).o, (*p).d, t);
+        if ls.pdf > 0.0 {
+            let weight = bsdf_hit_weight(st.area_lights, ls.pdf, (*p).bsdf_pdf, bsdf_delta, st.bsdf_hits);
+            (*p).radiance += (*p).throughput * ls.radiance * weight;
+        }
+    }
+}
+
+/// What an escaping ray sees: the environment, weighed against its own light sampling, and
+/// past the camera ray Bevy's ambient light (never light-sampled, so BSDF sampling carries all
+/// of it) and sun discs.
+fn collect_environment(p: ptr<function, PathState>, st: Strategies) {
+    let d = (*p).d;
+    let bsdf_delta = (*p).bsdf_delta != 0u;
+    // The density lookup reads the CDF textures: only where a weight needs it.
+    var environment_density = 0.0;
+    if st.sky && !bsdf_delta {
+        environment_density = environment_pdf(d);
+    }
+    let weight = bsdf_hit_weight(st.sky, environment_density, (*p).bsdf_pdf, bsdf_delta, st.bsdf_hits);
+    var sky = weight * environment_radiance_from(d);
+    if (*p).bounce > 0u {
+        sky += view.ambient;
+        for (var i = 0u; i < punctual_lights.count; i += 1u) {
+            let ls = hit_sun_disc(punctual_lights.lights[i], d);
+            if ls.pdf > 0.0 {
+                sky += ls.radiance * bsdf_hit_weight(st.area_lights, ls.pdf, (*p).bsdf_pdf, bsdf_delta, st.bsdf_hits);
             }
         }
     }
+    (*p).radiance += (*p).throughput * sky;
+}
 
+/// Emission at the hit `t` along the ray. Emission found by the camera ray or a delta bounce
+/// has no light-sampling counterpart; otherwise it is weighed against next-event estimation's
+/// density.
+fn collect_emission(p: ptr<function, PathState>, s: Surface, t: f32, st: Strategies) {
+    let le = s.emission;
+    if any(le > vec3(0.0)) {
+        let light_pdf = emissive_light_pdf(s.emissive_factor, t, abs(dot(s.geometric_normal, (*p).d)));
+        let weight = bsdf_hit_weight(st.lights, light_pdf, (*p).bsdf_pdf, (*p).bsdf_delta != 0u, st.bsdf_hits);
+        (*p).radiance += (*p).throughput * le * weight;
+    }
+}
+
+/// One light sample per strategy: emissive triangles (slot 0), the environment (slot 1), then
+/// each punctual light. Delta lights have only light sampling; sphere and rect lights and sun
+/// discs, which BSDF rays also find, are weighed by MIS, or left to BSDF sampling alone when it
+/// is asked for. One call site, so the shadow ray's traversal is compiled once, not once per
+/// kind of light.
+fn sample_direct_light(p: ptr<function, PathState>, s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, rng: ptr<function, u32>, st: Strategies) {
+    for (var k = 0u; k < 2u + punctual_lights.count; k += 1u) {
+        var ls: LightSample;
+        var mis = st.bsdf_hits;
+        if k == 0u {
+            if !st.lights {
+                continue;
+            }
+            ls = sample_emissive_light(s.position, vec4(rand_vec2(rng), rand_vec2(rng)));
+        } else if k == 1u {
+            if !st.sky {
+                continue;
+            }
+            ls = sample_environment(rand_vec2(rng));
+            ls.distance = RAY_T_FAR;
+        } else {
+            let light = punctual_lights.lights[k - 2u];
+            ls = sample_punctual_light(light, s.position, rand_vec2(rng));
+            let area = is_area_light(light, s.position) || light.one_minus_cos_angular_radius > 0.0;
+            if area && !st.area_lights {
+                continue;
+            }
+            mis = area && st.bsdf_hits;
+        }
+        let shadow = direct_light(s, lobes, frame, wo, ls, mis);
+        if any(shadow.contribution != vec3(0.0)) {
+#ifdef WAVEFRONT
+            if wave_shadow_count < view.shadow_slots {
+                var queued = shadow;
+                queued.contribution = (*p).throughput * shadow.contribution;
+                store_shadow_ray(wave_path * view.shadow_slots + wave_shadow_count, queued);
+                wave_shadow_count += 1u;
+            }
+#else
+            rays_traced += 1u;
+            if !trace_occluded(shadow.origin, shadow.direction, shadow.distance) {
+                (*p).radiance += (*p).throughput * shadow.contribution;
+            }
+#endif
+        }
+    }
+}
+
+/// Samples the BSDF for the path's next ray: false where the path ends (no sample, a direction
+/// under the real surface, or Russian roulette).
+fn scatter(p: ptr<function, PathState>, s: Surface, lobes: Lobes, frame: mat3x3<f32>, wo: vec3<f32>, rng: ptr<function, u32>) -> bool {
     let bs = material_sample_lobes(s.material, lobes, wo, vec3(rand_vec2(rng), rand_f32(rng)));
     if bs.pdf <= 0.0 {
         return false;
@@ -379,7 +417,7 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
         (*p).absorption = select(vec3(0.0), s.absorption, s.front_face);
     }
 #endif
-
+    let bounce = (*p).bounce;
     // Russian roulette: continue with probability tied to the throughput and reweight the
     // survivors, which keeps the estimate unbiased while cutting paths that add little.
     if view.russian_roulette_depth > 0u && bounce + 1u >= view.russian_roulette_depth {

@@ -2,9 +2,9 @@
 #import bevy_path_tracer::rng::rng_seed
 
 // The megakernel schedule: each thread traces its paths from camera to end, shading and
-// shadow rays included (`trace::dispatch::TraceSchedule::Megakernel`).
+// shadow rays included (`TraceSchedule::Megakernel`).
 
-/// Threads per trace workgroup (`trace::dispatch::TRACE_WORKGROUP_SIZE`).
+/// Threads per trace workgroup (`trace::schedule::TRACE_WORKGROUP_SIZE`).
 const TRACE_WORKGROUP_SIZE: u32 = 64u;
 
 /// Each thread's share of its block's samples where `view.sample_lanes` threads share a block:
@@ -14,7 +14,7 @@ var<workgroup> lane_rejected: array<f32, TRACE_WORKGROUP_SIZE>;
 
 /// Traces `view.sample_count` samples for each block of `view.pixel_size`² pixels (one pixel at
 /// full quality; a coarser block while a motion preview is drawn) and adds them to every pixel
-/// of the block. `view.sample_lanes` threads share a block's samples (`trace::dispatch`), and a
+/// of the block. `view.sample_lanes` threads share a block's samples (`trace::schedule`), and a
 /// thread starts its next sample as soon as a path ends.
 @compute @workgroup_size(64, 1, 1)
 fn path_trace(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {

@@ -35,7 +35,8 @@ fn resolved(p: vec2<u32>) -> vec4<f32> {
 #ifdef RESOLVE_TO_STORAGE
 /// The view target, written as a storage texture. A compute pass runs at the GPU's full rate,
 /// where a fragment pass goes through its raster hardware, of which a compute-oriented GPU has
-/// little: on an H100, Bevy's 1080p tonemapping pass takes 0.65 ms (docs/BENCHMARKS.md).
+/// little: on an H100, Bevy's 1080p tonemapping pass takes 0.65 ms
+/// (docs/BENCHMARKS.md#cpu-time-per-frame-of-a-static-scene).
 @group(1) @binding(0) var view_target: texture_storage_2d<rgba16float, write>;
 
 @compute @workgroup_size(8, 8, 1)

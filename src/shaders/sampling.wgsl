@@ -1,18 +1,8 @@
 #define_import_path bevy_path_tracer::sampling
 
-const PI: f32 = 3.141592653589793;
-const INV_PI: f32 = 0.3183098861837907;
+#import bevy_render::maths::PI
 
-/// An orthonormal basis around a unit `n`, from Duff et al., "Building an Orthonormal Basis,
-/// Revisited", JCGT 2017: branch-free and free of the singularity near n.z = -1.
-fn orthonormal_basis(n: vec3<f32>) -> mat3x3<f32> {
-    let s = select(-1.0, 1.0, n.z >= 0.0);
-    let a = -1.0 / (s + n.z);
-    let b = n.x * n.y * a;
-    let t = vec3(1.0 + s * n.x * n.x * a, s * b, -s * n.x);
-    let bt = vec3(b, s + n.y * n.y * a, -n.y);
-    return mat3x3(t, bt, n);
-}
+const INV_PI: f32 = 1.0 / PI;
 
 /// Shirley & Chiu's concentric map of the unit square onto the unit disk (low distortion).
 fn sample_concentric_disk(u: vec2<f32>) -> vec2<f32> {

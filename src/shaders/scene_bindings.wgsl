@@ -48,8 +48,8 @@ struct Triangle {
 
 /// Per-vertex shading attributes. `normal` is an octahedral unit vector in two snorm16 halves.
 /// `tangent` is the tangent's angle about the normal in 15 bits (in the frame
-/// `orthonormal_basis(normal)` builds), the bitangent's sign in bit 15 and, in bit 16, whether
-/// there is a tangent at all (`scene::mesh::encode_tangent`). 16 bytes.
+/// `orthonormalize(normal)` builds), the bitangent's sign in bit 15 and, in bit 16, whether
+/// there is a tangent at all (`maths::encode_tangent`). 16 bytes.
 struct Vertex {
     uv: vec2<f32>,
     normal: u32,
@@ -142,7 +142,7 @@ const MATERIAL_FLIP_NORMAL_Y: u32 = 32u;
 const SPECULAR_ALBEDO_SIZE: u32 = 32u;
 
 
-// Bind group 0 of every pass that traces rays: the whole scene, produced by `scene::gpu`.
+// Bind group 0 of every pass that traces rays: the whole scene, produced by `scene::prepare`.
 /// One slot of the alias table over emissive triangles (`scene::lights`): keep this triangle with
 /// `probability`, else take slot `alias_slot`'s. 16 bytes.
 struct LightTriangle {
@@ -157,14 +157,12 @@ struct SceneInfo {
     light_count: u32,
     /// Sum over emissive triangles of luminance(Le) · area: the light-selection normaliser.
     total_light_power: f32,
-    /// Triangles between one axis-order copy of the triangle buffer and the next, under
-    /// `AXIS_ORDER_COPIES` (`bvh::watertight_ray` says why), else 0.
-    axis_copy_stride: u32,
-    _pad: u32,
+    _pad_a: u32,
+    _pad_b: u32,
     /// The instance tree's only leaf, under `SINGLE_INSTANCE` (zeroed otherwise). A uniform
     /// read the same by every lane is a constant operand on NVIDIA, where a storage read takes a
     /// load and registers for the whole walk: reading the instance as constants made tray_racing's
-    /// rays 1.3 % faster on an H200 (docs/BENCHMARKS.md).
+    /// rays 1.3 % faster on an H200 (docs/notes/optimisation.md, "Kept").
     single_instance: Instance,
 }
 

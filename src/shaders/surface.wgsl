@@ -2,7 +2,8 @@
 
 #import bevy_path_tracer::scene_bindings::{INSTANCE_MATERIAL_MASK, Material, Triangle, Vertex, Instance, load_triangle, vertices, instances, materials, TEXTURE_PRESENT, TEXTURE_TWO_CHANNEL, MATERIAL_FLIP_NORMAL_Y}
 #import bevy_path_tracer::bvh::{RayHit, transform_point, transform_vector, transform_normal}
-#import bevy_path_tracer::sampling::orthonormal_basis
+#import bevy_render::maths::{PI_2, orthonormalize}
+#import bevy_path_tracer::maths::decode_octahedral
 #import bevy_path_tracer::textures::{sample_texture, material_uv}
 #import bevy_path_tracer::types::ShadingMaterial
 
@@ -26,26 +27,14 @@ struct Surface {
     absorption: vec3<f32>,
 }
 
-/// Inverse of the octahedral encoding in `scene::mesh::encode_octahedral` (Cigolle et al.,
-/// "A Survey of Efficient Representations for Independent Unit Vectors", JCGT 2014).
-fn decode_octahedral(packed: u32) -> vec3<f32> {
-    let e = unpack2x16snorm(packed);
-    var n = vec3(e, 1.0 - abs(e.x) - abs(e.y));
-    if n.z < 0.0 {
-        let s = select(vec2(-1.0), vec2(1.0), n.xy >= vec2(0.0));
-        n = vec3((1.0 - abs(n.yx)) * s, n.z);
-    }
-    return normalize(n);
-}
-
 /// Bit 16 of `Vertex::tangent`: the vertex has a tangent.
 const TANGENT_PRESENT: u32 = 0x10000u;
 const TANGENT_NEGATIVE_BITANGENT: u32 = 0x8000u;
 
-/// Inverse of `scene::mesh::encode_tangent`: the tangent as an angle about the decoded normal.
+/// Inverse of `maths::encode_tangent`: the tangent as an angle about the decoded normal.
 fn decode_tangent(packed: u32, n: vec3<f32>) -> vec3<f32> {
-    let angle = f32(packed & 0x7fffu) * (6.283185307179586 / 32768.0);
-    let basis = orthonormal_basis(n);
+    let angle = f32(packed & 0x7fffu) * (PI_2 / 32768.0);
+    let basis = orthonormalize(n);
     return cos(angle) * basis[0] + sin(angle) * basis[1];
 }
 

@@ -30,7 +30,7 @@ struct View {
     sample_lanes: u32,
     /// Blocks per row of a workgroup's tile; it has 64 / sample_lanes / tile_width rows.
     tile_width: u32,
-    /// Paths in flight per wave of the wavefront schedule (`trace::dispatch::WaveLayout`).
+    /// Paths in flight per wave of the wavefront schedule (`trace::schedule::WaveLayout`).
     wave_paths: u32,
     /// Shadow rays a path vertex can queue under the wavefront schedule: one per light slot the
     /// scene uses.
@@ -38,7 +38,7 @@ struct View {
 }
 
 /// The view's environment: what escaping rays see, with the sizes of its two textures (see
-/// `trace::environment`). `total` is the luminance sum that normalises texel probabilities; 0
+/// `view::environment_map`). `total` is the luminance sum that normalises texel probabilities; 0
 /// turns environment sampling off. 80 bytes.
 struct Environment {
     env_from_world: mat4x4<f32>,
@@ -59,58 +59,6 @@ const LIGHT_SAMPLING_BSDF: u32 = 2u;
 struct AccumulatedPixel {
     sum: vec4<f32>,
     compensation: vec4<f32>,
-}
-
-/// A ray for the batch ray-cast entry point. 32 bytes.
-struct CastRay {
-    origin: vec3<f32>,
-    t_max: f32,
-    direction: vec3<f32>,
-    _pad: u32,
-}
-
-/// The closest hit of a `CastRay`: `instance == NO_HIT` for a miss. `triangle` is the leaf-order
-/// index within the instance's mesh; `barycentrics` are the weights of vertices b and c. 24 bytes.
-struct CastHit {
-    t: f32,
-    instance: u32,
-    triangle: u32,
-    _pad: u32,
-    barycentrics: vec2<f32>,
-}
-
-/// The camera of the ray-throughput benchmark (`throughput.rs`): the ray through the centre of
-/// pixel (x, y) of a `size` image has direction forward + (2(x + ½)/w − 1)·right +
-/// (1 − 2(y + ½)/h)·up, unnormalised. `seed` varies the secondary rays. 64 bytes.
-struct ThroughputView {
-    eye: vec3<f32>,
-    seed: u32,
-    forward: vec3<f32>,
-    width: u32,
-    right: vec3<f32>,
-    height: u32,
-    up: vec3<f32>,
-    _pad: u32,
-}
-
-/// A primary hit kept for the secondary-ray dispatch: the offset origin of its secondary ray and
-/// the facing geometric normal, octahedral in two unorm16 (`normal == NO_HIT`: the primary ray
-/// missed, a value the encoding never produces). 16 bytes.
-struct ThroughputHit {
-    origin: vec3<f32>,
-    normal: u32,
-}
-
-/// What `kernel_times.wgsl` sums: a trace pass's timestamps, one after each dispatch
-/// (`trace::kernel_times`). 16 bytes.
-struct KernelTimeParams {
-    /// Dispatches timed one by one: interval i runs from stamp i to stamp i + 1.
-    timed: u32,
-    /// 1 if one more stamp closes the dispatches after the timed ones (too many to time apart).
-    tail: u32,
-    /// Milliseconds per timestamp tick.
-    period_ms: f32,
-    spare: u32,
 }
 
 const NO_HIT: u32 = 0xffffffffu;
@@ -137,39 +85,3 @@ struct ShadingMaterial {
     /// Thin-walled: the interface is a sheet, not the boundary of a solid.
     thin: u32,
 }
-
-/// One query of the BSDF probe (`bsdf_probe.wgsl`): `lobe` is one of the `PROBE_LOBE_*`
-/// values; the probe samples the lobe with `u` and evaluates it at `wi`. 128 bytes.
-struct ProbeQuery {
-    material: ShadingMaterial,
-    wo: vec3<f32>,
-    lobe: u32,
-    wi: vec3<f32>,
-    _pad: u32,
-    u: vec3<f32>,
-    _pad_u: u32,
-}
-
-/// The probe's answer: the sample (`sampled_*`), the lobe's eval and pdf at the sampled
-/// direction (`resampled_*`, for agreement checks), and at the query's `wi` (`eval_f`,
-/// `eval_pdf`). 80 bytes.
-struct ProbeResult {
-    sampled_wi: vec3<f32>,
-    sampled_pdf: f32,
-    sampled_f: vec3<f32>,
-    sampled_flags: u32,
-    resampled_f: vec3<f32>,
-    resampled_pdf: f32,
-    eval_f: vec3<f32>,
-    eval_pdf: f32,
-    _pad: vec4<f32>,
-}
-
-const PROBE_LOBE_LAMBERT: u32 = 0u;
-const PROBE_LOBE_GGX: u32 = 1u;
-const PROBE_LOBE_DIELECTRIC: u32 = 2u;
-const PROBE_LOBE_THIN_DIELECTRIC: u32 = 3u;
-const PROBE_LOBE_MATERIAL: u32 = 4u;
-/// A deliberately wrong pairing for the χ² test's negative control: bounded VNDF samples with
-/// the unbounded sampler's density.
-const PROBE_LOBE_WRONG_PDF: u32 = 5u;

@@ -2,7 +2,7 @@
 #import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
 #import bevy_path_tracer::rng::rng_seed
 
-// The wavefront schedule (`trace::dispatch::TraceSchedule::Wavefront`; Laine, Karras and Aila,
+// The wavefront schedule (`TraceSchedule::Wavefront`; Laine, Karras and Aila,
 // "Megakernels Considered Harmful: Wavefront Path Tracing on GPUs", HPG 2013). A wave of paths
 // lives in `paths`; each bounce alternates two kernels over queues of path indices:
 // `wave_trace` traces every live path's ray (and the previous bounce's shadow rays),
@@ -35,15 +35,15 @@ struct WaveControl {
     entries: array<u32>,
 }
 
-@group(1) @binding(5) var<storage, read_write> control: WaveControl;
+@group(2) @binding(0) var<storage, read_write> control: WaveControl;
 /// The wave's paths, in 16-byte chunks in structure-of-arrays order (`path_chunk`), and their
 /// closest hits in 8-byte chunks (`hit_chunk`). With whole structs at an 80-byte stride
 /// (`array<PathState>`), `wave_generate`, which only writes paths, ran at a tenth of the memory's
-/// bandwidth on an H200 (kernel timings, docs/BENCHMARKS.md), as if each member word were
+/// bandwidth on an H200 (kernel timings, docs/notes/optimisation.md), as if each member word were
 /// stored on its own, touching a cache sector per thread. A chunk of a warp's paths is 512
 /// contiguous bytes, one vector store per thread, and the change took a third off the frame.
-@group(1) @binding(6) var<storage, read_write> paths: array<vec4<u32>>;
-@group(1) @binding(7) var<storage, read_write> hits: array<vec2<u32>>;
+@group(2) @binding(1) var<storage, read_write> paths: array<vec4<u32>>;
+@group(2) @binding(2) var<storage, read_write> hits: array<vec2<u32>>;
 
 // A path's chunks: (o, bsdf_pdf), (d, bounce with bsdf_delta in bit 31), (throughput, rng),
 // (radiance, shadow_count), and (absorption, unused) only where transmission is compiled in.
@@ -118,7 +118,7 @@ struct WaveArgs {
     trace: array<u32, 4>,
 }
 
-@group(2) @binding(0) var<storage, read_write> wave_args: WaveArgs;
+@group(3) @binding(0) var<storage, read_write> wave_args: WaveArgs;
 
 const WAVE_WORKGROUP_SIZE: u32 = 64u;
 
@@ -285,7 +285,7 @@ fn wave_advance() {
 }
 
 /// Adds each block's samples in this wave to its pixels, in sample order. One thread per block,
-/// over a two-dimensional grid of workgroups (`trace::dispatch::WaveLayout::gather_workgroups`).
+/// over a two-dimensional grid of workgroups (`trace::schedule::WaveLayout::gather_workgroups`).
 @compute @workgroup_size(64, 1, 1)
 fn wave_gather(@builtin(workgroup_id) group: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     let blocks = wave_blocks();

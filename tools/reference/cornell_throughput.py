@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Mitsuba 3's path-tracing throughput on its built-in Cornell box (`mi.cornell_box()`, the
 `path` integrator with next-event estimation and MIS), the anchor that the Rust tracer's
-`examples/bench.rs` is compared with on the same GPU.
+`benches/bench.rs` is compared with on the same GPU.
 
     python tools/reference/cornell_throughput.py [--variant cuda_ad_rgb] [--size 1920x1080]
         [--spp 1,4,64] [--max-depth 8,9] [--runs 5] [--json out.json]

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Times two builds of the ray and path-tracing benchmarks against each other on the device
+# machine, interleaved round by round so that both see the same clocks: `rays` on tray_racing's
+# Cornell box and on its 8.4 M-triangle terrain, `bench` on the Cornell box at 1080p, depth 8.
+# Needs the kit pack.sh makes (carry `.bench_kit` and `.gl`). Results go under $OUT; the last
+# thing printed is the table.
+#
+#   bash benches/device/run.sh [ROUNDS]
+set -u
+rounds=${1:-3}
+for f in .gl/*.deb; do dpkg -x "$f" /; done
+ldconfig 2>/dev/null
+if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ]; then
+  export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+  export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+fi
+export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
+O=${OUT:-out/device}
+mkdir -p "$O"
+B=$(mktemp -d)
+for f in .bench_kit/*.xz; do
+  n=$(basename "$f" .xz)
+  xz -dc "$f" > "$B/$n" && chmod +x "$B/$n"
+done
+{ nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv; nproc; date -u; } > "$O/machine.txt" 2>&1
+stage() { echo "== $1 $(date -u +%T)" >&2; }
+obj=.bench_kit/cornell_box.obj
+for r in $(seq "$rounds"); do
+  for v in before after; do
+    stage "rays tray-cornell $v $r"
+    timeout 120 "$B/rays-$v" --scenes tray-cornell --tray-cornell "$obj" --iterations 100 \
+      --warmup 10 --json "$O/rays_tc_${v}_$r.json" > "$O/rays_tc_${v}_$r.md" 2>/dev/null
+    stage "bench $v $r"
+    timeout 150 "$B/bench-$v" --spp 1,16 --frames 40 --bounces 8 > "$O/bench_${v}_$r.md" 2>/dev/null
+  done
+done
+for r in $(seq $(( rounds > 2 ? 2 : rounds ))); do
+  for v in before after; do
+    stage "rays terrain $v $r"
+    timeout 200 "$B/rays-$v" --scenes terrain --iterations 100 --warmup 10 \
+      --json "$O/rays_t_${v}_$r.json" > "$O/rays_t_${v}_$r.md" 2>/dev/null
+  done
+done
+stage done
+python3 "$(dirname "$0")/summary.py" "$O" | tee "$O/summary.md"
