@@ -5,7 +5,7 @@
 //! `cargo run --release --example bench -- [--size 1920x1080] [--spp 1,4,16] [--frames 60]
 //! [--bounces 8] [--rr-depth 5] [--light-sampling mis|lights|bsdf] [--target-threads N]
 //! [--schedule megakernel|wavefront] [--wave-memory BYTES] [--merge on|off]
-//! [--kernel-times]
+//! [--axis-copies on|off] [--kernel-times]
 //! [--static-frames 200] [--pipelined] [--fragment-resolve] [--sun] [--all-features]
 //! [--wgsl NAME=FILE ...]`
 //!
@@ -17,7 +17,8 @@
 //!
 //! `--target-threads` and `--schedule` set [`PathTracerDispatch`]: how many threads the
 //! megakernel aims for, and which schedule traces the paths. `--merge off` traces each of the
-//! box's instances through its own BVH instead of one merged BVH ([`PathTracerSceneOptions`]).
+//! box's instances through its own BVH instead of one merged BVH, and `--axis-copies off` keeps one
+//! copy of the triangles instead of one per cyclic axis order ([`PathTracerSceneOptions`]).
 //!
 //! `--kernel-times` turns on `PathTracerTimings::per_kernel` and prints, per row, each
 //! trace kernel's median GPU time per frame and per sample (a timestamp after every dispatch,
@@ -230,6 +231,9 @@ fn main() {
             "--merge" => {
                 options.merge_static_instances =
                     on_off(&arg, &value).unwrap_or_else(|e| panic!("{e}"))
+            }
+            "--axis-copies" => {
+                options.axis_order_copies = on_off(&arg, &value).unwrap_or_else(|e| panic!("{e}"))
             }
             "--wgsl" => wgsl.push(shader_override::parse(&value).unwrap_or_else(|e| panic!("{e}"))),
             other => {

@@ -6,7 +6,7 @@
 //! ```text
 //! cargo run --release --example rays -- [--scenes tray-cornell,tray-cornell-objects,terrain,cornell-box]
 //!     [--size 1920x1080] [--iterations 200] [--warmup 20] [--terrain-res 2048]
-//!     [--tray-cornell FILE.obj] [--merge on|off] [--json OUT.json]
+//!     [--tray-cornell FILE.obj] [--merge on|off] [--axis-copies on|off] [--json OUT.json]
 //!     [--wgsl NAME=FILE ...]
 //! ```
 //!
@@ -15,6 +15,8 @@
 //!
 //! `--merge off` traces every instance through its own BVH under the instance tree, instead of
 //! merging static single-use instances into one (`PathTracerSceneOptions`, on by default).
+//! `--axis-copies off` keeps one copy of the triangles, whose test then permutes each vertex
+//! into the ray's axis order (`PathTracerSceneOptions::axis_order_copies`, on by default).
 //!
 //! Scenes, each with the camera its source uses:
 //! - `tray-cornell`: tray_racing's Cornell box with a monkey head (`../shared/scenes/tray-cornell`,
@@ -54,6 +56,7 @@ struct Options {
     tray_cornell: PathBuf,
     json: Option<PathBuf>,
     merge: bool,
+    axis_copies: bool,
     wgsl: Vec<(String, PathBuf)>,
 }
 
@@ -72,6 +75,7 @@ fn parse() -> Result<Options, String> {
         tray_cornell: PathBuf::from("../shared/scenes/tray-cornell/cornell_box.obj"),
         json: None,
         merge: true,
+        axis_copies: true,
         wgsl: Vec::new(),
     };
     let mut args = std::env::args().skip(1);
@@ -94,6 +98,7 @@ fn parse() -> Result<Options, String> {
             "--json" => o.json = Some(value.into()),
             "--wgsl" => o.wgsl.push(shader_override::parse(&value)?),
             "--merge" => o.merge = on_off(&arg, &value)?,
+            "--axis-copies" => o.axis_copies = on_off(&arg, &value)?,
             other => return Err(format!("unknown option {other}")),
         }
     }
@@ -211,6 +216,7 @@ fn run_scene(name: &str, o: &Options) -> Result<(RayThroughput, PathTracerStats)
     shader_override::apply(&mut app, &o.wgsl)?;
     app.insert_resource(PathTracerSceneOptions {
         merge_static_instances: o.merge,
+        axis_order_copies: o.axis_copies,
     });
     let world = app.world_mut();
     if name == "cornell-box" {

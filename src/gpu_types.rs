@@ -193,8 +193,9 @@ pub struct GpuLightTriangle {
 pub struct GpuSceneInfo {
     pub light_count: u32,
     pub total_light_power: f32,
-    pub _pad_a: u32,
-    pub _pad_b: u32,
+    /// Triangles between one axis-order copy and the next (`AXIS_ORDER_COPIES`), else 0.
+    pub axis_copy_stride: u32,
+    pub _pad: u32,
     /// The instance tree's only leaf when rays skip the tree (`InstanceLevel::is_single`), else
     /// zeroed.
     pub single_instance: GpuInstance,

@@ -176,12 +176,20 @@ pub struct PathTracerSceneOptions {
     /// get faster (a quarter faster on a five-object Cornell box); images do not change beyond
     /// rounding, and a moved instance leaves the merged BVH in the same frame. Default `true`.
     pub merge_static_instances: bool,
+    /// Keep each triangle's vertices in all three cyclic axis orders, so that the watertight
+    /// ray/triangle test reads them in the order its ray needs instead of permuting them per
+    /// test, for scenes of up to 2¹⁸ triangles (larger ones never get them). It triples the
+    /// triangles' GPU memory (48 → 144 bytes a triangle, at most 36 MiB) and made the path
+    /// tracer 2.7 % faster per sample on the 1080p Cornell box on an H100
+    /// (docs/notes/optimisation.md). Default `true`.
+    pub axis_order_copies: bool,
 }
 
 impl Default for PathTracerSceneOptions {
     fn default() -> Self {
         Self {
             merge_static_instances: true,
+            axis_order_copies: true,
         }
     }
 }

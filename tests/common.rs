@@ -119,6 +119,24 @@ pub fn merge_static(app: &mut App, enabled: bool, merged: u32) {
     );
 }
 
+/// Sets [`PathTracerSceneOptions::axis_order_copies`] and runs frames until the render world's
+/// scene has repacked its triangles accordingly.
+pub fn set_axis_copies(app: &mut App, enabled: bool) {
+    app.world_mut()
+        .resource_mut::<PathTracerSceneOptions>()
+        .axis_order_copies = enabled;
+    run_until_scene(
+        app,
+        |s| {
+            format!(
+                "axis-order copies {}, not {enabled}",
+                s.features.axis_order_copies
+            )
+        },
+        |s| s.features.axis_order_copies == enabled,
+    );
+}
+
 /// The scene features the render world's pipelines are compiled for now.
 pub fn scene_features(app: &App) -> bevy_path_tracer::testing::SceneFeatures {
     app.sub_app(bevy::render::RenderApp)

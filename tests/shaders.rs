@@ -161,6 +161,18 @@ fn every_shader_composes_and_validates_with_every_feature_set() {
             });
         }
     }
+    // Triangles in every axis order, with the hit filters that read them as they are.
+    for (alpha, culling) in [(false, false), (true, true)] {
+        for instances in [InstanceLevel::Tree, InstanceLevel::SingleWorldSpace] {
+            compose_all(SceneFeatures {
+                alpha,
+                culling,
+                instances,
+                axis_order_copies: true,
+                ..SceneFeatures::default()
+            });
+        }
+    }
     // Every stack size a scene can ask for.
     for &blas in &bevy_path_tracer::testing::STACK_SIZES {
         compose_all(SceneFeatures::default().with_stacks(blas as usize, blas as usize));

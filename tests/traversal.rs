@@ -3,7 +3,9 @@
 //! instances, including rays through shared edges and vertices, which a watertight test must
 //! never let through.
 
-use crate::common::{GPU, Rng, merge_static, scene_features, spawn_mesh, test_app};
+use crate::common::{
+    GPU, Rng, merge_static, scene_features, set_axis_copies, spawn_mesh, test_app,
+};
 use bevy::math::DVec3;
 use bevy::prelude::*;
 use bevy_path_tracer::diagnostics::{RayHit, cast_rays};
@@ -213,11 +215,17 @@ fn closed_mesh_matches_brute_force_and_never_leaks() {
 
     let mut rng = Rng(1);
     let rays = rays_from_inside(&mut rng, centre, 4000);
-    let hits = cast_rays(&mut t.app, &rays).unwrap();
-    // One mesh: rays walk its BLAS without the instance tree, transformed into it.
-    assert_eq!(scene_features(&t.app).instances, InstanceLevel::Single);
-    check(&scene, &rays, &hits, true);
-    assert_edge_rays_hit(&mut t.app, &mesh, centre, &[centre]);
+    // Both forms of the triangle test: the vertices read in the ray's axis order from their
+    // copies, and permuted per test from one copy.
+    for copies in [true, false] {
+        set_axis_copies(&mut t.app, copies);
+        let hits = cast_rays(&mut t.app, &rays).unwrap();
+        // One mesh: rays walk its BLAS without the instance tree, transformed into it.
+        assert_eq!(scene_features(&t.app).instances, InstanceLevel::Single);
+        check(&scene, &rays, &hits, true);
+        assert_edge_rays_hit(&mut t.app, &mesh, centre, &[centre]);
+    }
+    set_axis_copies(&mut t.app, true);
 
     // From outside: a mix of hits and misses, and a t_max that cuts some hits off.
     let mut outside = Vec::new();
@@ -270,14 +278,17 @@ fn closed_mesh_far_from_the_origin_matches_brute_force_and_never_leaks() {
     );
     let scene = [world_mesh(entity, &mesh, &Transform::IDENTITY)];
     let rays = rays_from_inside(&mut Rng(7), centre, 2000);
-    let hits = cast_rays(&mut t.app, &rays).unwrap();
-    // At the identity, rays go into the BLAS untransformed.
-    assert_eq!(
-        scene_features(&t.app).instances,
-        InstanceLevel::SingleWorldSpace
-    );
-    check(&scene, &rays, &hits, true);
-    assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &[centre]);
+    for copies in [true, false] {
+        set_axis_copies(&mut t.app, copies);
+        let hits = cast_rays(&mut t.app, &rays).unwrap();
+        // At the identity, rays go into the BLAS untransformed.
+        assert_eq!(
+            scene_features(&t.app).instances,
+            InstanceLevel::SingleWorldSpace
+        );
+        check(&scene, &rays, &hits, true);
+        assert_edge_rays_hit(&mut t.app, &mesh, Vec3::ZERO, &[centre]);
+    }
 }
 
 /// An axis-aligned closed box whose vertices, edges and faces lie on the CWBVH's quantisation

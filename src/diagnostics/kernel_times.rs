@@ -59,19 +59,19 @@ pub struct PathTracerTimings {
 pub enum TraceKernel {
     /// The megakernel schedule's single dispatch: every path from camera to end.
     Megakernel,
-    /// Wavefront: paths started at the camera (`wave_generate`).
+    /// Wavefront (`trace::schedule::WaveKernel` says what each does): `wave_generate`.
     Generate,
-    /// Wavefront: the camera rays' traversal (the first `wave_trace` of a wave).
+    /// Wavefront: the camera rays' `wave_trace`.
     CameraRays,
-    /// Wavefront: every later `wave_trace`, a bounce's shadow rays and the next bounce's rays.
+    /// Wavefront: every later `wave_trace`.
     Trace,
-    /// Wavefront: scattering at the hits, light sampling included (`wave_shade`).
+    /// Wavefront: `wave_shade`.
     Shade,
-    /// Wavefront: the single-thread queue swap between bounces (`wave_advance`).
+    /// Wavefront: `wave_advance`.
     Advance,
-    /// Wavefront: the wave's samples added to the image (`wave_gather`).
+    /// Wavefront: `wave_gather`.
     Gather,
-    /// Wavefront: the single-thread start of the next wave (`wave_next`).
+    /// Wavefront: `wave_next`.
     Next,
     /// Dispatches past the most a frame can time one by one ([`MAX_TIMESTAMPS`]), timed as one.
     Untimed,

@@ -33,6 +33,10 @@ pub struct SceneFeatures {
     pub tlas_stack: u32,
     /// How rays reach the BLASes.
     pub instances: InstanceLevel,
+    /// The triangle buffer holds each triangle in all three cyclic axis orders
+    /// (`geometry::append_axis_order_copies`), so the triangle test reads them in its ray's
+    /// order.
+    pub axis_order_copies: bool,
 }
 
 /// How rays reach a scene's BLASes: through the instance tree, or straight into its one leaf.
@@ -85,6 +89,7 @@ impl Default for SceneFeatures {
             blas_stack: 16,
             tlas_stack: 8,
             instances: InstanceLevel::Tree,
+            axis_order_copies: false,
         }
     }
 }
@@ -101,6 +106,9 @@ impl SceneFeatures {
         blas_stack: BLAS_STACK_SIZE as u32,
         tlas_stack: TLAS_STACK_SIZE as u32,
         instances: InstanceLevel::Tree,
+        // Without copies the triangle test reads the first copy, which is the triangles as they
+        // are, so this form traces any scene's buffer.
+        axis_order_copies: false,
     };
 
     /// What `materials` use.
@@ -155,6 +163,7 @@ impl SceneFeatures {
             self.instances == InstanceLevel::SingleWorldSpace,
             "WORLD_SPACE_INSTANCE",
         );
+        add(self.axis_order_copies, "AXIS_ORDER_COPIES");
         defs.push(ShaderDefVal::UInt(
             "BLAS_STACK_SIZE".into(),
             self.blas_stack,

@@ -74,6 +74,8 @@ struct Layout {
     instances: InstanceLevel,
     merged_blas: Option<Arc<Blas>>,
     merged_instances: u32,
+    /// Triangles per axis-order copy in the triangle buffer, 0 without copies.
+    axis_copy_stride: u32,
 }
 
 impl InstanceBuffers {
@@ -118,6 +120,7 @@ impl InstanceBuffers {
             .unwrap_or(1);
         self.features = SceneFeatures {
             instances: layout.instances,
+            axis_order_copies: layout.axis_copy_stride != 0,
             ..SceneFeatures::of(&placement.materials).with_stacks(blas_depth, layout.tlas_depth)
         };
         self.tlas_nodes = Some(storage_buffer(
@@ -163,8 +166,8 @@ impl InstanceBuffers {
         let info = GpuSceneInfo {
             light_count: lights.len() as u32,
             total_light_power: weights.iter().sum::<f64>() as f32,
-            _pad_a: 0,
-            _pad_b: 0,
+            axis_copy_stride: layout.axis_copy_stride,
+            _pad: 0,
             single_instance: if layout.instances.is_single() {
                 layout.ordered[0]
             } else {
@@ -317,6 +320,7 @@ fn lay_out(
         tlas_depth: tlas.depth,
         merged_blas: merged.map(|(_, b)| b.clone()),
         merged_instances: sources.map_or(0, |s| s.len() as u32),
+        axis_copy_stride: geometry.copy_stride,
     }
 }
 

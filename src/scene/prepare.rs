@@ -70,6 +70,7 @@ pub(crate) struct SceneState {
     instances: InstanceBuffers,
     punctual: PunctualLightBuffer,
     merge_enabled: bool,
+    axis_copies_enabled: bool,
 }
 
 /// The scene as the passes that trace it see it: the bind group, when it changed, and what it
@@ -141,7 +142,8 @@ pub(crate) fn prepare_scene(
     options: Option<Res<PathTracerSceneOptions>>,
 ) {
     let (scene, s) = (&mut *scene, &mut *state);
-    let merge = options.is_none_or(|o| o.merge_static_instances);
+    let merge = options.as_ref().is_none_or(|o| o.merge_static_instances);
+    let axis_copies = options.as_ref().is_none_or(|o| o.axis_order_copies);
     let mut changes = Changes::default();
     if s.specular_albedo.is_none() {
         s.specular_albedo = Some(specular_albedo_texture(&device, &queue));
@@ -159,9 +161,12 @@ pub(crate) fn prepare_scene(
     let recheck = s.merging.tick();
     let merge_landed = s.merging.poll();
     let mut repacked = false;
-    if blas.meshes || merge_landed || s.geometry.nodes.is_none() {
+    let copies_toggled = axis_copies != std::mem::replace(&mut s.axis_copies_enabled, axis_copies);
+    if blas.meshes || merge_landed || copies_toggled || s.geometry.nodes.is_none() {
         let merged = s.merging.ready().map(|m| m.blas.clone());
-        let repack = s.geometry.update(&device, &s.blases, merged.as_ref());
+        let repack = s
+            .geometry
+            .update(&device, &s.blases, merged.as_ref(), axis_copies);
         changes.add(repack.repacked, repack.image_changed);
         repacked = repack.repacked;
     }

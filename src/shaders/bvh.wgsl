@@ -58,7 +58,68 @@ fn intersect_aabb(o: vec3<f32>, inv_d: vec3<f32>, t_max: f32, bmin: vec3<f32>, b
 // A ray prepared for the watertight test of Woop, Benthin & Wald, "Watertight Ray/Triangle
 // Intersection", JCGT 2013: the axis of largest |d| becomes z and a shear maps d onto +z, so that
 // neighbouring triangles evaluate their shared edge with the same arithmetic and no ray slips
-// between them.
+// between them. Two forms: with the vertices stored in every axis order, or permuted per test.
+#ifdef AXIS_ORDER_COPIES
+/// With `AXIS_ORDER_COPIES` the triangle buffer holds every triangle three times, in the three
+/// cyclic axis orders (`scene::geometry::append_axis_order_copies`), and a ray reads the copy whose
+/// third coordinate is its axis of largest |d|. The permutation then costs an address per ray
+/// rather than arithmetic per test, and a sheared coordinate is one fused multiply-add, a[kx] −
+/// Sx·a[kz], as in Woop et al.; with the order chosen per test instead, the path tracer took
+/// 2.7 % longer per sample on the Cornell box on an H100, and tray_racing's Cornell-box rays 3 %
+/// longer on an H200 (docs/notes/optimisation.md). kx and ky are not swapped
+/// for d[kz] < 0: that only negates all three edge functions, and both windings count as hits.
+struct WatertightRay {
+    /// The origin in the copy's axis order.
+    origin: vec3<f32>,
+    /// Sx, Sy and Sz: d[kx]/d[kz], d[ky]/d[kz] and 1/d[kz].
+    shear: vec3<f32>,
+    /// The first triangle of the ray's copy.
+    copy_base: u32,
+}
+
+fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
+    let a = abs(d);
+    let z_is_x = a.x > a.y && a.x > a.z;
+    let z_is_y = !z_is_x && a.y > a.z;
+    // Copy 1 holds (y, z, x), copy 2 (z, x, y), copy 0 the triangles as they are.
+    let rd = select(select(d, d.zxy, z_is_y), d.yzx, z_is_x);
+    var r: WatertightRay;
+    r.origin = select(select(o, o.zxy, z_is_y), o.yzx, z_is_x);
+    r.shear = vec3(rd.x / rd.z, rd.y / rd.z, 1.0 / rd.z);
+    r.copy_base = select(select(0u, 2u, z_is_y), 1u, z_is_x) * scene_info.axis_copy_stride;
+    return r;
+}
+
+/// Triangle `index` of the buffer as the triangle test of ray `r` reads it.
+fn test_triangle(r: WatertightRay, index: u32) -> Triangle {
+    return load_triangle(r.copy_base + index);
+}
+
+/// Triangle `index` as it is, for the hit filters, which decide facing in the mesh's own axes:
+/// `tested` is in the ray's axis order, so the first copy is read.
+fn own_triangle(tested: Triangle, index: u32) -> Triangle {
+    return load_triangle(index);
+}
+
+/// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both
+/// windings count as hits. The vertices are in `r`'s axis order (`test_triangle`).
+fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
+    let a = pa - r.origin;
+    let b = pb - r.origin;
+    let c = pc - r.origin;
+    let ax = a.x - r.shear.x * a.z;
+    let ay = a.y - r.shear.y * a.z;
+    let bx = b.x - r.shear.x * b.z;
+    let by = b.y - r.shear.y * b.z;
+    let cx = c.x - r.shear.x * c.z;
+    let cy = c.y - r.shear.y * c.z;
+    let e = edge_functions(ax, ay, bx, by, cx, cy);
+    if edges_miss(e) {
+        return vec3(INF, 0.0, 0.0);
+    }
+    return hit_from_edges(t_max, e, (e.x * a.z + e.y * b.z + e.z * c.z) * r.shear.z);
+}
+#else
 /// The permutation and shear are folded into three row vectors, so that a vertex's sheared
 /// coordinates are dot products: `row_x` is 1 at kx and −d[kx]/d[kz] at kz, `row_y` likewise,
 /// `row_z` is 1/d[kz] at kz. The other entries are exact zeros, so each dot product evaluates
@@ -97,6 +158,16 @@ fn watertight_ray(o: vec3<f32>, d: vec3<f32>) -> WatertightRay {
     return r;
 }
 
+/// Triangle `index` of the buffer as the triangle test reads it: as it is, without copies.
+fn test_triangle(r: WatertightRay, index: u32) -> Triangle {
+    return load_triangle(index);
+}
+
+/// Triangle `index` as it is, for the hit filters: the one tested, without copies.
+fn own_triangle(tested: Triangle, index: u32) -> Triangle {
+    return tested;
+}
+
 /// Returns (t, barycentric b, barycentric c) of a hit closer than `t_max`, or t = INF. Both windings count as hits.
 fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>, pc: vec3<f32>) -> vec3<f32> {
     let a = pa - r.origin;
@@ -116,9 +187,10 @@ fn intersect_triangle(r: WatertightRay, t_max: f32, pa: vec3<f32>, pb: vec3<f32>
     // form ran 1.8 % slower on an H200 (docs/notes/optimisation.md).
     return hit_from_edges(t_max, e, e.x * dot(a, r.row_z) + e.y * dot(b, r.row_z) + e.z * dot(c, r.row_z));
 }
+#endif
 
 /// The watertight test's edge functions (u, v, w) of a triangle whose vertices, translated to
-/// the ray's origin and sheared, are (ax, ay), (bx, by), (cx, cy).
+/// the ray's origin and sheared, are (ax, ay), (bx, by), (cx, cy): shared by both forms.
 fn edge_functions(ax: f32, ay: f32, bx: f32, by: f32, cx: f32, cy: f32) -> vec3<f32> {
     return vec3(cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax);
 }
@@ -330,11 +402,11 @@ fn accept_hit(inst: Instance, tri: Triangle, local: u32, barycentrics: vec2<f32>
 /// Tests leaf-order triangle `local` of the instance and records an accepted hit closer than
 /// `hit.t`; returns whether it did.
 fn intersect_triangle_at(inst: Instance, instance_index: u32, wray: WatertightRay, d: vec3<f32>, local: u32, flags: u32, seed: u32, hit: ptr<function, RayHit>) -> bool {
-    let tri = load_triangle(inst.triangle_offset + local);
+    let tri = test_triangle(wray, inst.triangle_offset + local);
     let h = intersect_triangle(wray, (*hit).t, tri.a, tri.b, tri.c);
     var accepted = h.x < (*hit).t;
 #ifdef HIT_FILTER
-    accepted = accepted && accept_hit(inst, tri, local, h.yz, d, flags, seed);
+    accepted = accepted && accept_hit(inst, own_triangle(tri, inst.triangle_offset + local), local, h.yz, d, flags, seed);
 #endif
     if accepted {
         // A merged instance's hit is its source's, which is what shading reads.

@@ -157,8 +157,10 @@ struct SceneInfo {
     light_count: u32,
     /// Sum over emissive triangles of luminance(Le) · area: the light-selection normaliser.
     total_light_power: f32,
-    _pad_a: u32,
-    _pad_b: u32,
+    /// Triangles between one axis-order copy of the triangle buffer and the next, under
+    /// `AXIS_ORDER_COPIES` (`bvh::watertight_ray` says why), else 0.
+    axis_copy_stride: u32,
+    _pad: u32,
     /// The instance tree's only leaf, under `SINGLE_INSTANCE` (zeroed otherwise). A uniform
     /// read the same by every lane is a constant operand on NVIDIA, where a storage read takes a
     /// load and registers for the whole walk: reading the instance as constants made tray_racing's
