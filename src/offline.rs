@@ -7,16 +7,18 @@
 pub use crate::maths::luminance;
 pub use crate::view::readback::RenderedImage;
 
+use crate::PathTracerPlugin;
 use crate::scene::GpuScene;
 use crate::scene_file::{
     CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
 };
-use crate::settings::{PathTracerDispatch, TraceSchedule};
+use crate::settings::{
+    MotionPreview, PathTracer, PathTracerDispatch, PathTracerStats, TraceSchedule,
+};
 use crate::trace::pipelines::PathTracePipelines;
 use crate::trace::schedule::TRACE_WORKGROUP_SIZE;
 use crate::view::accumulation::{ViewAccumulation, accumulation_bytes};
 use crate::view::readback::decode_accumulation;
-use crate::{MotionPreview, PathTracer, PathTracerPlugin, PathTracerStats};
 use bevy::app::{PluginGroupBuilder, Plugins};
 use bevy::asset::UnapprovedPathMode;
 use bevy::camera::RenderTarget;

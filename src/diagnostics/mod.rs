@@ -20,10 +20,10 @@ pub use kernel_times::{
 };
 pub use ray_cast::{RayHit, cast_rays};
 
-use crate::PathTracerSystems;
 use crate::gpu_types::bindings::{read_only_storage, uniform};
 use crate::scene::SceneBindGroupLayout;
 use crate::scene::features::SceneFeatures;
+use crate::stages::PathTracerSystems;
 use bevy::asset::{embedded_asset, load_embedded_asset};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -79,7 +79,7 @@ impl Plugin for PathTracerDiagnosticsPlugin {
     }
 
     fn finish(&self, app: &mut App) {
-        let Some(render_app) = crate::supported_render_app(app) else {
+        let Some(render_app) = crate::stages::supported_render_app(app) else {
             return;
         };
         render_app

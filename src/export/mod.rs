@@ -28,13 +28,7 @@ use std::borrow::Cow;
 use std::fmt;
 use std::path::Path;
 
-/// The key of bevy_path_tracer's own data in a glTF object's `extras`. On a light of
-/// `KHR_lights_punctual`: `{"bevy_path_tracer": {"radius": r}}`, the radius in metres of a
-/// `PointLight` or `SpotLight` that is a sphere light, or `{"bevy_path_tracer":
-/// {"sun_disc_angular_diameter": a}}`, a directional light's [`crate::SunDisc`] in radians
-/// (glTF lights are points). Bevy's loader keeps `extras` as `GltfExtras`, and
-/// [`crate::PathTracerPlugin`] puts both back; `tools/reference` reads the same key.
-pub const EXTRAS_KEY: &str = "bevy_path_tracer";
+pub use crate::scene::gltf_extras::EXTRAS_KEY;
 
 /// Why a scene could not be written.
 #[derive(Debug)]

@@ -14,6 +14,7 @@ pub(crate) mod energy;
 mod extract;
 pub(crate) mod features;
 mod geometry;
+pub(crate) mod gltf_extras;
 mod instances;
 pub(crate) mod lights;
 pub(crate) mod material;
@@ -26,7 +27,7 @@ pub(crate) mod textures;
 pub use prepare::GpuScene;
 pub(crate) use prepare::SceneBindGroupLayout;
 
-use crate::PathTracerSystems;
+use crate::stages::PathTracerSystems;
 use bevy::prelude::*;
 use bevy::render::{ExtractSchedule, Render, extract_resource::ExtractResourcePlugin};
 use extract::{ExtractedScene, extract_scene};
@@ -40,14 +41,16 @@ impl Plugin for ScenePlugin {
     fn build(&self, app: &mut App) {
         crate::shaders::load_scene_libraries(app);
         app.register_type::<lights::punctual::SunDisc>()
-            .register_type::<crate::PathTracerSceneOptions>()
-            .init_resource::<crate::PathTracerSceneOptions>()
-            .add_plugins(ExtractResourcePlugin::<crate::PathTracerSceneOptions>::default())
-            .add_systems(PostUpdate, crate::scene_file::apply_gltf_light_extras);
+            .register_type::<crate::settings::PathTracerSceneOptions>()
+            .init_resource::<crate::settings::PathTracerSceneOptions>()
+            .add_plugins(ExtractResourcePlugin::<
+                crate::settings::PathTracerSceneOptions,
+            >::default())
+            .add_systems(PostUpdate, gltf_extras::apply_gltf_light_extras);
     }
 
     fn finish(&self, app: &mut App) {
-        let Some(render_app) = crate::supported_render_app(app) else {
+        let Some(render_app) = crate::stages::supported_render_app(app) else {
             return;
         };
         render_app

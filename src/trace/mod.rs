@@ -20,7 +20,7 @@ pub(crate) mod schedule;
 pub(crate) mod timing;
 mod wavefront;
 
-use crate::PathTracerSystems;
+use crate::stages::PathTracerSystems;
 use bevy::core_pipeline::{Core3d, Core3dSystems, tonemapping::tonemapping};
 use bevy::prelude::*;
 use bevy::render::{Render, RenderApp, RenderStartup, RenderSystems};
@@ -31,10 +31,10 @@ pub(crate) struct TracePlugin;
 impl Plugin for TracePlugin {
     fn build(&self, app: &mut App) {
         let shaders = crate::shaders::load_trace_shaders(app);
-        app.register_type::<crate::PathTracerDispatch>()
-            .init_resource::<crate::PathTracerDispatch>()
+        app.register_type::<crate::settings::PathTracerDispatch>()
+            .init_resource::<crate::settings::PathTracerDispatch>()
             .add_plugins(bevy::render::extract_resource::ExtractResourcePlugin::<
-                crate::PathTracerDispatch,
+                crate::settings::PathTracerDispatch,
             >::default());
         if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
             render_app.insert_resource(shaders);
@@ -42,7 +42,7 @@ impl Plugin for TracePlugin {
     }
 
     fn finish(&self, app: &mut App) {
-        let Some(render_app) = crate::supported_render_app(app) else {
+        let Some(render_app) = crate::stages::supported_render_app(app) else {
             return;
         };
         render_app

@@ -9,7 +9,7 @@ mod panel;
 mod save;
 
 use crate::settings::{PathTracer, PathTracerStats};
-use crate::{AccumulationRead, ReadAccumulation, RenderedImage};
+use crate::view::readback::{AccumulationRead, ReadAccumulation, RenderedImage};
 use bevy::camera::{Exposure, RenderTarget};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RenderDiagnosticsPlugin;

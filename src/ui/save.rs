@@ -3,7 +3,7 @@
 
 use super::{ImageSaved, PathTracerUi};
 use crate::output::{write_exr, write_png};
-use crate::{AccumulationRead, RenderedImage};
+use crate::view::readback::{AccumulationRead, RenderedImage};
 use bevy::prelude::*;
 use std::path::{Path, PathBuf};
 

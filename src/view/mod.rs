@@ -8,7 +8,7 @@ mod environment_map;
 mod extract;
 pub(crate) mod readback;
 
-use crate::PathTracerSystems;
+use crate::stages::PathTracerSystems;
 use accumulation::{ViewLayouts, prepare_accumulation};
 use bevy::prelude::*;
 use bevy::render::{ExtractSchedule, Render, RenderApp, RenderSystems};
@@ -33,7 +33,7 @@ impl Plugin for ViewPlugin {
     }
 
     fn finish(&self, app: &mut App) {
-        let Some(render_app) = crate::supported_render_app(app) else {
+        let Some(render_app) = crate::stages::supported_render_app(app) else {
             return;
         };
         render_app
