@@ -2,8 +2,8 @@
 # Times two builds of the ray and path-tracing benchmarks against each other on the device
 # machine, interleaved round by round so that both see the same clocks: `rays` on tray_racing's
 # Cornell box and on its 8.4 M-triangle terrain, `bench` on the Cornell box at 1080p, depth 8.
-# Needs the kit pack.sh makes (carry `.bench_kit` and `.gl`). Results go under $OUT; the last
-# thing printed is the table.
+# Needs the kit pack.sh makes (carry `.bench_kit` and `.gl`). Results go under $OUT (the table
+# in summary.md, every output in all.tar.gz); the last thing printed is the table.
 #
 #   bash benches/device/run.sh [ROUNDS]
 set -u
@@ -43,3 +43,6 @@ for r in $(seq $(( rounds > 2 ? 2 : rounds ))); do
 done
 stage done
 python3 "$(dirname "$0")/summary.py" "$O" | tee "$O/summary.md"
+# The device returns at most eight files: everything else travels in one archive.
+(cd "$O" && tar -czf all.tar.gz --exclude all.tar.gz --exclude summary.md --exclude machine.txt . \
+  && find . -maxdepth 1 -type f ! -name all.tar.gz ! -name summary.md ! -name machine.txt -delete)
