@@ -211,5 +211,18 @@ fn the_gpu_time_covers_every_frame_since_the_image_restarted() {
             later > first,
             "{schedule:?}: {later} s at 8 spp against {first} s at 4"
         );
+        // A camera back in raster keeps no timer.
+        assert_eq!(bevy_path_tracer::testing::traced_view_state(&mut app).1, 1);
+        app.world_mut()
+            .get_mut::<PathTracer>(camera)
+            .unwrap()
+            .enabled = false;
+        app.update();
+        app.update();
+        assert_eq!(
+            bevy_path_tracer::testing::traced_view_state(&mut app),
+            (0, 0),
+            "{schedule:?}: the frame plan or the timer outlived the image"
+        );
     }
 }

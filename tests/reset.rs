@@ -466,6 +466,11 @@ fn changes_restart_accumulation_and_toggle_restores_raster() {
     let raster = read_image_target(&mut t.app, &target).unwrap();
     assert_eq!(stats(&t.app, camera), PathTracerStats::default());
     assert!(read_accumulation(&mut t.app, camera).is_none());
+    // The trace stage's per-view state (frame plan, wave buffers) goes with the image.
+    assert_eq!(
+        bevy_path_tracer::testing::traced_view_state(&mut t.app).0,
+        0
+    );
     assert_ne!(
         raster.1, path_traced.1,
         "disabling did not bring raster back"

@@ -452,7 +452,10 @@ impl DispatchTimer for KernelTimer {
 /// for the kernel.
 pub(crate) fn prepare_kernel_timers(
     mut commands: Commands,
-    mut views: Query<(Entity, Option<&mut ViewTimer>), With<ViewAccumulation>>,
+    mut views: Query<
+        (Entity, Option<&mut ViewTimer>, Has<ViewAccumulation>),
+        Or<(With<ViewAccumulation>, With<ViewTimer>)>,
+    >,
     timings: Option<Res<PathTracerTimings>>,
     mut pipelines: ResMut<DiagnosticPipelines>,
     cache: Res<PipelineCache>,
@@ -474,11 +477,13 @@ pub(crate) fn prepare_kernel_timers(
         let id = pipelines.queue_kernel_times(&cache);
         cache.get_compute_pipeline(id).cloned()
     });
-    for (entity, timer) in &mut views {
+    for (entity, timer, traced) in &mut views {
+        // A view that went back to raster drops its timer with its image.
+        let sum = if traced { &sum } else { &None };
         let timer = timer.and_then(|t| {
             (t.into_inner().0.as_mut() as &mut dyn Any).downcast_mut::<KernelTimer>()
         });
-        match (timer, &sum) {
+        match (timer, sum) {
             (Some(timer), Some(sum)) => {
                 timer.sum = sum.clone();
                 timer.by_kernel = timings.per_kernel;

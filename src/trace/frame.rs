@@ -120,6 +120,17 @@ pub(crate) fn prepare_trace_frames(
     }
 }
 
+/// Drops the frame plan (and with it the wave buffers) of every view that stopped path tracing:
+/// the view stage removes its accumulation when the camera goes back to raster.
+pub(crate) fn drop_untraced_frames(
+    mut commands: Commands,
+    views: Query<Entity, (With<TraceFrame>, Without<ViewAccumulation>)>,
+) {
+    for entity in &views {
+        commands.entity(entity).remove::<TraceFrame>();
+    }
+}
+
 /// Whether the adapter binds enough storage buffers for the wavefront kernels (warned once
 /// where it does not: the megakernel traces instead).
 fn wavefront_fits(device: &RenderDevice) -> bool {

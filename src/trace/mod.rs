@@ -11,7 +11,7 @@
 //! The pipelines for each scene's features and each target format live in `pipelines`;
 //! `timing` is the hook through which the diagnostics feature times the dispatches.
 
-mod frame;
+pub(crate) mod frame;
 mod pass;
 pub(crate) mod pipelines;
 mod raster;
@@ -49,7 +49,8 @@ impl Plugin for TracePlugin {
             .add_systems(RenderStartup, pipelines::init_path_trace_pipelines)
             .add_systems(
                 Render,
-                frame::prepare_trace_frames.in_set(PathTracerSystems::PrepareFrames),
+                (frame::drop_untraced_frames, frame::prepare_trace_frames)
+                    .in_set(PathTracerSystems::PrepareFrames),
             )
             .add_systems(
                 Render,
