@@ -1,6 +1,6 @@
 """A glTF 2.0 reader (JSON + binary buffers, .gltf and .glb) that converts a scene the way Bevy
 0.19's glTF loader (bevy_gltf 0.19.1, with bevy_pbr's StandardMaterial conversion) does and then
-the way bevy_path_tracer extracts it (src/scene/material.rs, src/scene/lights.rs).
+the way bevy_path_tracer extracts it (src/scene/material.rs, src/scene/lights/punctual.rs).
 
 Pure numpy; no Mitsuba here. Every glTF feature this reader does not reproduce is named in a
 warning (`Scene.warnings`), never dropped silently.
@@ -43,7 +43,7 @@ HANDLED_EXTENSIONS = {
     "KHR_mesh_quantization",
 }
 
-# Where bevy_path_tracer's exporter keeps what glTF has no field for (src/export.rs EXTRAS_KEY):
+# Where bevy_path_tracer's exporter keeps what glTF has no field for (src/scene/gltf_extras.rs EXTRAS_KEY):
 # a light's {"extras": {"bevy_path_tracer": {"radius": r}}} makes it a sphere light.
 EXTRAS_KEY = "bevy_path_tracer"
 
@@ -539,7 +539,7 @@ def load(path, exposure=1.0):
             mine = extras.get(EXTRAS_KEY) if isinstance(extras, dict) else None
             angle = mine.get("sun_disc_angular_diameter") if isinstance(mine, dict) else None
             if isinstance(angle, (int, float)) and math.isfinite(angle) and 0.0 <= angle <= math.pi:
-                # As src/scene/lights.rs directional_light: 1 - cos(a/2) = 2 sin^2(a/4).
+                # As src/scene/lights/punctual.rs directional_light: 1 - cos(a/2) = 2 sin^2(a/4).
                 out.one_minus_cos = float(np.float32(2.0 * math.sin(float(np.float32(angle)) / 4.0) ** 2))
             elif mine is not None:
                 scene.warn(f"light {out.name!r}: extras {EXTRAS_KEY!r} without a valid sun disc ignored")

@@ -16,7 +16,7 @@ Both are double-sided, so nothing depends on which way their windings face.
 - With --sun: a KHR_lights_punctual directional light of 4 lux, white, shining along
   normalize(0.3, -0.7, 0.6) (from behind and above the quad, so its shadow falls towards the
   camera), with a sun disc of angular diameter 0.15 rad in the light's extras
-  ({"bevy_path_tracer": {"sun_disc_angular_diameter": 0.15}}, as src/export.rs writes it): the
+  ({"bevy_path_tracer": {"sun_disc_angular_diameter": 0.15}}, as src/export/lights.rs writes it): the
   shadow's penumbra is some pixels wide.
 """
 
