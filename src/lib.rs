@@ -48,12 +48,10 @@ mod trace;
 pub mod ui;
 mod view;
 
-pub use scene::lights::punctual::SunDisc;
 pub use settings::{
-    LightSampling, MotionPreview, PathTracer, PathTracerDispatch, PathTracerSceneOptions,
-    PathTracerStats, TraceSchedule,
+    LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerDispatch,
+    PathTracerSceneOptions, PathTracerStats, SunDisc, TraceSchedule,
 };
-pub use view::environment::PathTracedEnvironment;
 pub use view::readback::{AccumulationRead, ReadAccumulation, RenderedImage};
 
 /// The types most apps need.

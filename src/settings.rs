@@ -1,5 +1,6 @@
-//! The user-facing settings: the camera components (what to trace, and what has been traced so
-//! far) and the resources for the scene as a whole and for how dispatches use the GPU.
+//! Everything a user sets or reads: the camera components (what to trace, and what has been
+//! traced so far, the environment its rays escape to), the light component a directional light
+//! may carry, and the resources for the scene as a whole and for how dispatches use the GPU.
 
 use bevy::camera::{CameraMainTextureUsages, Hdr};
 use bevy::ecs::{lifecycle::HookContext, world::DeferredWorld};
@@ -236,4 +237,49 @@ pub enum TraceSchedule {
     /// fewer than 13 storage buffers per shader stage (WebGPU's default is 8).
     #[default]
     Wavefront,
+}
+
+/// Lights a path-traced camera's scene with an equirectangular (latitude-longitude) HDR image,
+/// such as a `.hdr` file loaded as an `Image`. The image's centre column looks along −Z, its
+/// top row straight up (+Y). Escaping rays see its radiance times `intensity`, camera rays
+/// included. It takes precedence over the camera's `EnvironmentMapLight` and `Skybox`, which
+/// are traced when it is absent; with none of them, escaping rays see the clear colour.
+#[derive(Component, Reflect, Clone, Debug)]
+#[reflect(Component, Default, Clone)]
+pub struct PathTracedEnvironment {
+    /// The image, in a format `Image::get_color_at` reads (8-bit, 16- or 32-bit float RGBA).
+    pub image: Handle<Image>,
+    /// Radiance scale: each texel's linear value times this is radiance in nits.
+    pub intensity: f32,
+    /// Orientation of the environment in the world.
+    pub rotation: Quat,
+}
+
+impl Default for PathTracedEnvironment {
+    fn default() -> Self {
+        Self {
+            image: Handle::default(),
+            intensity: 1.0,
+            rotation: Quat::IDENTITY,
+        }
+    }
+}
+
+/// Gives a `DirectionalLight` an angular size, so that it casts soft shadows in path-traced
+/// views: the light becomes a uniform disc of this angular diameter around its direction, with
+/// the same illuminance. Bevy's raster ignores it.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Component, Default, Clone)]
+pub struct SunDisc {
+    /// Full apparent angle across the disc, in radians. The Sun seen from Earth is about
+    /// 0.0093 (0.53°).
+    pub angular_diameter: f32,
+}
+
+impl Default for SunDisc {
+    fn default() -> Self {
+        Self {
+            angular_diameter: 0.0093,
+        }
+    }
 }

@@ -42,7 +42,7 @@ pub(super) fn export_lights(world: &mut World, doc: &mut Document) {
         Option<&PointLight>,
         Option<&SpotLight>,
         Option<&DirectionalLight>,
-        Option<&crate::scene::lights::punctual::SunDisc>,
+        Option<&crate::settings::SunDisc>,
     )>();
     // Hidden lights are not traced, so they are not exported either.
     let mut found: Vec<_> = light_query

@@ -36,7 +36,7 @@ pub(crate) fn apply_gltf_light_extras(
         if directional && let Some(angular_diameter) = extras_sun_disc(&extras.value) {
             commands
                 .entity(entity)
-                .insert(super::lights::punctual::SunDisc { angular_diameter });
+                .insert(crate::settings::SunDisc { angular_diameter });
         }
         let Some(radius) = extras_light_radius(&extras.value) else {
             continue;

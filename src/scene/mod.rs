@@ -40,7 +40,7 @@ pub(crate) struct ScenePlugin;
 impl Plugin for ScenePlugin {
     fn build(&self, app: &mut App) {
         crate::shaders::load_scene_libraries(app);
-        app.register_type::<lights::punctual::SunDisc>()
+        app.register_type::<crate::settings::SunDisc>()
             .register_type::<crate::settings::PathTracerSceneOptions>()
             .init_resource::<crate::settings::PathTracerSceneOptions>()
             .add_plugins(ExtractResourcePlugin::<

@@ -5,6 +5,7 @@
 
 use super::environment_map::EnvironmentMap;
 use crate::gpu_types::GpuEnvironment;
+use crate::settings::PathTracedEnvironment;
 use bevy::ecs::entity::{EntityHashMap, EntityHashSet};
 use bevy::platform::collections::HashSet;
 use bevy::prelude::*;
@@ -14,32 +15,6 @@ use bevy::render::render_resource::{
 };
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use std::sync::Arc;
-
-/// Lights a path-traced camera's scene with an equirectangular (latitude-longitude) HDR image,
-/// such as a `.hdr` file loaded as an `Image`. The image's centre column looks along −Z, its
-/// top row straight up (+Y). Escaping rays see its radiance times `intensity`, camera rays
-/// included. It takes precedence over the camera's `EnvironmentMapLight` and `Skybox`, which
-/// are traced when it is absent; with none of them, escaping rays see the clear colour.
-#[derive(Component, Reflect, Clone, Debug)]
-#[reflect(Component, Default, Clone)]
-pub struct PathTracedEnvironment {
-    /// The image, in a format `Image::get_color_at` reads (8-bit, 16- or 32-bit float RGBA).
-    pub image: Handle<Image>,
-    /// Radiance scale: each texel's linear value times this is radiance in nits.
-    pub intensity: f32,
-    /// Orientation of the environment in the world.
-    pub rotation: Quat,
-}
-
-impl Default for PathTracedEnvironment {
-    fn default() -> Self {
-        Self {
-            image: Handle::default(),
-            intensity: 1.0,
-            rotation: Quat::IDENTITY,
-        }
-    }
-}
 
 /// The environment image of a path-traced camera, decoded in the main world. `version` changes
 /// whenever the map does.

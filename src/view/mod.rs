@@ -20,7 +20,7 @@ pub(crate) struct ViewPlugin;
 impl Plugin for ViewPlugin {
     fn build(&self, app: &mut App) {
         crate::shaders::load_view_libraries(app);
-        app.register_type::<environment::PathTracedEnvironment>();
+        app.register_type::<crate::settings::PathTracedEnvironment>();
         let (render_readbacks, main_readbacks) = readback::channels();
         app.insert_resource(main_readbacks)
             .add_systems(First, readback::deliver_readbacks);

@@ -6,6 +6,7 @@ use crate::gpu_types::{
     LIGHT_KIND_SPOT, MAX_PUNCTUAL_LIGHTS,
 };
 use crate::maths::luminance;
+use crate::settings::SunDisc;
 use bevy::light::RectLight;
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
@@ -14,25 +15,6 @@ use bevy::render::{
     render_resource::{Buffer, BufferInitDescriptor, BufferUsages},
     renderer::RenderDevice,
 };
-
-/// Gives a `DirectionalLight` an angular size, so that it casts soft shadows in path-traced
-/// views: the light becomes a uniform disc of this angular diameter around its direction, with
-/// the same illuminance. Bevy's raster ignores it.
-#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
-#[reflect(Component, Default, Clone)]
-pub struct SunDisc {
-    /// Full apparent angle across the disc, in radians. The Sun seen from Earth is about
-    /// 0.0093 (0.53°).
-    pub angular_diameter: f32,
-}
-
-impl Default for SunDisc {
-    fn default() -> Self {
-        Self {
-            angular_diameter: 0.0093,
-        }
-    }
-}
 
 /// Bevy's photometric units as its raster uses them (`bevy_pbr` `render/light.rs`): a point or
 /// spot light of Φ lumens has intensity Φ / 4π candela in every direction (a spot light is not
