@@ -166,6 +166,115 @@ impl CornellBox {
     }
 }
 
+/// A dark stage lit by one of each local light Bevy has, so that raster and the tracer can be
+/// compared light by light: a `RectLight` soft box (its shape shows in the lacquered sphere), a
+/// `SpotLight` with a soft edge and a small `PointLight` with a radius (a sphere light) behind
+/// the spheres. Seen best with `Exposure::BLENDER`.
+pub struct LightsStage;
+
+impl LightsStage {
+    /// The point the demo's camera looks at and turns around.
+    pub const FOCUS: Vec3 = Vec3::new(0.0, 0.55, -0.4);
+
+    /// The demo's camera.
+    pub fn camera_transform() -> Transform {
+        Transform::from_xyz(0.0, 1.7, 4.4).looking_at(Self::FOCUS, Vec3::Y)
+    }
+
+    /// Spawns the stage's meshes and its three lights (no camera). Returns the lights: the
+    /// rect light, the spot light and the point light.
+    pub fn spawn(
+        commands: &mut Commands,
+        meshes: &mut Assets<Mesh>,
+        materials: &mut Assets<StandardMaterial>,
+    ) -> [Entity; 3] {
+        let mut material = |base_color: Color, metallic: f32, perceptual_roughness: f32| {
+            materials.add(StandardMaterial {
+                base_color,
+                metallic,
+                perceptual_roughness,
+                ..default()
+            })
+        };
+        let floor = material(Color::srgb(0.55, 0.55, 0.58), 0.0, 0.5);
+        let wall = material(Color::srgb(0.7, 0.68, 0.64), 0.0, 0.9);
+        // Black lacquer rather than chrome: it mirrors the lights as sharply, but a chrome ball
+        // throws caustics that light sampling cannot find, which stay grainy for thousands of samples.
+        let lacquer = material(Color::srgb(0.02, 0.02, 0.025), 0.0, 0.06);
+        let white = material(Color::srgb(0.85, 0.85, 0.85), 0.0, 0.5);
+        let red = material(Color::srgb(0.75, 0.12, 0.1), 0.0, 0.7);
+        let copper = material(Color::srgb(0.95, 0.64, 0.54), 1.0, 0.4);
+        commands.spawn((
+            Mesh3d(meshes.add(Plane3d::new(Vec3::Y, Vec2::splat(6.0)).mesh().build())),
+            MeshMaterial3d(floor),
+        ));
+        commands.spawn((
+            Mesh3d(meshes.add(Plane3d::new(Vec3::Z, Vec2::new(6.0, 3.0)).mesh().build())),
+            MeshMaterial3d(wall),
+            Transform::from_xyz(0.0, 3.0, -2.0),
+        ));
+        let sphere = meshes.add(Sphere::new(0.5).mesh().uv(96, 48));
+        commands.spawn((
+            Mesh3d(sphere.clone()),
+            MeshMaterial3d(lacquer),
+            Transform::from_xyz(-0.1, 0.5, -0.2),
+        ));
+        commands.spawn((
+            Mesh3d(sphere),
+            MeshMaterial3d(white),
+            Transform::from_xyz(-1.35, 0.5, -0.7),
+        ));
+        commands.spawn((
+            Mesh3d(meshes.add(Cuboid::new(0.7, 0.9, 0.7).mesh().build())),
+            MeshMaterial3d(red),
+            Transform::from_xyz(1.25, 0.45, -0.6).with_rotation(Quat::from_rotation_y(0.6)),
+        ));
+        commands.spawn((
+            Mesh3d(meshes.add(Torus::new(0.12, 0.3).mesh().build())),
+            MeshMaterial3d(copper),
+            Transform::from_xyz(0.95, 0.12, 0.55).with_rotation(Quat::from_rotation_y(0.3)),
+        ));
+
+        // A RectLight shines along its local −Z, which `looking_at` points at the target.
+        let rect = commands.spawn((
+            RectLight {
+                color: Color::srgb(1.0, 0.93, 0.82),
+                intensity: 150_000.0,
+                width: 1.6,
+                height: 0.6,
+                range: 12.0,
+            },
+            Transform::from_xyz(-1.8, 2.6, 1.6).looking_at(Vec3::new(-0.4, 0.0, -0.4), Vec3::Y),
+        ));
+        let rect = rect.id();
+        let spot = commands.spawn((
+            SpotLight {
+                color: Color::srgb(0.6, 0.75, 1.0),
+                intensity: 1_000_000.0,
+                range: 12.0,
+                inner_angle: 0.22,
+                outer_angle: 0.34,
+                shadow_maps_enabled: true,
+                ..default()
+            },
+            Transform::from_xyz(2.6, 3.2, 1.4).looking_at(Vec3::new(1.1, 0.0, -0.5), Vec3::Y),
+        ));
+        let spot = spot.id();
+        let point = commands.spawn((
+            PointLight {
+                color: Color::srgb(1.0, 0.55, 0.2),
+                intensity: 60_000.0,
+                range: 8.0,
+                radius: 0.1,
+                shadow_maps_enabled: true,
+                ..default()
+            },
+            Transform::from_xyz(-0.65, 0.55, -1.45),
+        ));
+        [rect, spot, point.id()]
+    }
+}
+
 /// Veach's multiple-importance-sampling scene (Veach 1997, "Robust Monte Carlo Methods for Light
 /// Transport Simulation", fig. 9.2): four glossy plates of rising roughness, each tilted to
 /// reflect a row of four spherical lights towards the camera, the lights of rising radius and

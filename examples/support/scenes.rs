@@ -9,7 +9,7 @@ use bevy::math::Affine2;
 use bevy::prelude::*;
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat};
 use bevy_path_tracer::prelude::*;
-use bevy_path_tracer::scenes::{CornellBox, VeachMis};
+use bevy_path_tracer::scenes::{CornellBox, LightsStage, VeachMis};
 
 use super::RasterStandIn;
 
@@ -170,11 +170,10 @@ pub fn spawn_scene(
             SceneView::sky(camera, focus, images.add(sky_image()), 16)
         }
         DemoScene::Lights => {
-            lights_scene(commands, meshes, materials);
-            let focus = Vec3::new(0.0, 0.55, -0.4);
+            LightsStage::spawn(commands, meshes, materials);
             SceneView {
-                transform: Transform::from_xyz(0.0, 1.7, 4.4).looking_at(focus, Vec3::Y),
-                focus,
+                transform: LightsStage::camera_transform(),
+                focus: LightsStage::FOCUS,
                 projection: Projection::default(),
                 exposure: Exposure::BLENDER,
                 max_bounces: 8,
@@ -467,98 +466,6 @@ fn glass_scene(
             ..glass(1.5, 0.0, Some((Color::srgb(0.6, 0.8, 1.0), 2.0)))
         })),
         Transform::from_xyz(2.2, 0.45, -0.9).with_rotation(Quat::from_rotation_y(-0.7)),
-    ));
-}
-
-/// A dark stage lit by one of each local light Bevy has, so that raster and the tracer can be
-/// compared light by light: a `RectLight` soft box (its shape shows in the lacquered sphere), a
-/// `SpotLight` with a soft edge and a small `PointLight` with a radius (a sphere light) behind
-/// the spheres.
-fn lights_scene(
-    commands: &mut Commands,
-    meshes: &mut Assets<Mesh>,
-    materials: &mut Assets<StandardMaterial>,
-) {
-    let mut material = |base_color: Color, metallic: f32, perceptual_roughness: f32| {
-        materials.add(StandardMaterial {
-            base_color,
-            metallic,
-            perceptual_roughness,
-            ..default()
-        })
-    };
-    let floor = material(Color::srgb(0.55, 0.55, 0.58), 0.0, 0.5);
-    let wall = material(Color::srgb(0.7, 0.68, 0.64), 0.0, 0.9);
-    // Black lacquer rather than chrome: it mirrors the lights as sharply, but a chrome ball
-    // throws caustics that light sampling cannot find, which stay grainy for thousands of samples.
-    let lacquer = material(Color::srgb(0.02, 0.02, 0.025), 0.0, 0.06);
-    let white = material(Color::srgb(0.85, 0.85, 0.85), 0.0, 0.5);
-    let red = material(Color::srgb(0.75, 0.12, 0.1), 0.0, 0.7);
-    let copper = material(Color::srgb(0.95, 0.64, 0.54), 1.0, 0.4);
-    commands.spawn((
-        Mesh3d(meshes.add(Plane3d::new(Vec3::Y, Vec2::splat(6.0)).mesh().build())),
-        MeshMaterial3d(floor),
-    ));
-    commands.spawn((
-        Mesh3d(meshes.add(Plane3d::new(Vec3::Z, Vec2::new(6.0, 3.0)).mesh().build())),
-        MeshMaterial3d(wall),
-        Transform::from_xyz(0.0, 3.0, -2.0),
-    ));
-    let sphere = meshes.add(Sphere::new(0.5).mesh().uv(96, 48));
-    commands.spawn((
-        Mesh3d(sphere.clone()),
-        MeshMaterial3d(lacquer),
-        Transform::from_xyz(-0.1, 0.5, -0.2),
-    ));
-    commands.spawn((
-        Mesh3d(sphere),
-        MeshMaterial3d(white),
-        Transform::from_xyz(-1.35, 0.5, -0.7),
-    ));
-    commands.spawn((
-        Mesh3d(meshes.add(Cuboid::new(0.7, 0.9, 0.7).mesh().build())),
-        MeshMaterial3d(red),
-        Transform::from_xyz(1.25, 0.45, -0.6).with_rotation(Quat::from_rotation_y(0.6)),
-    ));
-    commands.spawn((
-        Mesh3d(meshes.add(Torus::new(0.12, 0.3).mesh().build())),
-        MeshMaterial3d(copper),
-        Transform::from_xyz(0.95, 0.12, 0.55).with_rotation(Quat::from_rotation_y(0.3)),
-    ));
-
-    // A RectLight shines along its local −Z, which `looking_at` points at the target.
-    commands.spawn((
-        RectLight {
-            color: Color::srgb(1.0, 0.93, 0.82),
-            intensity: 150_000.0,
-            width: 1.6,
-            height: 0.6,
-            range: 12.0,
-        },
-        Transform::from_xyz(-1.8, 2.6, 1.6).looking_at(Vec3::new(-0.4, 0.0, -0.4), Vec3::Y),
-    ));
-    commands.spawn((
-        SpotLight {
-            color: Color::srgb(0.6, 0.75, 1.0),
-            intensity: 1_000_000.0,
-            range: 12.0,
-            inner_angle: 0.22,
-            outer_angle: 0.34,
-            shadow_maps_enabled: true,
-            ..default()
-        },
-        Transform::from_xyz(2.6, 3.2, 1.4).looking_at(Vec3::new(1.1, 0.0, -0.5), Vec3::Y),
-    ));
-    commands.spawn((
-        PointLight {
-            color: Color::srgb(1.0, 0.55, 0.2),
-            intensity: 60_000.0,
-            range: 8.0,
-            radius: 0.1,
-            shadow_maps_enabled: true,
-            ..default()
-        },
-        Transform::from_xyz(-0.65, 0.55, -1.45),
     ));
 }
 
