@@ -4,7 +4,7 @@
 //! Add [`PathTracerPlugin`] to the app and a [`PathTracer`] component to a 3D camera. Every
 //! visible `Mesh3d` with a `MeshMaterial3d<StandardMaterial>` is traced; the camera's clear
 //! colour is the radiance of everything the rays escape to. Samples accumulate until anything
-//! visible changes.
+//! visible changes, or, in the real-time mode, a denoiser shows a clean image every frame.
 //!
 //! ```no_run
 //! use bevy::prelude::*;
@@ -18,15 +18,17 @@
 //!     .run();
 //! ```
 //!
-//! The plugin is three stages, each a plugin of its own (`docs/ARCHITECTURE.md`): the scene
+//! The plugin is four stages, each a plugin of its own (`docs/ARCHITECTURE.md`): the scene
 //! (meshes, materials, lights → one bind group), the views (cameras, environments,
-//! accumulation) and the trace (pipelines, frame plans, the `Core3d` pass). [`offline`] renders
+//! accumulation, guides), the trace (pipelines, frame plans, the `Core3d` pass) and the
+//! denoiser of the real-time mode ([`PathTracerMode::RealTime`]). [`offline`] renders
 //! headless, [`export`] writes scenes for the reference renderer, and the `ui` feature adds a
 //! panel ([`ui`]). The `diagnostics` feature adds the crate's measuring instruments.
 
 // Bevy systems name their queries inline; aliases for each would hide what a system touches.
 #![allow(clippy::type_complexity)]
 
+mod denoise;
 #[cfg(feature = "diagnostics")]
 pub mod diagnostics;
 pub mod export;
@@ -50,7 +52,7 @@ mod view;
 
 pub use settings::{
     LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerDispatch,
-    PathTracerSceneOptions, PathTracerStats, SunDisc, TraceSchedule,
+    PathTracerMode, PathTracerSceneOptions, PathTracerStats, RealTime, SunDisc, TraceSchedule,
 };
 pub use view::readback::{AccumulationRead, ReadAccumulation, RenderedImage};
 
@@ -60,7 +62,8 @@ pub mod prelude {
     pub use crate::ui::{PathTracerAction, PathTracerUiPlugin};
     pub use crate::{
         LightSampling, MotionPreview, PathTracedEnvironment, PathTracer, PathTracerDispatch,
-        PathTracerPlugin, PathTracerSceneOptions, PathTracerStats, SunDisc, TraceSchedule,
+        PathTracerMode, PathTracerPlugin, PathTracerSceneOptions, PathTracerStats, RealTime,
+        SunDisc, TraceSchedule,
     };
 }
 
@@ -78,7 +81,12 @@ impl Plugin for PathTracerPlugin {
     fn build(&self, app: &mut App) {
         app.register_type::<PathTracer>()
             .register_type::<PathTracerStats>()
-            .add_plugins((scene::ScenePlugin, view::ViewPlugin, trace::TracePlugin));
+            .add_plugins((
+                scene::ScenePlugin,
+                view::ViewPlugin,
+                trace::TracePlugin,
+                denoise::DenoisePlugin,
+            ));
     }
 
     /// Runs before the stages' own `finish` (they were added after this plugin), so that they

@@ -1,6 +1,6 @@
 //! Numerics shared by the CPU and the shaders, each defined once here and mirrored in WGSL where
-//! the GPU needs it (`shaders/maths.wgsl`): luminance, and the octahedral normal and angle
-//! tangent codecs of the vertex buffer.
+//! the GPU needs it (`shaders/maths.wgsl`): luminance, the octahedral normal and angle
+//! tangent codecs of the vertex buffer, and the row layout of affine transforms.
 
 use bevy::prelude::*;
 
@@ -8,6 +8,17 @@ use bevy::prelude::*;
 /// the firefly clamp, exposure and error statistics all weigh colours with it.
 pub fn luminance(c: Vec3) -> f32 {
     c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
+/// The first three rows of an affine transform, as the shaders store transforms
+/// (`array<vec4<f32>, 3>`, applied as dot products with `vec4(p, 1)`).
+pub(crate) fn affine_rows(m: Mat4) -> [[f32; 4]; 3] {
+    let t = m.transpose();
+    [
+        t.x_axis.to_array(),
+        t.y_axis.to_array(),
+        t.z_axis.to_array(),
+    ]
 }
 
 /// Bit 16 of an encoded tangent: present.

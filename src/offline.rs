@@ -8,6 +8,7 @@ pub use crate::maths::luminance;
 pub use crate::view::readback::RenderedImage;
 
 use crate::PathTracerPlugin;
+use crate::denoise::{DenoisePipelines, DenoiseView};
 use crate::scene::GpuScene;
 use crate::scene_file::{
     CameraSource, SceneFileError, load_scene, main_scene, scene_load_state, scene_view,
@@ -18,7 +19,7 @@ use crate::settings::{
 use crate::trace::pipelines::PathTracePipelines;
 use crate::trace::schedule::TRACE_WORKGROUP_SIZE;
 use crate::view::accumulation::{ViewAccumulation, accumulation_bytes};
-use crate::view::readback::decode_accumulation;
+use crate::view::readback::{decode_accumulation, resolved_preview};
 use bevy::app::{PluginGroupBuilder, Plugins};
 use bevy::asset::UnapprovedPathMode;
 use bevy::camera::RenderTarget;
@@ -263,8 +264,8 @@ const WAVEFRONT_BATCH_PATHS: u64 = 1 << 22;
 
 /// Renders `samples` samples per pixel through `camera` (restarting its accumulation) and
 /// returns the image. The camera gets a [`PathTracer`] if it has none; its other settings are
-/// kept, with `enabled` on, `paused` and the motion preview off and `max_samples` set to
-/// `samples`.
+/// kept, with `enabled` on, the progressive mode, `paused` and the motion preview off and
+/// `max_samples` set to `samples`.
 pub fn render(app: &mut App, camera: Entity, samples: u32) -> Result<RenderedImage, OfflineError> {
     let samples = samples.max(1);
     {
@@ -274,6 +275,7 @@ pub fn render(app: &mut App, camera: Entity, samples: u32) -> Result<RenderedIma
         }
         let mut tracer = entity.get::<PathTracer>().cloned().unwrap_or_default();
         tracer.enabled = true;
+        tracer.mode = crate::settings::PathTracerMode::Progressive;
         tracer.max_samples = samples;
         tracer.reset = true;
         // Offline images are full quality whatever the camera did in the frames before.
@@ -326,7 +328,11 @@ pub(crate) fn pipeline_errors(app: &App) -> Result<(), OfflineError> {
     let Some(pipelines) = world.get_resource::<PathTracePipelines>() else {
         return Ok(());
     };
-    compute_pipeline_errors(world, pipelines.all_compute_pipelines())
+    compute_pipeline_errors(world, pipelines.all_compute_pipelines())?;
+    match world.get_resource::<DenoisePipelines>() {
+        Some(denoise) => compute_pipeline_errors(world, denoise.all()),
+        None => Ok(()),
+    }
 }
 
 /// The first compile error among `ids`, as an [`OfflineError`].
@@ -419,6 +425,82 @@ pub fn read_accumulation(app: &mut App, camera: Entity) -> Option<RenderedImage>
     let (size, samples) = (acc.size, acc.samples);
     let data = read_buffer(world, &acc.buffer, accumulation_bytes(size)).ok()?;
     Some(decode_accumulation(size, samples, &data))
+}
+
+/// What `camera` showed in the last frame, as radiance before exposure (what its resolve wrote
+/// over the view target, divided by the exposure): the denoised image of a real-time view, or
+/// the running mean, a motion preview interpolated between its blocks as the resolve does.
+/// Row-major from the top-left; `None` if the camera is not path tracing.
+pub fn read_displayed(app: &mut App, camera: Entity) -> Option<Vec<Vec3>> {
+    let world = app.sub_app_mut(RenderApp).world_mut();
+    let mut views = world.query::<(&MainEntity, &ViewAccumulation, Option<&DenoiseView>)>();
+    let (_, accumulation, denoiser) = views.iter(world).find(|(m, _, _)| m.id() == camera)?;
+    if let Some(denoiser) = denoiser {
+        let size = denoiser.size;
+        let data = read_texture(world, &denoiser.display().texture, size, 16).ok()?;
+        let texels: &[[f32; 4]] = bytemuck::cast_slice(&data);
+        return Some(texels.iter().map(|t| Vec3::new(t[0], t[1], t[2])).collect());
+    }
+    let (size, samples) = (accumulation.size, accumulation.samples);
+    let data = read_buffer(world, &accumulation.buffer, accumulation_bytes(size)).ok()?;
+    let image = decode_accumulation(size, samples, &data);
+    let block = if accumulation.previewing {
+        views_preview_block(world, camera)
+    } else {
+        1
+    };
+    Some(resolved_preview(&image, block))
+}
+
+/// The block size of `camera`'s last frame (1 unless it drew a motion preview).
+fn views_preview_block(world: &mut World, camera: Entity) -> u32 {
+    let mut frames = world.query::<(&MainEntity, &crate::trace::frame::TraceFrame)>();
+    frames
+        .iter(world)
+        .find(|(m, _)| m.id() == camera)
+        .map_or(1, |(_, f)| f.pixel_size)
+}
+
+/// Copies a 2D texture of `size` texels of `texel_bytes` each back to the CPU, rows unpadded,
+/// blocking until done.
+pub(crate) fn read_texture(
+    world: &World,
+    texture: &bevy::render::render_resource::Texture,
+    size: UVec2,
+    texel_bytes: u32,
+) -> Result<Vec<u8>, OfflineError> {
+    let row = size.x * texel_bytes;
+    let padded = row.div_ceil(256) * 256;
+    let device = world.resource::<RenderDevice>();
+    let staging = device.create_buffer(&BufferDescriptor {
+        label: Some("path_tracer_texture_readback"),
+        size: (padded * size.y) as u64,
+        usage: BufferUsages::MAP_READ | BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+    encoder.copy_texture_to_buffer(
+        texture.as_image_copy(),
+        TexelCopyBufferInfo {
+            buffer: &staging,
+            layout: TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(padded),
+                rows_per_image: Some(size.y),
+            },
+        },
+        Extent3d {
+            width: size.x,
+            height: size.y,
+            depth_or_array_layers: 1,
+        },
+    );
+    world.resource::<RenderQueue>().submit([encoder.finish()]);
+    let data = map_and_read(device, &staging)?;
+    Ok(data
+        .chunks_exact(padded as usize)
+        .flat_map(|r| r[..row as usize].iter().copied())
+        .collect())
 }
 
 /// The displayed pixels of an 8-bit RGBA render-target image (what the camera last showed,

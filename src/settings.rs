@@ -10,12 +10,16 @@ use bevy::render::render_resource::TextureUsages;
 
 /// Path traces the view of the 3D camera it sits on, instead of showing the raster image.
 ///
-/// Samples accumulate frame after frame into a per-view buffer whose running mean replaces the
-/// raster image before Bevy's tonemapping, so exposure and tonemapping apply as usual and
-/// changing them costs no restart. Accumulation restarts whenever the converged image would
-/// change: the camera's transform, projection or viewport, any traced entity, mesh, material or
-/// texture, any light, the clear colour or ambient light, `max_bounces`, `firefly_clamp`, or
-/// `reset`.
+/// In the [`PathTracerMode::Progressive`] mode (the default), samples accumulate frame after
+/// frame into a per-view buffer whose running mean replaces the raster image before Bevy's
+/// tonemapping, so exposure and tonemapping apply as usual and changing them costs no restart.
+/// Accumulation restarts whenever the converged image would change: the camera's transform,
+/// projection or viewport, any traced entity, mesh, material or texture, any light, the clear
+/// colour or ambient light, `max_bounces`, `firefly_clamp`, or `reset`.
+///
+/// In the [`PathTracerMode::RealTime`] mode, each frame traces `samples_per_frame` new samples
+/// and a spatio-temporal denoiser ([`RealTime`]) turns them, with the history it reprojects
+/// from earlier frames, into the image shown: for moving cameras, objects and lights.
 ///
 /// Adding it also adds storage usage to the camera's [`CameraMainTextureUsages`], so that the
 /// traced image is written into the view target by a compute pass. A camera whose usages are set
@@ -29,15 +33,19 @@ pub struct PathTracer {
     /// Path trace this view (`true`) or show Bevy's raster image (`false`). Turning it off
     /// drops the accumulated image; turning it on again starts from zero samples.
     pub enabled: bool,
+    /// Exact accumulation for stills and references, or a denoised image every frame for
+    /// moving scenes. Switching starts the image over.
+    pub mode: PathTracerMode,
     /// The number of surface interactions a path may scatter at after the camera ray's first
     /// hit. 0 shows emission seen directly; each further bounce adds one more indirect step.
     /// Changing it restarts accumulation.
     pub max_bounces: u32,
     /// Samples per pixel traced each frame. Higher values converge in fewer frames but make each
     /// frame slower. It does not change the converged image, so changing it keeps the samples.
+    /// In the real-time mode, the samples each frame brings to the denoiser.
     pub samples_per_frame: u32,
     /// Stop tracing once every pixel has this many samples (then the finished image is shown at
-    /// no GPU cost beyond a copy). 0 means never stop.
+    /// no GPU cost beyond a copy). 0 means never stop. Progressive mode only.
     pub max_samples: u32,
     /// Set to `true` to discard the accumulated samples once; the plugin sets it back to `false`.
     pub reset: bool,
@@ -62,8 +70,61 @@ pub struct PathTracer {
     /// change that invalidates the image still discards it (the raster view shows until
     /// tracing resumes).
     pub paused: bool,
-    /// The cheaper image drawn while the camera moves.
+    /// The cheaper image drawn while the camera moves (progressive mode only).
     pub preview: MotionPreview,
+    /// How the real-time mode turns each frame's samples into the image shown.
+    pub real_time: RealTime,
+}
+
+/// How a [`PathTracer`] camera shows what it traces.
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum PathTracerMode {
+    /// Samples accumulate into an exact running mean until anything visible changes, then the
+    /// image starts over: the reference, converging to the unbiased image.
+    #[default]
+    Progressive,
+    /// Each frame traces [`PathTracer::samples_per_frame`] samples and the denoiser
+    /// ([`RealTime`]) shows a clean image at once. History follows the camera and moving
+    /// objects instead of restarting; it is dropped only where it no longer holds: where
+    /// geometry was hidden, where lighting changed, and everywhere when a mesh, material,
+    /// texture or setting that changes the image changes. Biased, as every denoiser is: use the
+    /// progressive mode for references.
+    RealTime,
+}
+
+/// Settings of the real-time mode's denoiser: temporal accumulation with reprojection, per-pixel
+/// variance and an edge-stopping à-trous wavelet filter guided by it (Schied et al.,
+/// "Spatiotemporal Variance-Guided Filtering", HPG 2017), with history dropped where lighting
+/// changed (a stratified temporal gradient in the spirit of Schied et al., "Gradient Estimation
+/// for Real-Time Adaptive Temporal Filtering", HPG 2018). It filters illumination, not colour:
+/// each pixel's radiance is divided by its surface's albedo first and multiplied back after, so
+/// textures stay sharp. The guides (depth, normal, object, albedo) come from the tracer's own
+/// first hit.
+#[derive(Reflect, Clone, Copy, Debug, PartialEq)]
+pub struct RealTime {
+    /// Filter the samples (`true`), or show each frame's own samples raw, for comparison.
+    pub denoise: bool,
+    /// The most frames of history a pixel averages over. More is smoother while nothing
+    /// changes; the gradient test drops history where lighting changes whatever this is.
+    pub max_history: u32,
+    /// À-trous iterations (1 to 8): the filter's radius doubles with each, from 2 pixels to
+    /// 2^(iterations + 1).
+    pub filter_iterations: u32,
+    /// How readily history is dropped where this frame's samples disagree with it, as standard
+    /// errors of their difference that count as noise: lower reacts faster to lighting changes,
+    /// higher keeps more history through noise. 0 turns the test off.
+    pub gradient_tolerance: f32,
+}
+
+impl Default for RealTime {
+    fn default() -> Self {
+        Self {
+            denoise: true,
+            max_history: 32,
+            filter_iterations: 5,
+            gradient_tolerance: 2.0,
+        }
+    }
 }
 
 /// A cheaper image for frames in which the camera moves, where accumulation restarts every
@@ -109,6 +170,7 @@ impl Default for PathTracer {
     fn default() -> Self {
         Self {
             enabled: true,
+            mode: PathTracerMode::Progressive,
             max_bounces: 8,
             samples_per_frame: 1,
             max_samples: 4096,
@@ -119,6 +181,7 @@ impl Default for PathTracer {
             seed: 0,
             paused: false,
             preview: MotionPreview::default(),
+            real_time: RealTime::default(),
         }
     }
 }
@@ -164,6 +227,11 @@ pub struct PathTracerStats {
     pub converged: bool,
     /// `true` while the image shown is a motion preview (see [`MotionPreview`]).
     pub previewing: bool,
+    /// Real-time mode: frames traced since the history was last dropped everywhere (a reset or
+    /// a changed mesh, material, texture or setting); 0 in the progressive mode. Each pixel
+    /// averages at most `RealTime::max_history` of them, fewer where it was hidden or its
+    /// lighting changed.
+    pub history_frames: u32,
 }
 
 /// Options of the traced scene as a whole (a resource, which [`crate::PathTracerPlugin`]

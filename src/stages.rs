@@ -1,4 +1,4 @@
-//! What the three stages share in the render app: the system sets their systems run in, in
+//! What the four stages share in the render app: the system sets their systems run in, in
 //! order, and whether the adapter can path trace at all.
 
 use bevy::app::SubApp;
@@ -25,6 +25,8 @@ pub(crate) enum PathTracerSystems {
     PrepareViews,
     /// Each view's frame plan (`trace`).
     PrepareFrames,
+    /// Each real-time view's denoiser state and the instances' motion (`denoise`).
+    PrepareDenoise,
 }
 
 /// Marks a render app whose adapter can path trace; the stages add their render systems only
@@ -48,7 +50,7 @@ pub(crate) fn configure(app: &mut App) {
         .configure_sets(ExtractSchedule, (ExtractScene, ExtractViews).chain())
         .configure_sets(
             Render,
-            (PrepareScene, PrepareViews, PrepareFrames)
+            (PrepareScene, PrepareViews, PrepareFrames, PrepareDenoise)
                 .chain()
                 .in_set(RenderSystems::PrepareResources),
         );

@@ -5,6 +5,7 @@ mod analytic;
 mod bsdf;
 mod camera;
 mod common;
+mod denoise;
 mod environment;
 mod export;
 mod kernel_times;

@@ -515,3 +515,54 @@ fn textured_gltf_files_open_from_outside_the_asset_folder() {
         }
     }
 }
+
+/// The panel's image switch (and its shortcut's action) starts the image over in the other
+/// mode; the real-time settings change how history is filtered and keep it; the panel's Reset
+/// drops it.
+#[test]
+fn the_real_time_switch_restarts_and_its_settings_keep_the_history() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = cornell(UVec2::new(32, 32), PathTracer::default());
+    let progressive = run_until(&mut t, "progressive samples", |s| s.samples >= 4);
+    assert_eq!(progressive.history_frames, 0);
+
+    act(&mut t, PathTracerAction::ToggleRealTime);
+    let real_time = run_until(&mut t, "real-time history", |s| s.history_frames >= 4);
+    assert_eq!(tracer(&t).mode, PathTracerMode::RealTime);
+    assert!(real_time.resets > progressive.resets, "{real_time:?}");
+
+    let before = stats(&t);
+    t.app
+        .world_mut()
+        .get_mut::<PathTracer>(t.camera)
+        .unwrap()
+        .real_time = RealTime {
+        max_history: 8,
+        filter_iterations: 2,
+        gradient_tolerance: 3.0,
+        ..default()
+    };
+    for _ in 0..3 {
+        t.app.update();
+    }
+    let after = stats(&t);
+    assert_eq!(
+        after.resets, before.resets,
+        "a real-time setting dropped the history"
+    );
+    assert!(
+        after.history_frames >= before.history_frames + 3,
+        "{before:?} → {after:?}"
+    );
+
+    act(&mut t, PathTracerAction::Reset);
+    let reset = run_until(&mut t, "the reset", |s| s.resets > after.resets);
+    assert!(reset.history_frames <= 1, "{reset:?}");
+
+    act(&mut t, PathTracerAction::ToggleRealTime);
+    let back = run_until(&mut t, "progressive again", |s| {
+        s.history_frames == 0 && s.samples >= 2
+    });
+    assert_eq!(tracer(&t).mode, PathTracerMode::Progressive);
+    assert!(back.resets > reset.resets, "{back:?}");
+}

@@ -12,10 +12,11 @@ use super::merge::{InstanceMerging, MergeCandidate};
 use super::storage::storage_buffer;
 use super::textures::TextureAtlas;
 use crate::gpu_types::{
-    GpuInstance, GpuMaterial, GpuSceneInfo, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MERGED,
-    INSTANCE_MIRRORED, MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK, MATERIAL_CULL_BACK,
-    MATERIAL_CULL_FRONT,
+    GpuInstance, GpuMaterial, GpuSceneInfo, INSTANCE_ALPHA, INSTANCE_CULL, INSTANCE_MATERIAL_MASK,
+    INSTANCE_MERGED, INSTANCE_MIRRORED, MATERIAL_ALPHA_BLEND, MATERIAL_ALPHA_MASK,
+    MATERIAL_CULL_BACK, MATERIAL_CULL_FRONT,
 };
+use crate::maths::affine_rows;
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::{
@@ -36,6 +37,9 @@ pub(crate) struct InstanceBuffers {
     /// For each GPU instance (TLAS leaf order, then the merged BLAS's sources): its entity and
     /// its mesh's BLAS; `None` for the merged BLAS itself, which no hit reports.
     pub hit_instances: Vec<Option<(Entity, Arc<Blas>)>>,
+    /// For each GPU instance, its world-from-object transform (the identity for the merged
+    /// BLAS), for the denoiser's motion vectors.
+    pub hit_transforms: Vec<Mat4>,
     /// Instances traced through the merged BLAS of static instances.
     pub merged_instances: u32,
     /// Triangles over all instances.
@@ -46,6 +50,19 @@ pub(crate) struct InstanceBuffers {
     pub features: SceneFeatures,
     /// What the instances are, not how they are laid out: merging changes no image.
     packed: (Vec<GpuInstance>, Vec<GpuMaterial>),
+    /// What each entity's surface is: its BLAS (by address) and its material.
+    surfaces: HashMap<Entity, (usize, GpuMaterial)>,
+}
+
+/// What an update of the instance level changed.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct InstanceChanges {
+    /// The instances or their materials changed, not only how they are laid out: the image
+    /// changes.
+    pub image: bool,
+    /// An instance kept from before has another mesh or material: history of the old surface
+    /// does not hold for it. Instances that moved, appeared or went away change only `image`.
+    pub surfaces: bool,
 }
 
 /// An instance with its BLAS and where that sits, before the merge and the TLAS lay it out.
@@ -79,8 +96,7 @@ struct Layout {
 }
 
 impl InstanceBuffers {
-    /// Lays the instances out again and uploads them. Returns whether the image changes (the
-    /// instances or their materials changed, not only how they are laid out).
+    /// Lays the instances out again and uploads them, and says what changed.
     pub(crate) fn update(
         &mut self,
         device: &RenderDevice,
@@ -90,17 +106,33 @@ impl InstanceBuffers {
         atlas: &TextureAtlas,
         merging: &mut InstanceMerging,
         merge: bool,
-    ) -> bool {
+    ) -> InstanceChanges {
         let placement = place(scene, blases, geometry, atlas);
         let layout = lay_out(&placement, geometry, merging, merge);
         self.upload(device, &placement, &layout);
+        let surfaces: HashMap<Entity, (usize, GpuMaterial)> = placement
+            .placed
+            .iter()
+            .map(|p| {
+                let material =
+                    placement.materials[(p.gpu.material & INSTANCE_MATERIAL_MASK) as usize];
+                (p.entity, (Arc::as_ptr(&p.blas) as usize, material))
+            })
+            .collect();
+        let surfaces_changed = surfaces
+            .iter()
+            .any(|(e, s)| self.surfaces.get(e).is_some_and(|old| old != s));
+        self.surfaces = surfaces;
         let packed = (
             placement.placed.iter().map(|p| p.gpu).collect::<Vec<_>>(),
             placement.materials,
         );
-        let changed = packed != self.packed;
+        let image = packed != self.packed;
         self.packed = packed;
-        changed
+        InstanceChanges {
+            image,
+            surfaces: surfaces_changed,
+        }
     }
 
     fn upload(&mut self, device: &RenderDevice, placement: &Placement, layout: &Layout) {
@@ -110,6 +142,11 @@ impl InstanceBuffers {
             .sources
             .iter()
             .map(|s| s.map(|i| (placed[i].entity, placed[i].blas.clone())))
+            .collect();
+        self.hit_transforms = layout
+            .sources
+            .iter()
+            .map(|s| s.map_or(Mat4::IDENTITY, |i| placed[i].world_from_object))
             .collect();
         self.triangle_count = placed.iter().map(|p| p.blas.triangles.len() as u64).sum();
         let blas_depth = placed
@@ -211,8 +248,8 @@ fn place(
             entity: instance.entity,
             bounds: transformed_bounds(world_from_object, blas.bounds_min, blas.bounds_max),
             gpu: GpuInstance {
-                world_from_object: rows(world_from_object),
-                object_from_world: rows(world_from_object.inverse()),
+                world_from_object: affine_rows(world_from_object),
+                object_from_world: affine_rows(world_from_object.inverse()),
                 node_offset: offsets.node,
                 triangle_offset: offsets.triangle,
                 vertex_offset: offsets.vertex,
@@ -281,8 +318,8 @@ fn lay_out(
         leaves.push((
             None,
             GpuInstance {
-                world_from_object: rows(Mat4::IDENTITY),
-                object_from_world: rows(Mat4::IDENTITY),
+                world_from_object: affine_rows(Mat4::IDENTITY),
+                object_from_world: affine_rows(Mat4::IDENTITY),
                 node_offset: offsets.node,
                 triangle_offset: offsets.triangle,
                 // Set below: the sources follow the TLAS's leaves in the instance buffer.
@@ -328,7 +365,7 @@ fn lay_out(
 /// one, in world space when its transform is the identity, as a merged BLAS's always is.
 fn instance_level(leaves: &[(Option<usize>, GpuInstance)]) -> InstanceLevel {
     match leaves {
-        [(_, only)] if only.object_from_world == rows(Mat4::IDENTITY) => {
+        [(_, only)] if only.object_from_world == affine_rows(Mat4::IDENTITY) => {
             InstanceLevel::SingleWorldSpace
         }
         [_] => InstanceLevel::Single,
@@ -349,16 +386,6 @@ fn instance_flags(m: &GpuMaterial, mirrored: bool) -> u32 {
         }
     }
     flags
-}
-
-/// The affine rows of `m`, as `GpuInstance` stores transforms.
-fn rows(m: Mat4) -> [[f32; 4]; 3] {
-    let t = m.transpose();
-    [
-        t.x_axis.to_array(),
-        t.y_axis.to_array(),
-        t.z_axis.to_array(),
-    ]
 }
 
 /// World bounds of an object-space box under an affine transform (Arvo's method).

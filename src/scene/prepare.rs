@@ -81,10 +81,18 @@ pub struct GpuScene {
     /// Grows whenever what the buffers hold changes, and only then: a mesh edit whose BLAS is
     /// still building changes nothing here until the BLAS swaps in.
     pub generation: u64,
+    /// Grows whenever what a surface is changes (a mesh, material or texture), not when
+    /// instances move, appear or go away, or lights change: the real-time denoiser keeps its
+    /// history through those.
+    pub surface_generation: u64,
     /// What the scene's materials need from the shader.
     pub features: SceneFeatures,
     /// For each GPU instance: its entity and its mesh's BLAS (`None`: the merged BLAS).
     pub(crate) instances: Vec<Option<(Entity, Arc<Blas>)>>,
+    /// For each GPU instance: its world-from-object transform.
+    pub(crate) instance_transforms: Vec<Mat4>,
+    /// Grows whenever the instance level is laid out again (`instances` may be new).
+    pub(crate) instance_generation: u64,
     /// Instances traced through the merged BLAS of static instances (`scene::merge`).
     pub merged_instances: u32,
     /// Triangles over all instances.
@@ -118,6 +126,8 @@ struct Changes {
     image: bool,
     /// The instance level was laid out again.
     instances: bool,
+    /// What some surface is changed (`GpuScene::surface_generation`).
+    surfaces: bool,
 }
 
 impl Changes {
@@ -153,6 +163,7 @@ pub(crate) fn prepare_scene(
         .update(&device, &queue, &scene.textures, scene.textures_changed);
     scene.textures_changed = false;
     changes.add(atlas_rebuilt, atlas_rebuilt);
+    changes.surfaces |= atlas_rebuilt;
 
     let meshes = std::mem::take(&mut scene.changed_meshes);
     let blas = s
@@ -190,7 +201,8 @@ pub(crate) fn prepare_scene(
             merge,
         );
         scene.instances_changed = false;
-        changes.add(true, changed);
+        changes.add(true, changed.image);
+        changes.surfaces |= changed.surfaces;
         changes.instances = true;
     }
     let lights_changed = s.punctual.update(&device, &lights);
@@ -215,6 +227,9 @@ fn publish(
     if changes.image {
         gpu.generation += 1;
     }
+    if changes.surfaces {
+        gpu.surface_generation += 1;
+    }
     if let Some(time) = s.blases.take_build_time() {
         gpu.blas_build_time = time;
     }
@@ -222,6 +237,8 @@ fn publish(
         let i = &s.instances;
         gpu.features = i.features;
         gpu.instances.clone_from(&i.hit_instances);
+        gpu.instance_transforms.clone_from(&i.hit_transforms);
+        gpu.instance_generation += 1;
         gpu.merged_instances = i.merged_instances;
         gpu.triangle_count = i.triangle_count;
         gpu.light_count = i.light_count;

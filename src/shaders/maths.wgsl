@@ -9,6 +9,12 @@ fn luminance(c: vec3<f32>) -> f32 {
     return dot(c, vec3(0.2126, 0.7152, 0.0722));
 }
 
+/// WGSL gives no guarantee that `x != x` survives optimisation, so test the exponent bits.
+fn is_finite_vec3(v: vec3<f32>) -> bool {
+    let bits = bitcast<vec3<u32>>(v) & vec3(0x7fffffffu);
+    return all(bits < vec3(0x7f800000u));
+}
+
 /// A unit vector as two snorm16 values (Cigolle et al., "A Survey of Efficient Representations
 /// for Independent Unit Vectors", JCGT 2014), as `maths::encode_octahedral` packs it.
 fn encode_octahedral(n: vec3<f32>) -> u32 {

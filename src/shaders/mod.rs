@@ -6,8 +6,9 @@
 //! | stage | libraries | entry points |
 //! | --- | --- | --- |
 //! | scene | `scene_bindings`, `textures`, `bvh`, `surface`, `lights` | |
-//! | view | `types`, `environment` | |
-//! | trace | `maths`, `rng`, `sampling`, `bsdf`, `path` | `path_trace`, `wavefront`, `resolve` |
+//! | view | `types`, `camera`, `environment` | |
+//! | trace | `maths`, `rng`, `sampling`, `bsdf`, `guides`, `path` | `path_trace`, `wavefront`, `resolve` |
+//! | denoise | `denoise` (in `src/denoise/shaders`) | `temporal`, `variance`, `atrous` |
 //!
 //! Bevy's `bevy_render::maths` supplies π and the orthonormal basis around a normal.
 
@@ -25,9 +26,11 @@ pub(crate) fn load_scene_libraries(app: &mut App) {
     load_shader_library!(app, "lights.wgsl");
 }
 
-/// Registers the view's libraries: its uniform's structs and the environment it binds.
+/// Registers the view's libraries: its uniform's structs, its camera rays and the environment
+/// it binds.
 pub(crate) fn load_view_libraries(app: &mut App) {
     load_shader_library!(app, "types.wgsl");
+    load_shader_library!(app, "camera.wgsl");
     load_shader_library!(app, "environment.wgsl");
 }
 
@@ -46,6 +49,7 @@ pub(crate) fn load_trace_shaders(app: &mut App) -> TraceShaders {
     load_shader_library!(app, "rng.wgsl");
     load_shader_library!(app, "sampling.wgsl");
     load_shader_library!(app, "bsdf.wgsl");
+    load_shader_library!(app, "guides.wgsl");
     load_shader_library!(app, "path.wgsl");
     embedded_asset!(app, "path_trace.wgsl");
     embedded_asset!(app, "wavefront.wgsl");

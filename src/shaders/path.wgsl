@@ -6,16 +6,20 @@
 // between, so traversal runs apart from shading. With `WAVEFRONT` defined, `shade_hit` queues
 // its shadow rays in `shadow_rays` instead of tracing them.
 
-#import bevy_path_tracer::types::{View, AccumulatedPixel, NO_HIT, LIGHT_SAMPLING_MIS, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_BSDF}
+#import bevy_path_tracer::types::{View, AccumulatedPixel, NO_HIT, MAX_SAMPLE_RADIANCE, LIGHT_SAMPLING_MIS, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_BSDF}
 #import bevy_path_tracer::scene_bindings::{Material, PunctualLight, MATERIAL_UNLIT, scene_info, punctual_lights}
 #import bevy_path_tracer::rng::{rng_seed, rand_f32, rand_vec2}
+#import bevy_path_tracer::camera::clip_ray
 #import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
 #import bevy_path_tracer::surface::{Surface, resolve_surface, offset_ray_origin}
 #import bevy_render::maths::orthonormalize
-#import bevy_path_tracer::maths::luminance
+#import bevy_path_tracer::maths::{luminance, is_finite_vec3}
 #import bevy_path_tracer::bsdf::{BsdfSample, BSDF_FLAG_DELTA, Lobes, material_lobes, material_eval_lobes, material_pdf_lobes, material_sample_lobes, material_is_delta}
 #import bevy_path_tracer::lights::{LightSample, sample_emissive_light, emissive_light_pdf, sample_punctual_light, hit_area_light, hit_sun_disc, is_area_light}
 #import bevy_path_tracer::environment::{environment, environment_radiance_from, environment_pdf, sample_environment}
+#ifdef GUIDES
+#import bevy_path_tracer::guides::{write_surface_guides, write_sky_guides, demodulation_albedo}
+#endif
 
 @group(1) @binding(0) var<uniform> view: View;
 /// The view's accumulation buffer: a 32-byte header of ray counters, then one pixel per texel.
@@ -103,26 +107,10 @@ var<private> wave_path: u32;
 var<private> wave_shadow_count: u32;
 #endif
 
-/// WGSL gives no guarantee that `x != x` survives optimisation, so test the exponent bits.
-fn is_finite_vec3(v: vec3<f32>) -> bool {
-    let bits = bitcast<vec3<u32>>(v) & vec3(0x7fffffffu);
-    return all(bits < vec3(0x7f800000u));
-}
 
-/// The primary ray through a jittered point of pixel `pixel`: two points on the ray are taken
-/// from the inverse projection, so any projection Bevy rasterises (perspective, orthographic,
-/// custom) is traced the same way.
+/// The primary ray through a jittered point of pixel `pixel`.
 fn camera_ray(pixel: vec2<f32>, jitter: vec2<f32>) -> array<vec3<f32>, 2> {
-    let ndc = vec2(
-        (pixel.x + jitter.x) / f32(view.size.x) * 2.0 - 1.0,
-        1.0 - (pixel.y + jitter.y) / f32(view.size.y) * 2.0,
-    );
-    // Bevy uses reverse z: clip z = 1 is the near plane. z = 0.5 is finite for every projection.
-    let near = view.world_from_clip * vec4(ndc, 1.0, 1.0);
-    let mid = view.world_from_clip * vec4(ndc, 0.5, 1.0);
-    let o = near.xyz / near.w;
-    let d = normalize(mid.xyz / mid.w - o);
-    return array(o, d);
+    return clip_ray(view.world_from_clip, view.size, pixel + jitter);
 }
 
 /// Veach's power heuristic (β = 2) for the strategy of density `a` against one of density `b`.
@@ -267,6 +255,11 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
     }
     if hit.instance == NO_HIT {
         collect_environment(p, st);
+#ifdef GUIDES
+        if (*p).bounce == 0u {
+            write_sky_guides((*p).radiance);
+        }
+#endif
         return false;
     }
 #ifdef TRANSMISSION
@@ -280,9 +273,22 @@ fn shade_hit(p: ptr<function, PathState>, hit: RayHit, rng: ptr<function, u32>) 
         // the exposure the resolve pass applies; they are not lights, so only BSDF rays find
         // them, and they scatter nothing.
         (*p).radiance += (*p).throughput * s.material.base_color / view.exposure;
+#ifdef GUIDES
+        if (*p).bounce == 0u {
+            write_surface_guides(s.position, hit.t, s.shading_normal, hit.instance, vec3(1.0), 1.0, (*p).radiance);
+        }
+#endif
         return false;
     }
     collect_emission(p, s, hit.t, st);
+#ifdef GUIDES
+    // The emission seen so far is the camera ray's alone: the denoiser passes it through and
+    // filters the rest.
+    if (*p).bounce == 0u {
+        let albedo = demodulation_albedo(s.material, dot(-d, s.shading_normal));
+        write_surface_guides(s.position, hit.t, s.shading_normal, hit.instance, albedo, s.material.perceptual_roughness, (*p).radiance);
+    }
+#endif
     if (*p).bounce >= view.max_bounces {
         return false;
     }
@@ -433,11 +439,6 @@ fn scatter(p: ptr<function, PathState>, s: Surface, lobes: Lobes, frame: mat3x3<
     return true;
 }
 
-/// A sample brighter than this in any channel is rejected as a non-finite one is, where a
-/// finite but huge emitter would overflow the running sums to infinity and the compensated sum
-/// to NaN (∞ − ∞). At the cap the squared-luminance sum stays finite for 3·10⁶ samples of it.
-/// It is 6·10⁶ times the Sun's surface (1.6·10⁹ nits), beyond any physical scene.
-const MAX_SAMPLE_RADIANCE: f32 = 1e16;
 
 /// Adds one finished path's radiance to a thread's share of its block's samples.
 fn add_sample(radiance: vec3<f32>, share: ptr<function, vec4<f32>>, rejected: ptr<function, f32>) {

@@ -1,5 +1,8 @@
 #import bevy_path_tracer::path::{PathState, start_path, path_step, add_sample, accumulate_block, begin_ray_count, end_ray_count, view}
 #import bevy_path_tracer::rng::rng_seed
+#ifdef GUIDES
+#import bevy_path_tracer::guides::set_guide_pixel
+#endif
 
 // The megakernel schedule: each thread traces its paths from camera to end, shading and
 // shadow rays included (`TraceSchedule::Megakernel`).
@@ -49,6 +52,9 @@ fn path_trace(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation
                 break;
             }
             rng = rng_seed(pixel_index, view.sample_base + sample, view.seed);
+#ifdef GUIDES
+            set_guide_pixel(corner, sample == 0u);
+#endif
             path = start_path(vec2<f32>(corner), span, &rng);
             sample += lanes;
         }

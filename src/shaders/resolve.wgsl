@@ -1,6 +1,15 @@
 #import bevy_path_tracer::types::{View, AccumulatedPixel}
 
 @group(0) @binding(0) var<uniform> view: View;
+
+#ifdef DISPLAY_TEXTURE
+/// The denoised image of a real-time view, radiance before exposure (`denoise`).
+@group(0) @binding(1) var display: texture_2d<f32>;
+
+fn resolved(p: vec2<u32>) -> vec4<f32> {
+    return vec4(textureLoad(display, p, 0).rgb * view.exposure, 1.0);
+}
+#else
 @group(0) @binding(1) var<storage, read> accumulation: array<AccumulatedPixel>;
 
 /// The running sum of the pixel at `p` (relative to the view's origin); the first element of
@@ -31,6 +40,7 @@ fn resolved(p: vec2<u32>) -> vec4<f32> {
     }
     return vec4(sum / samples * view.exposure, 1.0);
 }
+#endif
 
 #ifdef RESOLVE_TO_STORAGE
 /// The view target, written as a storage texture. A compute pass runs at the GPU's full rate,

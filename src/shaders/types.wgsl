@@ -54,7 +54,7 @@ const LIGHT_SAMPLING_BSDF: u32 = 2u;
 /// One accumulated pixel: a compensated (Kahan) sum of radiance in `sum.rgb`, the plain sum of
 /// squared luminance in `sum.a` (for error estimates), the running compensation in
 /// `compensation.rgb`, and the number of rejected samples (non-finite, or beyond
-/// `MAX_SAMPLE_RADIANCE` in `path.wgsl`) in `compensation.a`.
+/// `MAX_SAMPLE_RADIANCE` below) in `compensation.a`.
 /// 32 bytes.
 struct AccumulatedPixel {
     sum: vec4<f32>,
@@ -62,6 +62,12 @@ struct AccumulatedPixel {
 }
 
 const NO_HIT: u32 = 0xffffffffu;
+
+/// A sample brighter than this in any channel is rejected as a non-finite one is, where a
+/// finite but huge emitter would overflow the running sums to infinity and the compensated sum
+/// to NaN (∞ − ∞). At the cap the squared-luminance sum stays finite for 3·10⁶ samples of it.
+/// It is 6·10⁶ times the Sun's surface (1.6·10⁹ nits), beyond any physical scene.
+const MAX_SAMPLE_RADIANCE: f32 = 1e16;
 
 /// A StandardMaterial resolved at one hit (textures applied), as the lobes of `bsdf.wgsl` need
 /// it. Host-shareable so that the BSDF probe can take it from the CPU. 80 bytes.

@@ -1,6 +1,9 @@
 #import bevy_path_tracer::path::{PathState, start_path, shade_hit, add_sample, accumulate_block, begin_ray_count, end_ray_count, view, rays_traced, wave_path, wave_shadow_count, load_shadow_ray}
 #import bevy_path_tracer::bvh::{RayHit, trace_ray, trace_occluded, RAY_T_FAR, RAY_CULL}
 #import bevy_path_tracer::rng::rng_seed
+#ifdef GUIDES
+#import bevy_path_tracer::guides::set_guide_pixel
+#endif
 
 // The wavefront schedule (`TraceSchedule::Wavefront`; Laine, Karras and Aila,
 // "Megakernels Considered Harmful: Wavefront Path Tracing on GPUs", HPG 2013). A wave of paths
@@ -243,6 +246,13 @@ fn wave_shade(@builtin(global_invocation_id) id: vec3<u32>, @builtin(local_invoc
         var rng = p.rng;
         wave_path = path;
         wave_shadow_count = 0u;
+#ifdef GUIDES
+        // Paths are ordered by sample, then block: the frame's first `count` are sample 0.
+        let blocks = wave_blocks();
+        let g = control.wave * view.wave_paths + path;
+        let count = blocks.x * blocks.y;
+        set_guide_pixel(wave_block(g % count, blocks) * max(view.pixel_size, 1u), p.bounce == 0u && g < count);
+#endif
         alive = shade_hit(&p, load_hit(path), &rng);
         p.rng = rng;
         p.shadow_count = wave_shadow_count;

@@ -1,15 +1,18 @@
 //! The frame plan of each path-traced view: how many samples this frame adds, at what
 //! resolution (full, or a motion preview's blocks) and bounce limit, how the dispatch spreads
-//! them over threads or waves, and the `View` uniform the kernels read.
+//! them over threads or waves, whether the denoiser runs, and the `View` uniform the kernels
+//! read.
 
-use super::pipelines::PathTracePipelines;
+use super::pipelines::{KernelFeatures, PathTracePipelines, ResolveSource};
 use super::schedule::{TraceLayout, WAVEFRONT_STORAGE_BUFFERS, WaveLayout};
 use super::timing::ViewTimer;
 use super::wavefront::WaveBuffers;
+use crate::denoise::DenoisePipelines;
 use crate::gpu_types::{GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS};
 use crate::scene::GpuScene;
-use crate::scene::features::SceneFeatures;
-use crate::settings::{LightSampling, PathTracer, PathTracerDispatch, TraceSchedule};
+use crate::settings::{
+    LightSampling, PathTracer, PathTracerDispatch, PathTracerMode, TraceSchedule,
+};
 use crate::view::accumulation::ViewAccumulation;
 use bevy::prelude::*;
 use bevy::render::{
@@ -23,9 +26,12 @@ use bevy::render::{
 pub(crate) struct TraceFrame {
     /// Samples this frame's dispatch adds; 0 when nothing is traced this frame.
     pub dispatch_samples: u32,
-    /// The scene features of the kernels this frame runs
-    /// (`PathTracePipelines::trace_features`).
-    pub features: SceneFeatures,
+    /// The features of the kernels this frame runs (`PathTracePipelines::trace_features`).
+    pub features: KernelFeatures,
+    /// What the resolve shows: the accumulation, or the denoiser's image.
+    pub resolve: ResolveSource,
+    /// The denoiser runs on this frame's samples (a real-time view that traced this frame).
+    pub denoise: bool,
     /// How the megakernel's threads share the frame's samples.
     pub layout: TraceLayout,
     /// The megakernel's workgroup grid this frame (`TraceLayout::workgroups`).
@@ -69,6 +75,7 @@ pub(crate) fn prepare_trace_frames(
     )>,
     scene: Res<GpuScene>,
     mut pipelines: ResMut<PathTracePipelines>,
+    mut denoise_pipelines: ResMut<DenoisePipelines>,
     pipeline_cache: Res<PipelineCache>,
     dispatch: Option<Res<PathTracerDispatch>>,
     device: Res<RenderDevice>,
@@ -88,16 +95,31 @@ pub(crate) fn prepare_trace_frames(
             .min(limits.max_buffer_size),
     };
     for (entity, tracer, camera, mut accumulation, mut frame, mut timer) in &mut views {
-        pipelines.queue_resolve(&pipeline_cache, accumulation.target_format);
-        let features = pipelines.trace_features(&pipeline_cache, scene.features, context.wavefront);
+        let real_time = tracer.mode == PathTracerMode::RealTime;
+        let denoised = real_time && tracer.real_time.denoise;
+        let resolve = if denoised {
+            ResolveSource::Display
+        } else {
+            ResolveSource::Accumulation
+        };
+        pipelines.queue_resolve(&pipeline_cache, accumulation.target_format, resolve);
+        let wanted = KernelFeatures {
+            scene: scene.features,
+            guides: denoised,
+        };
+        let features = pipelines.trace_features(&pipeline_cache, wanted, context.wavefront);
+        let denoiser_ready = !denoised || denoise_pipelines.queue(&pipeline_cache);
         let ready = features.is_some()
+            && denoiser_ready
             && !scene.waiting_for_first_build
             && pipelines
-                .resolve_pipeline(&pipeline_cache, accumulation.target_format)
+                .resolve_pipeline(&pipeline_cache, accumulation.target_format, resolve)
                 .is_some()
             && timer.as_deref().is_none_or(|t| t.0.ready());
         let mut plan = plan_frame(&context, tracer, &accumulation, ready);
-        plan.features = features.unwrap_or(scene.features);
+        plan.features = features.unwrap_or(wanted);
+        plan.resolve = resolve;
+        plan.denoise = denoised && plan.dispatch_samples > 0;
         if let Some(layout) = plan.wave_layout {
             plan.wave = frame.as_deref_mut().and_then(|f| f.wave.take());
             prepare_wave_buffers(&context, &pipelines, &mut plan, layout);
@@ -108,9 +130,7 @@ pub(crate) fn prepare_trace_frames(
             let frame = traced.then_some((plan.wave_layout, plan.max_bounces));
             timer.0.plan(&queue, frame, accumulation.samples == 0);
         }
-        accumulation.samples += plan.dispatch_samples;
-        accumulation.converged =
-            tracer.max_samples != 0 && accumulation.samples >= tracer.max_samples;
+        count_frame(&mut accumulation, tracer, &plan);
         match frame {
             Some(mut frame) => *frame = plan,
             None => {
@@ -118,6 +138,24 @@ pub(crate) fn prepare_trace_frames(
             }
         }
     }
+}
+
+/// Counts this frame's samples (and, in the real-time mode, frames) into the view's state.
+fn count_frame(accumulation: &mut ViewAccumulation, tracer: &PathTracer, plan: &TraceFrame) {
+    accumulation.samples += plan.dispatch_samples;
+    if tracer.mode == PathTracerMode::RealTime {
+        accumulation.converged = false;
+        if plan.dispatch_samples > 0 {
+            accumulation.frame = accumulation.frame.wrapping_add(1);
+            accumulation.history_frames = if accumulation.history_reset {
+                1
+            } else {
+                accumulation.history_frames.saturating_add(1)
+            };
+        }
+        return;
+    }
+    accumulation.converged = tracer.max_samples != 0 && accumulation.samples >= tracer.max_samples;
 }
 
 /// Drops the frame plan (and with it the wave buffers) of every view that stopped path tracing:
@@ -151,9 +189,10 @@ fn plan_frame(
     accumulation: &ViewAccumulation,
     ready: bool,
 ) -> TraceFrame {
-    let remaining = match tracer.max_samples {
-        0 => u32::MAX,
-        max => max.saturating_sub(accumulation.samples),
+    // A real-time view never converges: every frame brings new samples.
+    let remaining = match (tracer.mode, tracer.max_samples) {
+        (PathTracerMode::RealTime, _) | (_, 0) => u32::MAX,
+        (_, max) => max.saturating_sub(accumulation.samples),
     };
     let previewing = accumulation.previewing;
     let dispatch = match (ready, tracer.paused, previewing) {
@@ -194,7 +233,12 @@ fn plan_frame(
     });
     TraceFrame {
         dispatch_samples: dispatch,
-        features: context.scene.features,
+        features: KernelFeatures {
+            scene: context.scene.features,
+            guides: false,
+        },
+        resolve: ResolveSource::Accumulation,
+        denoise: false,
         layout,
         workgroups: layout.workgroups(blocks),
         pixel_size,
@@ -248,7 +292,11 @@ fn write_view_uniform(
         sample_base: accumulation.samples,
         sample_count: plan.dispatch_samples,
         max_bounces: plan.max_bounces,
-        seed: tracer.seed,
+        seed: match tracer.mode {
+            PathTracerMode::Progressive => tracer.seed,
+            // Each frame's samples are new ones: sample indices start at 0 every frame.
+            PathTracerMode::RealTime => frame_seed(tracer.seed, accumulation.frame),
+        },
         light_sampling: match tracer.light_sampling {
             LightSampling::Mis => LIGHT_SAMPLING_MIS,
             LightSampling::Lights => LIGHT_SAMPLING_LIGHTS,
@@ -265,4 +313,16 @@ fn write_view_uniform(
     context
         .queue
         .write_buffer(&accumulation.uniform, 0, bytemuck::bytes_of(&gpu_view));
+}
+
+/// The random sequence of a real-time view's `frame`-th frame, independent of every other
+/// frame's and of other seeds' (a PCG hash of both; Jarzynski and Olano, "Hash Functions for
+/// GPU Rendering", JCGT 2020).
+pub(crate) fn frame_seed(seed: u32, frame: u32) -> u32 {
+    let pcg = |v: u32| {
+        let state = v.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
+        let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
+        (word >> 22) ^ word
+    };
+    pcg(seed ^ pcg(frame))
 }

@@ -1,13 +1,15 @@
 //! The `Core3d` system that draws a path-traced view: this frame's samples (the megakernel's
 //! one dispatch, or the wavefront schedule's kernels wave by wave), a readback copy where one
-//! was asked for, then the resolve over the raster image (`trace::resolve`).
+//! was asked for, the denoiser in the real-time mode (`denoise`), then the resolve over the
+//! raster image (`trace::resolve`).
 
 use super::frame::TraceFrame;
-use super::pipelines::WaveKernels;
+use super::pipelines::{ResolveSource, WaveKernels};
 use super::raster::TracePlanner;
-use super::resolve::{ResolveTargets, record_resolve};
+use super::resolve::{ResolveInput, ResolveTargets, record_resolve};
 use super::schedule::{WaveKernel, WaveLayout, wave_kernels};
 use super::timing::ViewTimer;
+use crate::denoise::{DenoisePipelines, DenoiseView, record_denoise};
 use crate::view::accumulation::{ACCUMULATION_HEADER_BYTES, ViewAccumulation};
 use crate::view::readback::{ReadbackRequest, RenderReadbacks};
 use bevy::prelude::*;
@@ -34,16 +36,28 @@ pub(crate) fn path_trace(
         &MainEntity,
         Has<ReadbackRequest>,
         Option<&ViewTimer>,
+        Option<&DenoiseView>,
     )>,
     readbacks: Res<RenderReadbacks>,
     planner: TracePlanner,
+    denoise_pipelines: Res<DenoisePipelines>,
     mut targets: Local<ResolveTargets>,
     mut ctx: RenderContext,
 ) {
-    let (accumulation, frame, target, camera, main_entity, read, timer) = view.into_inner();
+    let (accumulation, frame, target, camera, main_entity, read, timer, denoiser) =
+        view.into_inner();
     if !planner.traces(accumulation, frame) {
         return;
     }
+    // A denoised view shows nothing until its denoiser has run once (its state is made the
+    // frame the view starts).
+    let display = match frame.resolve {
+        ResolveSource::Accumulation => Some(&accumulation.resolve_bind_group),
+        ResolveSource::Display => denoiser.map(|d| d.resolve_bind_group()),
+    };
+    let Some(display) = display else {
+        return;
+    };
     let recorder = ctx.diagnostic_recorder();
     let diagnostics = recorder.as_deref();
     if frame.dispatch_samples > 0 {
@@ -65,8 +79,26 @@ pub(crate) fn path_trace(
             accumulation,
         );
     }
+    if let (true, Some(denoiser)) = (frame.denoise, denoiser) {
+        let cache = &planner.pipeline_cache;
+        let encoder = ctx.command_encoder();
+        if !record_denoise(encoder, &denoise_pipelines, cache, denoiser, diagnostics) {
+            return;
+        }
+    }
     let resolve = (accumulation, target, camera, main_entity.id());
-    record_resolve(&mut ctx, &planner, resolve, &mut targets, diagnostics);
+    let input = ResolveInput {
+        source: frame.resolve,
+        bind_group: display,
+    };
+    record_resolve(
+        &mut ctx,
+        &planner,
+        resolve,
+        input,
+        &mut targets,
+        diagnostics,
+    );
 }
 
 /// One view's trace dispatches for this frame.

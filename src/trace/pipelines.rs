@@ -26,6 +26,44 @@ use std::num::NonZeroU64;
 /// in `resolve.wgsl`): the HDR format [`crate::PathTracer`] asks for.
 pub(crate) const STORAGE_RESOLVE_FORMAT: TextureFormat = TextureFormat::Rgba16Float;
 
+/// What one set of trace kernels is compiled for: the scene's features, and whether the kernels
+/// write the denoiser's guides at each pixel's first hit (a real-time view).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) struct KernelFeatures {
+    pub scene: SceneFeatures,
+    pub guides: bool,
+}
+
+impl KernelFeatures {
+    fn shader_defs(&self) -> Vec<bevy::shader::ShaderDefVal> {
+        let mut defs = self.scene.shader_defs();
+        if self.guides {
+            defs.push("GUIDES".into());
+        }
+        defs
+    }
+}
+
+/// What the resolve reads: the accumulated samples, or a denoised image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum ResolveSource {
+    Accumulation,
+    Display,
+}
+
+impl ResolveSource {
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    fn shader_defs(self) -> Vec<bevy::shader::ShaderDefVal> {
+        match self {
+            ResolveSource::Accumulation => vec![],
+            ResolveSource::Display => vec!["DISPLAY_TEXTURE".into()],
+        }
+    }
+}
+
 /// The wavefront schedule's six kernels (`wavefront.wgsl`): their pipeline ids for one set of
 /// scene features, or the compiled pipelines a frame dispatches.
 #[derive(Clone, Copy, Debug)]
@@ -77,15 +115,16 @@ pub(crate) struct PathTracePipelines {
     pub(crate) wave_layout: BindGroupLayoutDescriptor,
     /// Group 3 of the wavefront kernels that write the indirect arguments.
     pub(crate) wave_args_layout: BindGroupLayoutDescriptor,
-    /// Group 0 of the resolve (`view::accumulation`).
-    resolve_layout: BindGroupLayoutDescriptor,
+    /// Group 0 of the resolve, for each [`ResolveSource`] (`view::accumulation`).
+    resolve_layouts: [BindGroupLayoutDescriptor; 2],
     /// The view target as a storage texture, the compute resolve's second group.
     pub(crate) resolve_target_layout: BindGroupLayoutDescriptor,
-    megakernel: HashMap<SceneFeatures, CachedComputePipelineId>,
-    wave: HashMap<SceneFeatures, WavePipelines>,
-    resolve: HashMap<TextureFormat, CachedRenderPipelineId>,
-    /// The compute resolve, for [`STORAGE_RESOLVE_FORMAT`] targets with storage usage.
-    resolve_storage: Option<CachedComputePipelineId>,
+    megakernel: HashMap<KernelFeatures, CachedComputePipelineId>,
+    wave: HashMap<KernelFeatures, WavePipelines>,
+    resolve: HashMap<(TextureFormat, ResolveSource), CachedRenderPipelineId>,
+    /// The compute resolve, for [`STORAGE_RESOLVE_FORMAT`] targets with storage usage, for each
+    /// [`ResolveSource`].
+    resolve_storage: [Option<CachedComputePipelineId>; 2],
     shaders: TraceShaders,
     fullscreen: FullscreenShader,
 }
@@ -95,7 +134,7 @@ impl PathTracePipelines {
     fn queue_megakernel(
         &mut self,
         cache: &PipelineCache,
-        features: SceneFeatures,
+        features: KernelFeatures,
     ) -> CachedComputePipelineId {
         let (scene, view, shader) = (&self.scene_layout, &self.view_layout, &self.shaders);
         *self.megakernel.entry(features).or_insert_with(|| {
@@ -112,7 +151,7 @@ impl PathTracePipelines {
 
     /// Queues the wavefront schedule's kernels for `features` unless they already are: only
     /// views that use the schedule compile them.
-    fn queue_wave(&mut self, cache: &PipelineCache, features: SceneFeatures) -> WavePipelines {
+    fn queue_wave(&mut self, cache: &PipelineCache, features: KernelFeatures) -> WavePipelines {
         if let Some(p) = self.wave.get(&features) {
             return *p;
         }
@@ -157,23 +196,26 @@ impl PathTracePipelines {
     pub(crate) fn trace_features(
         &mut self,
         cache: &PipelineCache,
-        features: SceneFeatures,
+        features: KernelFeatures,
         wavefront: bool,
-    ) -> Option<SceneFeatures> {
+    ) -> Option<KernelFeatures> {
         if wavefront {
             self.queue_wave(cache, features);
         } else {
             self.queue_megakernel(cache, features);
         }
-        let ready = |f: SceneFeatures| {
+        let ready = |f: KernelFeatures| {
             if wavefront {
                 self.wave_pipelines(cache, f).is_some()
             } else {
                 self.megakernel_pipeline(cache, f).is_some()
             }
         };
-        let tree = SceneFeatures {
-            instances: InstanceLevel::Tree,
+        let tree = KernelFeatures {
+            scene: SceneFeatures {
+                instances: InstanceLevel::Tree,
+                ..features.scene
+            },
             ..features
         };
         [features, tree].into_iter().find(|&f| ready(f))
@@ -183,7 +225,7 @@ impl PathTracePipelines {
     pub(crate) fn megakernel_pipeline<'a>(
         &self,
         cache: &'a PipelineCache,
-        features: SceneFeatures,
+        features: KernelFeatures,
     ) -> Option<&'a ComputePipeline> {
         cache.get_compute_pipeline(*self.megakernel.get(&features)?)
     }
@@ -192,7 +234,7 @@ impl PathTracePipelines {
     pub(crate) fn wave_pipelines<'a>(
         &self,
         cache: &'a PipelineCache,
-        features: SceneFeatures,
+        features: KernelFeatures,
     ) -> Option<WaveKernels<&'a ComputePipeline>> {
         self.wave
             .get(&features)?
@@ -207,35 +249,41 @@ impl PathTracePipelines {
             .values()
             .copied()
             .chain(self.wave.values().flat_map(|p| p.all()))
-            .chain(self.resolve_storage)
+            .chain(self.resolve_storage.into_iter().flatten())
     }
 
-    /// Queues the resolve pipelines for `format` unless they already are: the fragment one, and
-    /// for [`STORAGE_RESOLVE_FORMAT`] the compute one.
-    pub(crate) fn queue_resolve(&mut self, cache: &PipelineCache, format: TextureFormat) {
-        if format == STORAGE_RESOLVE_FORMAT && self.resolve_storage.is_none() {
-            self.resolve_storage = Some(cache.queue_compute_pipeline(ComputePipelineDescriptor {
+    /// Queues the resolve pipelines for `format` and `source` unless they already are: the
+    /// fragment one, and for [`STORAGE_RESOLVE_FORMAT`] the compute one.
+    pub(crate) fn queue_resolve(
+        &mut self,
+        cache: &PipelineCache,
+        format: TextureFormat,
+        source: ResolveSource,
+    ) {
+        let layout = self.resolve_layouts[source.index()].clone();
+        let storage = &mut self.resolve_storage[source.index()];
+        if format == STORAGE_RESOLVE_FORMAT && storage.is_none() {
+            let mut shader_defs = source.shader_defs();
+            shader_defs.push("RESOLVE_TO_STORAGE".into());
+            *storage = Some(cache.queue_compute_pipeline(ComputePipelineDescriptor {
                 label: Some("path_tracer_resolve_storage_pipeline".into()),
-                layout: vec![
-                    self.resolve_layout.clone(),
-                    self.resolve_target_layout.clone(),
-                ],
+                layout: vec![layout.clone(), self.resolve_target_layout.clone()],
                 shader: self.shaders.resolve.clone(),
-                shader_defs: vec!["RESOLVE_TO_STORAGE".into()],
+                shader_defs,
                 entry_point: Some("resolve_to_storage".into()),
                 ..default()
             }));
         }
-        if self.resolve.contains_key(&format) {
+        if self.resolve.contains_key(&(format, source)) {
             return;
         }
         let id = cache.queue_render_pipeline(RenderPipelineDescriptor {
             label: Some("path_tracer_resolve_pipeline".into()),
-            layout: vec![self.resolve_layout.clone()],
+            layout: vec![layout],
             vertex: self.fullscreen.to_vertex_state(),
             fragment: Some(FragmentState {
                 shader: self.shaders.resolve.clone(),
-                shader_defs: vec![],
+                shader_defs: source.shader_defs(),
                 entry_point: Some("resolve".into()),
                 targets: vec![Some(ColorTargetState {
                     format,
@@ -245,24 +293,26 @@ impl PathTracePipelines {
             }),
             ..default()
         });
-        self.resolve.insert(format, id);
+        self.resolve.insert((format, source), id);
     }
 
-    /// The compiled resolve pipeline for `format`, once ready.
+    /// The compiled resolve pipeline for `format` and `source`, once ready.
     pub(crate) fn resolve_pipeline<'a>(
         &self,
         cache: &'a PipelineCache,
         format: TextureFormat,
+        source: ResolveSource,
     ) -> Option<&'a RenderPipeline> {
-        cache.get_render_pipeline(*self.resolve.get(&format)?)
+        cache.get_render_pipeline(*self.resolve.get(&(format, source))?)
     }
 
-    /// The compiled compute resolve, once ready.
+    /// The compiled compute resolve for `source`, once ready.
     pub(crate) fn resolve_storage_pipeline<'a>(
         &self,
         cache: &'a PipelineCache,
+        source: ResolveSource,
     ) -> Option<&'a ComputePipeline> {
-        cache.get_compute_pipeline(self.resolve_storage?)
+        cache.get_compute_pipeline(self.resolve_storage[source.index()]?)
     }
 }
 
@@ -311,15 +361,22 @@ pub(crate) fn init_path_trace_pipelines(
         view_layout: view_layouts.view.clone(),
         wave_layout,
         wave_args_layout,
-        resolve_layout: view_layouts.resolve.clone(),
+        resolve_layouts: [
+            view_layouts.resolve.clone(),
+            view_layouts.resolve_display.clone(),
+        ],
         resolve_target_layout,
         megakernel: HashMap::default(),
         wave: HashMap::default(),
         resolve: HashMap::default(),
-        resolve_storage: None,
+        resolve_storage: [None; 2],
         shaders: shaders.clone(),
         fullscreen: fullscreen.clone(),
     };
-    pipelines.queue_megakernel(&pipeline_cache, SceneFeatures::default());
+    let plainest = KernelFeatures {
+        scene: SceneFeatures::default(),
+        guides: false,
+    };
+    pipelines.queue_megakernel(&pipeline_cache, plainest);
     commands.insert_resource(pipelines);
 }

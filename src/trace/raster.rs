@@ -44,7 +44,7 @@ impl TracePlanner<'_> {
             && self.scene.bind_group.is_some()
             && self
                 .pipelines
-                .resolve_pipeline(cache, accumulation.target_format)
+                .resolve_pipeline(cache, accumulation.target_format, frame.resolve)
                 .is_some()
             && kernels_ready
     }

@@ -1,8 +1,8 @@
-//! The resolve: the running mean times exposure, written over the view's raster colour before
-//! tonemapping, by a compute pass where the target allows storage writes and by a fullscreen
-//! fragment pass otherwise (`resolve.wgsl`).
+//! The resolve: the running mean (or the denoised image) times exposure, written over the view's
+//! raster colour before tonemapping, by a compute pass where the target allows storage writes
+//! and by a fullscreen fragment pass otherwise (`resolve.wgsl`).
 
-use super::pipelines::STORAGE_RESOLVE_FORMAT;
+use super::pipelines::{ResolveSource, STORAGE_RESOLVE_FORMAT};
 use super::raster::TracePlanner;
 use crate::view::accumulation::ViewAccumulation;
 use bevy::platform::collections::HashMap;
@@ -25,7 +25,14 @@ const RESOLVE_WORKGROUP: u32 = 8;
 #[derive(Default)]
 pub(crate) struct ResolveTargets(HashMap<Entity, (TextureViewId, BindGroup)>);
 
-/// Records the resolve of `view` (its accumulation, target, camera and main-world entity).
+/// What a resolve reads: the accumulation's bind group, or the denoised image's.
+pub(crate) struct ResolveInput<'a> {
+    pub source: ResolveSource,
+    pub bind_group: &'a BindGroup,
+}
+
+/// Records the resolve of `view` (its accumulation, target, camera and main-world entity) from
+/// `input`.
 pub(crate) fn record_resolve(
     ctx: &mut RenderContext,
     planner: &TracePlanner,
@@ -35,13 +42,14 @@ pub(crate) fn record_resolve(
         &ExtractedCamera,
         Entity,
     ),
+    input: ResolveInput,
     targets: &mut ResolveTargets,
     diagnostics: Option<&DiagnosticsRecorder>,
 ) {
     let texture = target.main_texture();
     let storage = planner
         .pipelines
-        .resolve_storage_pipeline(&planner.pipeline_cache)
+        .resolve_storage_pipeline(&planner.pipeline_cache, input.source)
         .filter(|_| {
             texture.usage().contains(TextureUsages::STORAGE_BINDING)
                 && texture.format() == STORAGE_RESOLVE_FORMAT
@@ -53,7 +61,11 @@ pub(crate) fn record_resolve(
     let Some(storage) = storage else {
         let resolve = planner
             .pipelines
-            .resolve_pipeline(&planner.pipeline_cache, accumulation.target_format)
+            .resolve_pipeline(
+                &planner.pipeline_cache,
+                accumulation.target_format,
+                input.source,
+            )
             .expect("checked by `traces`");
         let mut pass = ctx
             .command_encoder()
@@ -71,7 +83,7 @@ pub(crate) fn record_resolve(
         }
         let span = diagnostics.pass_span(&mut pass, "path_tracer/resolve");
         pass.set_pipeline(resolve);
-        pass.set_bind_group(0, &accumulation.resolve_bind_group, &[]);
+        pass.set_bind_group(0, input.bind_group, &[]);
         pass.draw(0..3, 0..1);
         span.end(&mut pass);
         return;
@@ -103,7 +115,7 @@ pub(crate) fn record_resolve(
         });
     let span = diagnostics.pass_span(&mut pass, "path_tracer/resolve");
     pass.set_pipeline(storage);
-    pass.set_bind_group(0, &accumulation.resolve_bind_group, &[]);
+    pass.set_bind_group(0, input.bind_group, &[]);
     pass.set_bind_group(1, &bind_group, &[]);
     let size = accumulation.size;
     pass.dispatch_workgroups(

@@ -1,13 +1,18 @@
 //! The per-view accumulation: a buffer sized to the viewport, the samples so far, and the key of
 //! everything besides the scene that, when it changes, makes those samples wrong. Here a view's
 //! image is created, resized and restarted; the trace stage (`trace::frame`) decides how many
-//! samples each frame adds.
+//! samples each frame adds. A real-time view starts its samples over every frame and keeps its
+//! guides here too (`view::guides`); what invalidates its denoiser's history is decided here as
+//! well, since it is the same key with the camera taken out.
 
 use super::environment::{EnvironmentGpu, EnvironmentKey, ExtractedEnvironment};
+use super::guides::{
+    GUIDE_EMISSION_FORMAT, GUIDE_POSITION_FORMAT, GUIDE_SURFACE_FORMAT, GuideTextures,
+};
 use crate::gpu_types::bindings::uniform;
 use crate::gpu_types::{GpuAccumulatedPixel, GpuEnvironment, GpuView};
 use crate::scene::GpuScene;
-use crate::settings::PathTracer;
+use crate::settings::{PathTracer, PathTracerMode};
 use bevy::camera::{ClearColor, ClearColorConfig};
 use bevy::light::{AmbientLight, GlobalAmbientLight};
 use bevy::prelude::*;
@@ -15,9 +20,11 @@ use bevy::render::{
     camera::ExtractedCamera,
     render_resource::{
         BindGroup, BindGroupEntries, BindGroupLayoutDescriptor, BindGroupLayoutEntries, Buffer,
-        BufferDescriptor, BufferUsages, PipelineCache, ShaderStages, TextureFormat,
-        TextureSampleType,
-        binding_types::{storage_buffer_read_only_sized, storage_buffer_sized, texture_2d},
+        BufferDescriptor, BufferUsages, PipelineCache, ShaderStages, StorageTextureAccess,
+        TextureFormat, TextureSampleType,
+        binding_types::{
+            storage_buffer_read_only_sized, storage_buffer_sized, texture_2d, texture_storage_2d,
+        },
     },
     renderer::{RenderDevice, RenderQueue},
     view::{ExtractedView, ViewTarget},
@@ -41,14 +48,19 @@ fn accumulation_min_size() -> Option<std::num::NonZeroU64> {
 /// The layouts of the bind groups a view owns.
 #[derive(Resource, Clone)]
 pub(crate) struct ViewLayouts {
-    /// Group 1 of every trace kernel: the view's uniform, its accumulation and its environment.
+    /// Group 1 of every trace kernel: the view's uniform, its accumulation, its environment and
+    /// its guides.
     pub view: BindGroupLayoutDescriptor,
     /// Group 0 of the resolve: the uniform and the accumulation, read only.
     pub resolve: BindGroupLayoutDescriptor,
+    /// Group 0 of the resolve of a denoised image: the uniform and the image, radiance in an
+    /// `rgba32float` texture (`denoise`).
+    pub resolve_display: BindGroupLayoutDescriptor,
 }
 
 impl Default for ViewLayouts {
     fn default() -> Self {
+        let guide = |format| texture_storage_2d(format, StorageTextureAccess::WriteOnly);
         let view = BindGroupLayoutDescriptor::new(
             "path_tracer_view_bind_group_layout",
             &BindGroupLayoutEntries::sequential(
@@ -59,6 +71,9 @@ impl Default for ViewLayouts {
                     uniform::<GpuEnvironment>(),
                     texture_2d(TextureSampleType::Float { filterable: false }),
                     texture_2d(TextureSampleType::Float { filterable: false }),
+                    guide(GUIDE_POSITION_FORMAT),
+                    guide(GUIDE_SURFACE_FORMAT),
+                    guide(GUIDE_EMISSION_FORMAT),
                 ),
             ),
         );
@@ -72,7 +87,21 @@ impl Default for ViewLayouts {
                 ),
             ),
         );
-        Self { view, resolve }
+        let resolve_display = BindGroupLayoutDescriptor::new(
+            "path_tracer_resolve_display_bind_group_layout",
+            &BindGroupLayoutEntries::sequential(
+                ShaderStages::FRAGMENT | ShaderStages::COMPUTE,
+                (
+                    uniform::<GpuView>(),
+                    texture_2d(TextureSampleType::Float { filterable: false }),
+                ),
+            ),
+        );
+        Self {
+            view,
+            resolve,
+            resolve_display,
+        }
     }
 }
 
@@ -89,6 +118,19 @@ pub(crate) struct AccumulationKey {
     pub ambient: Vec3,
     pub max_bounces: u32,
     pub firefly_clamp: f32,
+    pub mode: PathTracerMode,
+}
+
+impl AccumulationKey {
+    /// Whether the change from `self` to `new` invalidates a real-time view's history, which
+    /// follows the camera's moves by reprojection: anything but the camera's transform and
+    /// projection.
+    fn invalidates_history(&self, new: &AccumulationKey) -> bool {
+        AccumulationKey {
+            world_from_clip: new.world_from_clip,
+            ..*self
+        } != *new
+    }
 }
 
 /// A view's accumulated samples and the GPU objects that hold them.
@@ -108,6 +150,16 @@ pub(crate) struct ViewAccumulation {
     /// The camera moves and its motion preview is on: this frame draws a preview (see
     /// `MotionPreview`).
     pub previewing: bool,
+    /// Frames traced since the view was created, which the real-time mode's per-frame random
+    /// sequences are drawn from.
+    pub frame: u32,
+    /// Real-time mode: the denoiser's history does not hold this frame (a reset, a changed
+    /// setting, mesh, material or texture) and is dropped everywhere.
+    pub history_reset: bool,
+    /// Frames since the real-time history was last dropped everywhere.
+    pub history_frames: u32,
+    /// Where the tracer writes its first hits in the real-time mode (`view::guides`).
+    pub guides: GuideTextures,
     /// The view bind group (group 1 of the trace kernels): uniform, accumulation, environment.
     pub bind_group: BindGroup,
     /// Grows whenever `bind_group` is made again, so that bind groups sharing its buffers follow.
@@ -117,7 +169,7 @@ pub(crate) struct ViewAccumulation {
     pub target_format: TextureFormat,
     pub environment: EnvironmentGpu,
     pub key: AccumulationKey,
-    scene_generation: u64,
+    scene_generation: SceneGenerations,
 }
 
 /// Bevy's ambient light as uniform radiance: colour × brightness, in nits.
@@ -210,27 +262,28 @@ pub(crate) fn prepare_accumulation(
             ambient: ambient(ambient_light, global_ambient.as_deref()),
             max_bounces: settings.max_bounces,
             firefly_clamp: settings.firefly_clamp.max(0.0),
+            mode: settings.mode,
         };
         let target_format = target.main_texture_format();
         let build_environment =
             || EnvironmentGpu::new(&device, &queue, key.environment, environment, background);
         match accumulation {
-            Some(mut state) if state.size == size => {
+            // A new mode needs guides of another size: the view starts over as if resized.
+            Some(mut state) if state.size == size && state.key.mode == key.mode => {
                 if state.environment.key != key.environment {
                     state.environment = build_environment();
                     state.rebind(&gpu);
                 }
                 state.target_format = target_format;
-                state.restart_if_stale(settings, key, scene.generation);
+                state.restart_if_stale(settings, key, &scene);
             }
             previous => {
                 let resets = previous.map_or(0, |a| a.resets + 1);
-                let (environment, generation) = (build_environment(), scene.generation);
                 let created = ViewAccumulation::new(
                     &gpu,
                     key,
-                    environment,
-                    generation,
+                    build_environment(),
+                    SceneGenerations::of(&scene),
                     resets,
                     target_format,
                 );
@@ -259,7 +312,7 @@ impl ViewAccumulation {
         gpu: &ViewGpu,
         key: AccumulationKey,
         environment: EnvironmentGpu,
-        scene_generation: u64,
+        scene_generation: SceneGenerations,
         resets: u32,
         target_format: TextureFormat,
     ) -> Self {
@@ -276,7 +329,9 @@ impl ViewAccumulation {
             usage: BufferUsages::UNIFORM | BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let bind_group = view_bind_group(gpu, &uniform, &buffer, &environment);
+        let real_time = key.mode == PathTracerMode::RealTime;
+        let guides = GuideTextures::new(gpu.device, real_time.then_some(key.size));
+        let bind_group = view_bind_group(gpu, &uniform, &buffer, &environment, &guides);
         let resolve_bind_group = gpu.device.create_bind_group(
             "path_tracer_resolve_bind_group",
             &gpu.pipeline_cache
@@ -294,6 +349,10 @@ impl ViewAccumulation {
             resets,
             converged: false,
             previewing: false,
+            frame: 0,
+            history_reset: true,
+            history_frames: 0,
+            guides,
             bind_group,
             bindings_version: 0,
             resolve_bind_group,
@@ -306,14 +365,38 @@ impl ViewAccumulation {
 
     /// Makes the view bind group again, after its environment changed.
     fn rebind(&mut self, gpu: &ViewGpu) {
-        self.bind_group = view_bind_group(gpu, &self.uniform, &self.buffer, &self.environment);
+        self.bind_group = view_bind_group(
+            gpu,
+            &self.uniform,
+            &self.buffer,
+            &self.environment,
+            &self.guides,
+        );
         self.bindings_version += 1;
     }
 
     /// Starts the image over where the samples no longer hold: a changed key or scene, a
     /// `reset`, or the first still frame after a motion preview (preview samples never join
-    /// the image). Decides whether this frame is a preview.
-    fn restart_if_stale(&mut self, settings: &PathTracer, key: AccumulationKey, generation: u64) {
+    /// the image). Decides whether this frame is a preview. A real-time view starts its samples
+    /// over every frame and only decides whether its history holds.
+    fn restart_if_stale(&mut self, settings: &PathTracer, key: AccumulationKey, scene: &GpuScene) {
+        let generations = SceneGenerations::of(scene);
+        if key.mode == PathTracerMode::RealTime {
+            self.previewing = false;
+            self.history_reset = settings.reset
+                || self.key.invalidates_history(&key)
+                || self.scene_generation.surfaces != generations.surfaces;
+            if self.history_reset {
+                self.resets += 1;
+            }
+            // Paused, the last frame stays on screen until something invalidates it.
+            if !settings.paused || self.history_reset {
+                self.samples = 0;
+            }
+            self.key = key;
+            self.scene_generation = generations;
+            return;
+        }
         let camera_moved = self.key.world_from_clip != key.world_from_clip
             || self.key.size != key.size
             || self.key.origin != key.origin;
@@ -324,15 +407,34 @@ impl ViewAccumulation {
         let leaving_preview = self.previewing && !previewing;
         if settings.reset
             || self.key != key
-            || self.scene_generation != generation
+            || self.scene_generation.all != generations.all
             || leaving_preview
         {
             self.samples = 0;
             self.resets += 1;
             self.key = key;
-            self.scene_generation = generation;
+            self.scene_generation = generations;
         }
         self.previewing = previewing;
+    }
+}
+
+/// The scene's generations a view's image was traced at (see [`GpuScene`]).
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct SceneGenerations {
+    /// Any change to what the scene holds: progressive images restart.
+    all: u64,
+    /// Changes to what surfaces are (meshes, materials, textures): real-time history is
+    /// dropped, where moved instances and changed lights keep it.
+    surfaces: u64,
+}
+
+impl SceneGenerations {
+    fn of(scene: &GpuScene) -> Self {
+        Self {
+            all: scene.generation,
+            surfaces: scene.surface_generation,
+        }
     }
 }
 
@@ -341,6 +443,7 @@ fn view_bind_group(
     uniform: &Buffer,
     buffer: &Buffer,
     environment: &EnvironmentGpu,
+    guides: &GuideTextures,
 ) -> BindGroup {
     gpu.device.create_bind_group(
         "path_tracer_view_bind_group",
@@ -351,6 +454,9 @@ fn view_bind_group(
             environment.uniform.as_entire_binding(),
             &environment.radiance,
             &environment.cdf,
+            &guides.position.view,
+            &guides.surface.view,
+            &guides.emission.view,
         )),
     )
 }

@@ -5,7 +5,7 @@ use super::accumulation::ViewAccumulation;
 use super::environment::{EnvironmentCache, EnvironmentSources, ExtractedEnvironment};
 use super::readback::{ReadAccumulation, ReadbackRequest};
 use crate::scene::GpuScene;
-use crate::settings::{PathTracer, PathTracerStats};
+use crate::settings::{PathTracer, PathTracerMode, PathTracerStats};
 use bevy::asset::AssetEvent;
 use bevy::platform::collections::HashSet;
 use bevy::prelude::*;
@@ -116,6 +116,10 @@ pub(crate) fn sync_main_world(
                 building_bvh: gpu_scene.building,
                 converged: a.converged,
                 previewing: a.previewing,
+                history_frames: match a.key.mode {
+                    PathTracerMode::RealTime => a.history_frames,
+                    PathTracerMode::Progressive => 0,
+                },
             })
             .unwrap_or_default();
         stats.set_if_neq(new);

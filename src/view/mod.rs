@@ -6,6 +6,7 @@ pub(crate) mod accumulation;
 pub(crate) mod environment;
 mod environment_map;
 mod extract;
+pub(crate) mod guides;
 pub(crate) mod readback;
 
 use crate::stages::PathTracerSystems;

@@ -186,3 +186,28 @@ pub(crate) fn deliver_readbacks(mut commands: Commands, readbacks: Res<MainReadb
         }
     }
 }
+
+/// The image the resolve shows for an accumulation whose pixels hold the means of blocks of
+/// `block`² pixels (a motion preview; 1 at full quality): each pixel interpolated bilinearly
+/// between the blocks' centres, as `resolved` in `resolve.wgsl` does.
+pub(crate) fn resolved_preview(image: &RenderedImage, block: u32) -> Vec<Vec3> {
+    if block <= 1 {
+        return image.radiance.clone();
+    }
+    let size = image.size;
+    let blocks = (size + block - 1) / block;
+    let at = |b: UVec2| image.radiance[((b.y * block) * size.x + b.x * block) as usize];
+    let mut out = Vec::with_capacity(image.radiance.len());
+    for y in 0..size.y {
+        for x in 0..size.x {
+            let f = ((UVec2::new(x, y).as_vec2() + 0.5) / block as f32 - 0.5).max(Vec2::ZERO);
+            let b0 = f.as_uvec2().min(blocks - 1);
+            let b1 = (b0 + 1).min(blocks - 1);
+            let w = f - f.floor();
+            let top = at(b0).lerp(at(UVec2::new(b1.x, b0.y)), w.x);
+            let bottom = at(UVec2::new(b0.x, b1.y)).lerp(at(b1), w.x);
+            out.push(top.lerp(bottom, w.y));
+        }
+    }
+    out
+}
