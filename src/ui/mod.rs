@@ -8,7 +8,7 @@
 mod panel;
 mod save;
 
-use crate::settings::{PathTracer, PathTracerStats};
+use crate::settings::{PathTracer, PathTracerMode, PathTracerStats};
 use crate::view::readback::{AccumulationRead, ReadAccumulation, RenderedImage};
 use bevy::camera::{Exposure, RenderTarget};
 use bevy::prelude::*;
@@ -70,6 +70,9 @@ impl PathTracerUiPlugin {
 pub enum PathTracerAction {
     /// Switch between raster and path traced.
     ToggleMode,
+    /// Switch between the progressive and the real-time mode ([`crate::PathTracerMode`]); the
+    /// image starts over.
+    ToggleRealTime,
     /// Discard the accumulated samples and start over.
     Reset,
     /// Stop or resume tracing, keeping the image.
@@ -174,6 +177,7 @@ fn shortcuts(
     }
     for (key, action) in [
         (KeyCode::Space, PathTracerAction::ToggleMode),
+        (KeyCode::KeyT, PathTracerAction::ToggleRealTime),
         (KeyCode::KeyR, PathTracerAction::Reset),
         (KeyCode::KeyP, PathTracerAction::TogglePause),
         (KeyCode::F12, PathTracerAction::SaveImage),
@@ -209,6 +213,12 @@ fn apply_actions(
         };
         match action {
             PathTracerAction::ToggleMode => tracer.enabled = !tracer.enabled,
+            PathTracerAction::ToggleRealTime => {
+                tracer.mode = match tracer.mode {
+                    PathTracerMode::Progressive => PathTracerMode::RealTime,
+                    PathTracerMode::RealTime => PathTracerMode::Progressive,
+                }
+            }
             PathTracerAction::Reset => tracer.reset = true,
             PathTracerAction::TogglePause => tracer.paused = !tracer.paused,
             PathTracerAction::AutoExposure if tracer.enabled => {

@@ -4,7 +4,8 @@
 use super::save::PendingSave;
 use super::{PathTracerAction, PathTracerUi, Progress, controlled};
 use crate::settings::{
-    LightSampling, PathTracer, PathTracerDispatch, PathTracerStats, TraceSchedule,
+    LightSampling, PathTracer, PathTracerDispatch, PathTracerMode, PathTracerStats, RealTime,
+    TraceSchedule,
 };
 use bevy::camera::Exposure;
 use bevy::core_pipeline::tonemapping::Tonemapping;
@@ -114,6 +115,20 @@ fn header_section(
         ui.selectable_value(&mut settings.enabled, false, "Raster");
         ui.selectable_value(&mut settings.enabled, true, "Path traced");
     });
+    // The mode starts the image over; the real-time settings below keep its history.
+    ui.add_enabled_ui(settings.enabled, |ui| {
+        ui.horizontal(|ui| {
+            ui.label("Image");
+            ui.selectable_value(
+                &mut settings.mode,
+                PathTracerMode::Progressive,
+                "Progressive",
+            )
+            .on_hover_text("exact accumulation, restarting on any change: the reference");
+            ui.selectable_value(&mut settings.mode, PathTracerMode::RealTime, "Real time")
+                .on_hover_text("samples of each frame, denoised with reprojected history");
+        });
+    });
     ui.horizontal(|ui| {
         if ui.button("Reset").clicked() {
             actions.write(PathTracerAction::Reset);
@@ -126,7 +141,12 @@ fn header_section(
             actions.write(PathTracerAction::SaveImage);
         }
     });
-    if settings.enabled {
+    if settings.enabled && settings.mode == PathTracerMode::RealTime {
+        let max = settings.real_time.max_history.max(1);
+        let fraction = stats.history_frames.min(max) as f32 / max as f32;
+        let text = format!("{} frames of history", stats.history_frames);
+        ui.add(egui::ProgressBar::new(fraction).text(text));
+    } else if settings.enabled {
         let fraction = match settings.max_samples {
             0 => 0.0,
             max => stats.samples as f32 / max as f32,
@@ -159,9 +179,12 @@ fn statistics_section(
     egui::Grid::new("stats").num_columns(2).show(ui, |ui| {
         row(ui, "samples", stats.samples.to_string());
         row(ui, "restarts", stats.resets.to_string());
+        let real_time = settings.mode == PathTracerMode::RealTime;
         let mode = match (stats.converged, settings.paused, stats.previewing) {
-            (true, _, _) => "converged",
             (_, true, _) => "paused",
+            _ if real_time && settings.real_time.denoise => "real time, denoised",
+            _ if real_time => "real time, raw",
+            (true, _, _) => "converged",
             (_, _, true) => "motion preview",
             _ => "accumulating",
         };
@@ -337,6 +360,14 @@ fn settings_section(
     if let Some(on) = kernel_timings {
         ui.checkbox(on, "time each kernel (GPU)");
     }
+    match settings.mode {
+        PathTracerMode::Progressive => preview_settings(ui, settings),
+        PathTracerMode::RealTime => real_time_settings(ui, &mut settings.real_time),
+    }
+}
+
+/// The progressive mode's motion preview.
+fn preview_settings(ui: &mut egui::Ui, settings: &mut PathTracer) {
     let preview = &mut settings.preview;
     ui.checkbox(&mut preview.enabled, "preview while moving");
     ui.add_enabled(
@@ -347,6 +378,22 @@ fn settings_section(
         preview.enabled,
         egui::Slider::new(&mut preview.max_bounces, 0..=32).text("preview bounces"),
     );
+}
+
+/// The real-time mode's denoiser. Its settings keep the history; the denoiser switched off
+/// keeps none, so switching it back on starts a new one.
+fn real_time_settings(ui: &mut egui::Ui, real_time: &mut RealTime) {
+    ui.checkbox(&mut real_time.denoise, "denoise");
+    ui.add_enabled_ui(real_time.denoise, |ui| {
+        ui.add(egui::Slider::new(&mut real_time.max_history, 1..=128).text("max history (frames)"));
+        ui.add(
+            egui::Slider::new(&mut real_time.filter_iterations, 1..=8).text("filter iterations"),
+        );
+        ui.add(
+            egui::Slider::new(&mut real_time.gradient_tolerance, 0.0..=8.0)
+                .text("gradient tolerance (0: off)"),
+        );
+    });
 }
 
 /// The display settings the panel edits: the camera's tonemapping and exposure.
@@ -425,8 +472,9 @@ fn display_section(
     });
 }
 
-const SHORTCUTS: [(&str, &str); 6] = [
+const SHORTCUTS: [(&str, &str); 7] = [
     ("Space", "raster ⇄ path traced"),
+    ("T", "progressive ⇄ real time"),
     ("R", "restart accumulation"),
     ("P", "pause / resume"),
     ("X", "auto exposure"),
