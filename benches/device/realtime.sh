@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# The real-time benchmark on the device machine, in one call (carry .rt_kit and .gl, which
+# pack-realtime.sh makes): the progressive mode's speed, this build against the baseline
+# (`bench`, 1080p Cornell box, interleaved), the real-time mode's GPU times at 1920×1080
+# (`realtime --timing-only`), then its quality against references at SIZE, one scene per run so
+# that a run cut short keeps the scenes before it. Results under $OUT; the tables print last.
+#
+#   bash benches/device/realtime.sh [SIZE] [REFERENCE_SPP]
+set -u
+size=${1:-960x540}
+spp=${2:-2048}
+for f in .gl/*.deb; do dpkg -x "$f" /; done
+ldconfig 2>/dev/null
+if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ]; then
+  export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+  export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+fi
+export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
+O=${OUT:-out/device}
+mkdir -p "$O"
+B=$(mktemp -d)
+for f in .rt_kit/*.xz; do
+  n=$(basename "$f" .xz)
+  xz -dc "$f" > "$B/$n" && chmod +x "$B/$n"
+done
+{ nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv; nproc; date -u; } > "$O/machine.txt" 2>&1
+stage() { echo "== $1 $(date -u +%T)" >&2; }
+for r in 1 2; do
+  for v in base bench; do
+    stage "bench $v $r"
+    timeout 120 "$B/$v" --spp 1,16 --frames 40 --bounces 8 > "$O/progressive_${v}_$r.md" 2>/dev/null
+  done
+done
+stage timing
+timeout 200 "$B/realtime" --timing-only --timing 1920x1080 --timing-frames 100 \
+  --scenes cornell,helmet,lights --scene-dir .rt_kit/scenes --out "$O/timing" > /dev/null 2> "$O/timing.log"
+for s in cornell helmet lights switch; do
+  stage "quality $s"
+  timeout 150 "$B/realtime" --size "$size" --frames 60 --still 24 --reference-spp "$spp" \
+    --reference-every 6 --scenes "$s" --scene-dir .rt_kit/scenes --out "$O/$s" > /dev/null 2> "$O/$s.log"
+done
+stage done
+{
+  echo "# $(head -2 "$O/machine.txt" | tail -1)"
+  echo
+  echo "Progressive mode, 1080p Cornell box, depth 8 (GPU ms per spp, base then this build, per round):"
+  for f in "$O"/progressive_*.md; do
+    printf '%s: ' "$(basename "$f" .md)"
+    grep -E '^\| (1|16) \|' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
+    echo
+  done
+  echo
+  sed -n '/GPU ms per frame/,$p' "$O/timing/summary.md"
+  echo
+  echo "Denoiser stages (ms):"
+  grep "path_tracer/denoise/" "$O/timing/spans.csv" | sed 's|render/path_tracer/denoise/||; s|/elapsed_gpu||' 
+  for s in cornell helmet lights switch; do
+    echo
+    [ -f "$O/$s/summary.md" ] && cat "$O/$s/summary.md" || { echo "$s: no result"; tail -3 "$O/$s.log"; }
+  done
+} | tee "$O/summary.md"
+# The device returns at most eight files: everything else travels in one archive.
+(cd "$O" && tar -czf all.tar.gz --exclude all.tar.gz --exclude summary.md --exclude machine.txt . )
+find "$O" -mindepth 1 -maxdepth 1 ! -name all.tar.gz ! -name summary.md ! -name machine.txt -exec rm -rf {} +
