@@ -25,20 +25,27 @@ for f in .rt_kit/*.xz; do
 done
 { nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv; nproc; date -u; } > "$O/machine.txt" 2>&1
 stage() { echo "== $1 $(date -u +%T)" >&2; }
-for r in 1 2; do
+# The device allows 600 s a call: every step gets at most its own limit and what is left of
+# BUDGET seconds, so that the tables are always written.
+budget=${BUDGET:-540}
+start=$(date +%s)
+limit() { local left=$(( budget - ($(date +%s) - start) )); echo $(( left < $1 ? (left > 5 ? left : 5) : $1 )); }
+progressive() {
   for v in base bench; do
-    stage "bench $v $r"
-    timeout 120 "$B/$v" --spp 1,16 --frames 40 --bounces 8 > "$O/progressive_${v}_$r.md" 2>/dev/null
+    stage "bench $v $1"
+    timeout "$(limit 90)" "$B/$v" --spp 1,16 --frames 40 --bounces 8 > "$O/progressive_${v}_$1.md" 2>/dev/null
   done
-done
+}
+progressive 1
 stage timing
-timeout 200 "$B/realtime" --timing-only --timing 1920x1080 --timing-frames 100 \
+timeout "$(limit 150)" "$B/realtime" --timing-only --timing 1920x1080 --timing-frames 100 \
   --scenes cornell,helmet,lights --scene-dir .rt_kit/scenes --out "$O/timing" > /dev/null 2> "$O/timing.log"
 for s in cornell helmet lights switch; do
   stage "quality $s"
-  timeout 150 "$B/realtime" --size "$size" --frames 60 --still 24 --reference-spp "$spp" \
+  timeout "$(limit 120)" "$B/realtime" --size "$size" --frames 60 --still 24 --reference-spp "$spp" \
     --reference-every 6 --scenes "$s" --scene-dir .rt_kit/scenes --out "$O/$s" > /dev/null 2> "$O/$s.log"
 done
+progressive 2
 stage done
 {
   echo "# $(head -2 "$O/machine.txt" | tail -1)"
