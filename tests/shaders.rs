@@ -13,10 +13,12 @@ use std::collections::HashMap;
 const LIBRARIES: &[&str] = &[
     "types",
     "maths",
+    "camera",
     "rng",
     "sampling",
     "scene_bindings",
     "bsdf",
+    "guides",
     "textures",
     "bvh",
     "surface",
@@ -24,6 +26,7 @@ const LIBRARIES: &[&str] = &[
     "environment",
     "path",
     "diagnostics/types",
+    "denoise/denoise",
 ];
 const ENTRY_POINTS: &[&str] = &[
     "path_trace",
@@ -33,13 +36,18 @@ const ENTRY_POINTS: &[&str] = &[
     "diagnostics/ray_bench",
     "diagnostics/bsdf_probe",
     "diagnostics/kernel_times",
+    "denoise/temporal",
+    "denoise/variance",
+    "denoise/atrous",
+    "denoise/taa",
 ];
 
-/// The product's shaders live in `src/shaders/`, the diagnostics' in `src/diagnostics/shaders/`.
+/// The product's shaders live in `src/shaders/`, the denoiser's in `src/denoise/shaders/`, the
+/// diagnostics' in `src/diagnostics/shaders/`.
 fn source(name: &str) -> (String, String) {
     let root = env!("CARGO_MANIFEST_DIR");
-    let path = match name.strip_prefix("diagnostics/") {
-        Some(name) => format!("{root}/src/diagnostics/shaders/{name}.wgsl"),
+    let path = match name.split_once('/') {
+        Some((dir, name)) => format!("{root}/src/{dir}/shaders/{name}.wgsl"),
         None => format!("{root}/src/shaders/{name}.wgsl"),
     };
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
@@ -105,10 +113,16 @@ fn compose_all(features: SceneFeatures) {
     }
     // The FullscreenShader vertex stage is Bevy's; the resolve shader only needs its output.
     // The resolve shader is both a fragment stage and, with `RESOLVE_TO_STORAGE`, a compute one;
-    // the ray benchmark is compiled with and without its ray counters.
+    // the ray benchmark is compiled with and without its ray counters; the real-time mode's
+    // trace writes guides, its resolve reads the denoised image, and one entry point of the
+    // temporal pass is the tile pass.
     let variants = ENTRY_POINTS.iter().map(|&name| (name, None)).chain([
         ("resolve", Some("RESOLVE_TO_STORAGE")),
+        ("resolve", Some("DISPLAY_TEXTURE")),
         ("diagnostics/ray_bench", Some("COUNT_RAYS")),
+        ("path_trace", Some("GUIDES")),
+        ("wavefront", Some("GUIDES")),
+        ("denoise/temporal", Some("TILES")),
     ]);
     for (name, def) in variants {
         let (path, text) = source(name);
@@ -185,6 +199,7 @@ fn every_shader_file_is_listed() {
     let mut on_disk: Vec<String> = [
         ("src/shaders", ""),
         ("src/diagnostics/shaders", "diagnostics/"),
+        ("src/denoise/shaders", "denoise/"),
     ]
     .into_iter()
     .flat_map(|(dir, prefix)| {

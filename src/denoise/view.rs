@@ -298,6 +298,7 @@ impl DenoiseView {
                     &self.moments[now].view,
                     &self.guide[now].view,
                     &self.filter[1 - input].view,
+                    &guides.position.view,
                 )),
             )
         };
@@ -319,6 +320,7 @@ impl DenoiseView {
                         &self.filter[output].view,
                         &self.history[now].view,
                         &self.composite.view,
+                        &guides.position.view,
                     )),
                 )
             })
@@ -415,7 +417,8 @@ mod tests {
         let f = pixel_footprint(perspective, size);
         // 2 tan(0.5) / 100 pixels at unit distance.
         assert!((f.y - 2.0 * 0.5f32.tan() / 100.0).abs() < 1e-4, "{f}");
-        assert!(f.x < 1e-4, "{f}");
+        // Rays start on the near plane, 0.1 from the eye, already that far apart.
+        assert!((f.x - 0.1 * f.y).abs() < 1e-5, "{f}");
         let orthographic = Mat4::orthographic_rh(-2.0, 2.0, -1.0, 1.0, 0.1, 10.0).inverse();
         let f = pixel_footprint(orthographic, size);
         assert!((f.x - 0.02).abs() < 1e-5 && f.y < 1e-6, "{f}");

@@ -1,4 +1,4 @@
-#import bevy_path_tracer::denoise::{DenoiseParams, Guide, SKY, ITERATION_FIRST, ITERATION_LAST, unpack_guide, unpack_albedo, pixel_point, footprint, all_finite}
+#import bevy_path_tracer::denoise::{DenoiseParams, Guide, SKY, ITERATION_FIRST, ITERATION_LAST, unpack_guide, unpack_albedo, footprint, all_finite}
 #import bevy_path_tracer::maths::luminance
 
 // One iteration of the edge-stopping à-trous wavelet filter (Dammertz et al., "Edge-Avoiding
@@ -19,6 +19,9 @@
 @group(0) @binding(6) var history_out: texture_storage_2d<rgba32float, write>;
 /// The last iteration's image, radiance, for the anti-aliasing pass (`taa.wgsl`).
 @group(0) @binding(7) var composite: texture_storage_2d<rgba32float, write>;
+/// This frame's first hits (`guides::GuideTextures::position`): each tap's point, exactly on
+/// its surface, without reconstructing it from the camera.
+@group(0) @binding(8) var guide_position: texture_2d<f32>;
 
 /// Luminance edge-stopping: differences of this many (filtered) standard deviations weigh e⁻¹.
 const SIGMA_LUMINANCE: f32 = 4.0;
@@ -67,7 +70,7 @@ fn denoise_atrous(@builtin(global_invocation_id) id: vec3<u32>) {
     var out = centre;
     let reach = max(ROUGH_REACH * g.roughness, 1.0);
     if g.object != SKY && f32(params.step) <= reach {
-        let x = pixel_point(params.world_from_clip, params.size, pixel, g.t);
+        let x = textureLoad(guide_position, pixel, 0).xyz;
         let scale = SIGMA_PLANE * footprint(params, g.t);
         let l = luminance(centre.rgb);
         let sigma_l = SIGMA_LUMINANCE * sqrt(max(filtered_variance(vec2<i32>(pixel)), 0.0)) + 1e-10;
@@ -86,7 +89,7 @@ fn denoise_atrous(@builtin(global_invocation_id) id: vec3<u32>) {
                     continue;
                 }
                 let tap = textureLoad(filter_in, q, 0);
-                let xq = pixel_point(params.world_from_clip, params.size, vec2<u32>(q), gq.t);
+                let xq = textureLoad(guide_position, q, 0).xyz;
                 let offset = f32(step) * length(vec2(f32(i), f32(j)));
                 let plane = abs(dot(g.normal, xq - x)) / (scale * max(offset, 1.0));
                 let lum = abs(luminance(tap.rgb) - l) / sigma_l;

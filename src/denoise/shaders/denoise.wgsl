@@ -38,9 +38,9 @@ struct DenoiseParams {
 struct InstanceMotion {
     previous_from_current: array<vec4<f32>, 3>,
     object: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
+    _pad_a: u32,
+    _pad_b: u32,
+    _pad_c: u32,
 }
 
 const TILE_SIZE: u32 = 8u;

@@ -1,4 +1,4 @@
-#import bevy_path_tracer::denoise::{DenoiseParams, Guide, SKY, unpack_guide, pixel_point, footprint}
+#import bevy_path_tracer::denoise::{DenoiseParams, Guide, SKY, unpack_guide, footprint}
 #import bevy_path_tracer::maths::luminance
 
 // Two passes between the temporal and the spatial filter, over the illumination and its
@@ -16,6 +16,8 @@
 @group(0) @binding(2) var moments: texture_2d<f32>;
 @group(0) @binding(3) var guide: texture_2d<u32>;
 @group(0) @binding(4) var filter_out: texture_storage_2d<rgba32float, write>;
+/// This frame's first hits: each neighbour's point on its surface.
+@group(0) @binding(5) var guide_position: texture_2d<f32>;
 
 /// History length below which the spatial estimate replaces the temporal one.
 const SHORT_HISTORY: f32 = 4.0;
@@ -64,7 +66,7 @@ fn denoise_variance(@builtin(global_invocation_id) id: vec3<u32>) {
         textureStore(filter_out, pixel, centre);
         return;
     }
-    let x = pixel_point(params.world_from_clip, params.size, pixel, g.t);
+    let x = textureLoad(guide_position, pixel, 0).xyz;
     let scale = footprint(params, g.t);
     var illumination = vec3(0.0);
     var m = vec2(0.0);
@@ -79,7 +81,7 @@ fn denoise_variance(@builtin(global_invocation_id) id: vec3<u32>) {
             if gq.object != g.object {
                 continue;
             }
-            let xq = pixel_point(params.world_from_clip, params.size, vec2<u32>(q), gq.t);
+            let xq = textureLoad(guide_position, q, 0).xyz;
             let offset = length(vec2(f32(dx), f32(dy)));
             let w_plane = exp(-abs(dot(g.normal, xq - x)) / (scale * max(offset, 1.0)));
             let w_normal = pow(max(dot(g.normal, gq.normal), 0.0), 128.0);
