@@ -29,6 +29,11 @@ pub(crate) enum PathTracerSystems {
     PrepareDenoise,
 }
 
+/// Whether the denoiser's pipelines are compiled (set by `denoise` before the frames are
+/// planned): the trace stage holds a denoised view's frames until they are.
+#[derive(Resource, Default)]
+pub(crate) struct DenoiserReady(pub bool);
+
 /// Marks a render app whose adapter can path trace; the stages add their render systems only
 /// where it is present.
 #[derive(Resource)]

@@ -28,7 +28,7 @@ pub(crate) use pipelines::DenoisePipelines;
 pub(crate) use view::DenoiseView;
 
 use crate::settings::{PathTracer, PathTracerMode};
-use crate::stages::PathTracerSystems;
+use crate::stages::{DenoiserReady, PathTracerSystems};
 use crate::trace::frame::TraceFrame;
 use crate::view::accumulation::{ViewAccumulation, ViewLayouts};
 use bevy::asset::{embedded_asset, load_embedded_asset};
@@ -69,10 +69,18 @@ impl Plugin for DenoisePlugin {
         let Some(render_app) = crate::stages::supported_render_app(app) else {
             return;
         };
-        render_app.init_resource::<InstanceMotions>().add_systems(
-            Render,
-            (drop_undenoised_views, prepare_denoise).in_set(PathTracerSystems::PrepareDenoise),
-        );
+        render_app
+            .init_resource::<InstanceMotions>()
+            .init_resource::<DenoiserReady>()
+            .add_systems(
+                Render,
+                (
+                    // Before the frames are planned, which wait for the pipelines.
+                    queue_denoise_pipelines.in_set(PathTracerSystems::PrepareViews),
+                    (drop_undenoised_views, prepare_denoise)
+                        .in_set(PathTracerSystems::PrepareDenoise),
+                ),
+            );
     }
 }
 
@@ -128,6 +136,21 @@ fn prepare_denoise(
         if let Some(state) = fresh {
             commands.entity(entity).insert(state);
         }
+    }
+}
+
+/// Compiles the denoiser's pipelines once a view wants them, and says when they are ready.
+fn queue_denoise_pipelines(
+    views: Query<&PathTracer>,
+    mut pipelines: ResMut<DenoisePipelines>,
+    cache: Res<PipelineCache>,
+    mut ready: ResMut<DenoiserReady>,
+) {
+    let wanted = views
+        .iter()
+        .any(|t| t.mode == PathTracerMode::RealTime && t.real_time.denoise);
+    if wanted {
+        ready.0 = pipelines.queue(&cache);
     }
 }
 

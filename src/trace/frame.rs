@@ -7,12 +7,12 @@ use super::pipelines::{KernelFeatures, PathTracePipelines, ResolveSource};
 use super::schedule::{TraceLayout, WAVEFRONT_STORAGE_BUFFERS, WaveLayout};
 use super::timing::ViewTimer;
 use super::wavefront::WaveBuffers;
-use crate::denoise::DenoisePipelines;
 use crate::gpu_types::{GpuView, LIGHT_SAMPLING_BSDF, LIGHT_SAMPLING_LIGHTS, LIGHT_SAMPLING_MIS};
 use crate::scene::GpuScene;
 use crate::settings::{
     LightSampling, PathTracer, PathTracerDispatch, PathTracerMode, TraceSchedule,
 };
+use crate::stages::DenoiserReady;
 use crate::view::accumulation::ViewAccumulation;
 use bevy::prelude::*;
 use bevy::render::{
@@ -75,7 +75,7 @@ pub(crate) fn prepare_trace_frames(
     )>,
     scene: Res<GpuScene>,
     mut pipelines: ResMut<PathTracePipelines>,
-    mut denoise_pipelines: ResMut<DenoisePipelines>,
+    denoiser: Option<Res<DenoiserReady>>,
     pipeline_cache: Res<PipelineCache>,
     dispatch: Option<Res<PathTracerDispatch>>,
     device: Res<RenderDevice>,
@@ -108,7 +108,7 @@ pub(crate) fn prepare_trace_frames(
             guides: denoised,
         };
         let features = pipelines.trace_features(&pipeline_cache, wanted, context.wavefront);
-        let denoiser_ready = !denoised || denoise_pipelines.queue(&pipeline_cache);
+        let denoiser_ready = !denoised || denoiser.as_ref().is_some_and(|d| d.0);
         let ready = features.is_some()
             && denoiser_ready
             && !scene.waiting_for_first_build
