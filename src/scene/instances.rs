@@ -97,6 +97,7 @@ struct Layout {
 
 impl InstanceBuffers {
     /// Lays the instances out again and uploads them, and says what changed.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn update(
         &mut self,
         device: &RenderDevice,
