@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The real-time benchmark on the device machine, in one call (carry .rt_kit and .gl, which
-# pack-realtime.sh makes): the progressive mode's speed, this build against the baseline
-# (`bench`, 1080p Cornell box, interleaved), the real-time mode's GPU times at 1920×1080
-# (`realtime --timing-only`), then its quality against references at SIZE, one scene per run so
-# that a run cut short keeps the scenes before it. Results under $OUT; the tables print last.
+# pack-realtime.sh makes): the real-time mode's GPU times at 1920×1080 (`realtime
+# --timing-only`), its quality against references at SIZE, one scene per run so that a run cut
+# short keeps the scenes before it, then the progressive mode's speed, this build against the
+# baseline (`bench`, 1080p Cornell box). Results under $OUT; the tables print last.
 #
 #   bash benches/device/realtime.sh [SIZE] [REFERENCE_SPP]
 set -u
@@ -36,16 +36,15 @@ progressive() {
     timeout "$(limit 90)" "$B/$v" --spp 1,16 --frames 40 --bounces 8 > "$O/progressive_${v}_$1.md" 2>/dev/null
   done
 }
-progressive 1
 stage timing
 timeout "$(limit 150)" "$B/realtime" --timing-only --timing 1920x1080 --timing-frames 100 \
   --scenes cornell,helmet,lights --scene-dir .rt_kit/scenes --out "$O/timing" > /dev/null 2> "$O/timing.log"
-for s in cornell helmet lights switch; do
+for s in cornell switch helmet lights; do
   stage "quality $s"
   timeout "$(limit 120)" "$B/realtime" --size "$size" --frames 60 --still 24 --reference-spp "$spp" \
     --reference-every 6 --scenes "$s" --scene-dir .rt_kit/scenes --out "$O/$s" > /dev/null 2> "$O/$s.log"
 done
-progressive 2
+progressive 1
 stage done
 {
   echo "# $(head -2 "$O/machine.txt" | tail -1)"
