@@ -31,11 +31,21 @@ budget=${BUDGET:-540}
 start=$(date +%s)
 limit() { local left=$(( budget - ($(date +%s) - start) )); echo $(( left < $1 ? (left > 5 ? left : 5) : $1 )); }
 progressive() {
-  for v in base bench; do
-    stage "bench $v $1"
+  for v in bench-base bench; do
+    stage "$v $1"
     timeout "$(limit 90)" "$B/$v" --spp 1,16 --frames 40 --bounces 8 > "$O/progressive_${v}_$1.md" 2>/dev/null
   done
 }
+# PROGRESSIVE_ONLY=ROUNDS: only the progressive comparison, that many rounds.
+if [ -n "${PROGRESSIVE_ONLY:-}" ]; then
+  for r in $(seq "$PROGRESSIVE_ONLY"); do progressive "$r"; done
+  for f in "$O"/progressive_*.md; do
+    printf '%s: ' "$(basename "$f" .md)"
+    grep -E '^\| (1|16) \| [0-9.]+ \| [0-9.]+ \|' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
+    echo
+  done | tee "$O/summary.md"
+  exit 0
+fi
 stage timing
 timeout "$(limit 150)" "$B/realtime" --timing-only --timing 1920x1080 --timing-frames 100 \
   --scenes cornell,helmet,lights --scene-dir .rt_kit/scenes --out "$O/timing" > /dev/null 2> "$O/timing.log"
@@ -52,7 +62,7 @@ stage done
   echo "Progressive mode, 1080p Cornell box, depth 8 (GPU ms per spp, base then this build, per round):"
   for f in "$O"/progressive_*.md; do
     printf '%s: ' "$(basename "$f" .md)"
-    grep -E '^\| (1|16) \|' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
+    grep -E '^\| (1|16) \| [0-9.]+ \| [0-9.]+ \|' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
     echo
   done
   echo
