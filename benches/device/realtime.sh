@@ -41,7 +41,7 @@ if [ -n "${PROGRESSIVE_ONLY:-}" ]; then
   for r in $(seq "$PROGRESSIVE_ONLY"); do progressive "$r"; done
   for f in "$O"/progressive_*.md; do
     printf '%s: ' "$(basename "$f" .md)"
-    grep -E '^\| (1|16) \| [0-9.]+ \| [0-9.]+ \|' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
+    grep -E '^\| (1|16) \|( [0-9.]+ \|){6}$' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
     echo
   done | tee "$O/summary.md"
   exit 0
@@ -62,7 +62,7 @@ stage done
   echo "Progressive mode, 1080p Cornell box, depth 8 (GPU ms per spp, base then this build, per round):"
   for f in "$O"/progressive_*.md; do
     printf '%s: ' "$(basename "$f" .md)"
-    grep -E '^\| (1|16) \| [0-9.]+ \| [0-9.]+ \|' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
+    grep -E '^\| (1|16) \|( [0-9.]+ \|){6}$' "$f" | awk -F'|' '{printf "%s spp %s  ", $2, $5}'
     echo
   done
   echo
