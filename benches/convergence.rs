@@ -59,6 +59,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+#[path = "support/metrics.rs"]
+mod metrics;
+use metrics::{flip_ldr, rel_mse, tonemapped};
+
 #[derive(Clone)]
 struct Row {
     renderer: String,
@@ -71,35 +75,6 @@ struct Row {
     rays: Option<u64>,
 }
 
-fn rel_mse(image: &[Vec3], reference: &[Vec3]) -> f64 {
-    let mut sum = 0.0;
-    for (i, r) in image.iter().zip(reference) {
-        for c in 0..3 {
-            let (i, r) = (i[c] as f64, r[c] as f64);
-            sum += (i - r).powi(2) / (r * r + 0.01);
-        }
-    }
-    sum / (3 * reference.len()) as f64
-}
-
-fn tonemapped(image: &[Vec3], exposure: f32) -> Vec<u8> {
-    let encode = |x: f32| {
-        let x = (x * exposure).max(0.0);
-        let x = x / (1.0 + x);
-        let s = if x <= 0.0031308 {
-            12.92 * x
-        } else {
-            1.055 * x.powf(1.0 / 2.4) - 0.055
-        };
-        (s * 255.0).round().clamp(0.0, 255.0) as u8
-    };
-    image
-        .iter()
-        .flat_map(|c| [encode(c.x), encode(c.y), encode(c.z)])
-        .collect()
-}
-
-/// A time to an error for the tables.
 fn time_or_not_reached(t: Option<f64>) -> String {
     t.map_or("not reached".into(), |t| format!("{t:.3} s"))
 }
@@ -533,15 +508,7 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
                 break read_accumulation(&mut app, camera).expect("the camera traces");
             }
         };
-        let flip = nv_flip::flip(
-            nv_flip::FlipImageRgb8::with_data(size.x, size.y, &reference_ldr),
-            nv_flip::FlipImageRgb8::with_data(
-                size.x,
-                size.y,
-                &tonemapped(&image.radiance, exposure),
-            ),
-            nv_flip::DEFAULT_PIXELS_PER_DEGREE,
-        );
+        let flip = flip_ldr(&tonemapped(&image.radiance, exposure), &reference_ldr, size);
         rows.push(Row {
             renderer: label.clone(),
             spp: image.samples,
@@ -550,7 +517,7 @@ fn run_scene(spec: &SceneSpec, o: &Options) -> SceneSummary {
             // progressive render, this level's alone in an independent one, as the clock.
             gpu_seconds: trace_gpu_seconds(&mut app, camera),
             rel_mse: rel_mse(&image.radiance, &reference_image),
-            flip: Some(nv_flip::FlipPool::from_image(&flip).mean() as f64),
+            flip: Some(flip),
             rays: Some(image.rays),
         });
         spp *= 2;

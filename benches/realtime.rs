@@ -54,6 +54,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+#[path = "support/metrics.rs"]
+mod metrics;
+use metrics::{flip_ldr, rel_mse, tonemapped};
+
 struct Options {
     size: UVec2,
     frames: u32,
@@ -407,43 +411,12 @@ fn set_tracer(stage: &mut Stage, tracer: PathTracer) {
         .insert(tracer);
 }
 
-fn rel_mse(image: &[Vec3], reference: &[Vec3]) -> f64 {
-    let mut sum = 0.0;
-    for (i, r) in image.iter().zip(reference) {
-        for c in 0..3 {
-            let (i, r) = (i[c] as f64, r[c] as f64);
-            sum += (i - r).powi(2) / (r * r + 0.01);
-        }
-    }
-    sum / (3 * reference.len()) as f64
-}
-
-fn tonemapped(image: &[Vec3], exposure: f32) -> Vec<u8> {
-    let encode = |x: f32| {
-        let x = (x * exposure).max(0.0);
-        let x = x / (1.0 + x);
-        let s = if x <= 0.0031308 {
-            12.92 * x
-        } else {
-            1.055 * x.powf(1.0 / 2.4) - 0.055
-        };
-        (s * 255.0).round().clamp(0.0, 255.0) as u8
-    };
-    image
-        .iter()
-        .flat_map(|c| [encode(c.x), encode(c.y), encode(c.z)])
-        .collect()
-}
-
 fn flip(image: &[Vec3], reference: &[Vec3], size: UVec2, exposure: f32) -> f64 {
-    let r = tonemapped(reference, exposure);
-    let i = tonemapped(image, exposure);
-    let map = nv_flip::flip(
-        nv_flip::FlipImageRgb8::with_data(size.x, size.y, &r),
-        nv_flip::FlipImageRgb8::with_data(size.x, size.y, &i),
-        nv_flip::DEFAULT_PIXELS_PER_DEGREE,
-    );
-    nv_flip::FlipPool::from_image(&map).mean() as f64
+    flip_ldr(
+        &tonemapped(image, exposure),
+        &tonemapped(reference, exposure),
+        size,
+    )
 }
 
 fn mean_luminance(image: &[Vec3]) -> f64 {

@@ -8,22 +8,7 @@
 #   bash benches/device/run.sh [ROUNDS]
 set -u
 rounds=${1:-3}
-for f in .gl/*.deb; do dpkg -x "$f" /; done
-ldconfig 2>/dev/null
-if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ]; then
-  export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
-  export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
-fi
-export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
-O=${OUT:-out/device}
-mkdir -p "$O"
-B=$(mktemp -d)
-for f in .bench_kit/*.xz; do
-  n=$(basename "$f" .xz)
-  xz -dc "$f" > "$B/$n" && chmod +x "$B/$n"
-done
-{ nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv; nproc; date -u; } > "$O/machine.txt" 2>&1
-stage() { echo "== $1 $(date -u +%T)" >&2; }
+source "$(dirname "$0")/setup.sh" .bench_kit
 obj=.bench_kit/cornell_box.obj
 for r in $(seq "$rounds"); do
   for v in before after; do
