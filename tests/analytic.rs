@@ -1,6 +1,6 @@
 //! Images whose pixel values are known in closed form.
 
-use crate::common::{GPU, assert_finite, lambert, spawn_mesh, test_app};
+use crate::common::{GPU, assert_finite, closed_emissive_box, lambert, spawn_mesh, test_app};
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{luminance, render};
 use bevy_path_tracer::prelude::*;
@@ -24,22 +24,7 @@ fn closed_emissive_box_matches_the_geometric_series() {
         russian_roulette_depth: 0,
         ..default()
     };
-    let mut t = test_app(
-        size,
-        Vec3::new(0.2, -0.1, 0.3),
-        Vec3::new(1.0, 0.4, -1.0),
-        tracer,
-    );
-    spawn_mesh(
-        &mut t.app,
-        Cuboid::new(2.0, 2.0, 2.0).mesh().build(),
-        StandardMaterial {
-            base_color: Color::linear_rgb(rho.x, rho.y, rho.z),
-            emissive: LinearRgba::rgb(le.x, le.y, le.z),
-            ..lambert()
-        },
-        Transform::default(),
-    );
+    let mut t = closed_emissive_box(size, tracer, rho, le);
     for bounces in [0u32, 1, 4, 12] {
         t.app
             .world_mut()

@@ -247,3 +247,25 @@ pub fn beach_hdr() -> Image {
     )
     .unwrap()
 }
+
+/// A closed 2 m cube around a camera inside it (`size` pixels), whose walls reflect `rho`
+/// (Lambert) and emit `le`: after n bounces every pixel sees le (1 − ρⁿ⁺¹) / (1 − ρ).
+pub fn closed_emissive_box(size: UVec2, tracer: PathTracer, rho: Vec3, le: Vec3) -> TestApp {
+    let mut t = test_app(
+        size,
+        Vec3::new(0.2, -0.1, 0.3),
+        Vec3::new(1.0, 0.4, -1.0),
+        tracer,
+    );
+    spawn_mesh(
+        &mut t.app,
+        Cuboid::new(2.0, 2.0, 2.0).mesh().build(),
+        StandardMaterial {
+            base_color: Color::linear_rgb(rho.x, rho.y, rho.z),
+            emissive: LinearRgba::rgb(le.x, le.y, le.z),
+            ..lambert()
+        },
+        Transform::default(),
+    );
+    t
+}

@@ -2,7 +2,10 @@
 //! reprojects history through camera and object motion, drops it where geometry was hidden,
 //! where lighting changed and when a surface changed, and shows no NaN.
 
-use crate::common::{GPU, TestApp, assert_finite, lambert, spawn_mesh, test_app};
+use crate::common::{
+    GPU, TestApp, assert_finite, closed_emissive_box, lambert, spawn_mesh, test_app,
+};
+use crate::materials::hard_materials;
 use bevy::prelude::*;
 use bevy_path_tracer::offline::{luminance, read_displayed, render};
 use bevy_path_tracer::prelude::*;
@@ -69,22 +72,7 @@ fn closed_box_keeps_its_energy_and_a_constant_image_passes_unchanged() {
         russian_roulette_depth: 0,
         ..real_time(LightSampling::Bsdf)
     };
-    let mut t = test_app(
-        UVec2::new(32, 24),
-        Vec3::new(0.2, -0.1, 0.3),
-        Vec3::new(1.0, 0.4, -1.0),
-        tracer,
-    );
-    spawn_mesh(
-        &mut t.app,
-        Cuboid::new(2.0, 2.0, 2.0).mesh().build(),
-        StandardMaterial {
-            base_color: Color::linear_rgb(rho.x, rho.y, rho.z),
-            emissive: LinearRgba::rgb(le.x, le.y, le.z),
-            ..lambert()
-        },
-        Transform::default(),
-    );
+    let mut t = closed_emissive_box(UVec2::new(32, 24), tracer, rho, le);
     run_frames(&mut t.app, t.camera, 6);
     assert_eq!(denoised_views(&mut t.app), 1, "the view denoises");
     let shown = read_displayed(&mut t.app, t.camera).unwrap();
@@ -452,40 +440,24 @@ fn a_light_switched_off_fades_within_four_frames() {
 fn hard_cases_show_no_nan_in_real_time() {
     let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
     let (mut t, _, _) = cube_on_plane(real_time(LightSampling::Mis));
-    let materials = [
-        StandardMaterial {
-            metallic: 1.0,
-            perceptual_roughness: 0.0,
-            ..default()
-        },
-        StandardMaterial {
-            base_color: Color::BLACK,
-            metallic: 1.0,
-            ..default()
-        },
-        StandardMaterial {
-            specular_transmission: 1.0,
-            perceptual_roughness: 0.0,
-            thickness: 1.0,
-            ..default()
-        },
-        StandardMaterial {
-            base_color: Color::BLACK,
-            emissive: LinearRgba::rgb(1e20, 1e20, 1e20),
-            ..lambert()
-        },
-        StandardMaterial {
-            base_color: Color::BLACK,
-            unlit: true,
-            ..default()
-        },
-    ];
+    // The still-image test's extreme materials, an emitter of 10²⁰ nits and an unlit black.
+    let mut materials = hard_materials(&mut t.app);
+    materials.push(StandardMaterial {
+        base_color: Color::BLACK,
+        emissive: LinearRgba::rgb(1e20, 1e20, 1e20),
+        ..lambert()
+    });
+    materials.push(StandardMaterial {
+        base_color: Color::BLACK,
+        unlit: true,
+        ..default()
+    });
     for (i, m) in materials.into_iter().enumerate() {
         spawn_mesh(
             &mut t.app,
-            Sphere::new(0.3).mesh().uv(16, 8),
+            Sphere::new(0.25).mesh().uv(16, 8),
             m,
-            Transform::from_xyz(i as f32 * 0.7 - 1.4, 0.3, 1.2),
+            Transform::from_xyz(i as f32 * 0.55 - 1.925, 0.25, 1.2),
         );
     }
     run_frames(&mut t.app, t.camera, 8);

@@ -621,39 +621,14 @@ fn alpha_and_culling_let_the_camera_see_through() {
     );
 }
 
-/// Every extreme material at once, under a point light, a sun and a sky, seen at grazing
-/// angles: the image is finite and no sample was rejected.
-#[test]
-fn hard_materials_render_without_nan() {
-    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    let mut t = test_app(
-        UVec2::new(32, 16),
-        Vec3::new(0.0, 0.15, 6.0),
-        Vec3::new(0.0, 0.0, 0.0),
-        PathTracer {
-            max_bounces: 12,
-            ..default()
-        },
-    );
-    t.app
-        .insert_resource(ClearColor(Color::linear_rgb(0.3, 0.4, 0.5)));
-    t.app.world_mut().spawn((
-        PointLight {
-            intensity: 1e5,
-            radius: 0.0,
-            ..default()
-        },
-        Transform::from_xyz(0.0, 3.0, 2.0),
-    ));
-    t.app.world_mut().spawn((
-        DirectionalLight::default(),
-        Transform::default().looking_to(Vec3::new(0.2, -1.0, -0.3), Vec3::Y),
-    ));
+/// Every extreme material: a mirror, a rough surface of full reflectance, a black metal, clear
+/// glass, frosted diffuse transmission, and a normal map pointing into the surface.
+pub fn hard_materials(app: &mut App) -> Vec<StandardMaterial> {
     let inverted = add_image(
-        &mut t.app,
+        app,
         texture(1, 1, vec![128, 128, 0, 255], TextureFormat::Rgba8Unorm),
     );
-    let materials = [
+    vec![
         StandardMaterial {
             metallic: 1.0,
             perceptual_roughness: 0.0,
@@ -686,7 +661,38 @@ fn hard_materials_render_without_nan() {
             perceptual_roughness: 0.2,
             ..default()
         },
-    ];
+    ]
+}
+
+/// Every extreme material at once, under a point light, a sun and a sky, seen at grazing
+/// angles: the image is finite and no sample was rejected.
+#[test]
+fn hard_materials_render_without_nan() {
+    let _gpu = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    let mut t = test_app(
+        UVec2::new(32, 16),
+        Vec3::new(0.0, 0.15, 6.0),
+        Vec3::new(0.0, 0.0, 0.0),
+        PathTracer {
+            max_bounces: 12,
+            ..default()
+        },
+    );
+    t.app
+        .insert_resource(ClearColor(Color::linear_rgb(0.3, 0.4, 0.5)));
+    t.app.world_mut().spawn((
+        PointLight {
+            intensity: 1e5,
+            radius: 0.0,
+            ..default()
+        },
+        Transform::from_xyz(0.0, 3.0, 2.0),
+    ));
+    t.app.world_mut().spawn((
+        DirectionalLight::default(),
+        Transform::default().looking_to(Vec3::new(0.2, -1.0, -0.3), Vec3::Y),
+    ));
+    let materials = hard_materials(&mut t.app);
     for (i, m) in materials.into_iter().enumerate() {
         spawn_mesh(
             &mut t.app,
