@@ -24,7 +24,7 @@ pub(crate) struct InstanceMotions {
     /// Each entity's world-from-object transform at the previous denoised frame.
     previous: HashMap<Entity, Mat4>,
     /// The scene's instance generation the buffer was written for, and whether anything moved
-    /// then (a still scene writes nothing new frame after frame).
+    /// then (a still scene builds and writes nothing frame after frame).
     written: Option<(u64, bool)>,
 }
 
@@ -32,6 +32,11 @@ impl InstanceMotions {
     /// Brings the motions up to this frame's instances; call once per frame in which a view
     /// denoises, after the scene is prepared.
     pub(crate) fn update(&mut self, scene: &GpuScene, device: &RenderDevice, queue: &RenderQueue) {
+        // Transforms change only with the instance generation: a still scene whose motions
+        // were written as still has nothing new.
+        if self.buffer.is_some() && self.written == Some((scene.instance_generation, false)) {
+            return;
+        }
         let current: HashMap<Entity, Mat4> = scene
             .instances
             .iter()
@@ -41,14 +46,9 @@ impl InstanceMotions {
         let moved = current
             .iter()
             .any(|(e, t)| self.previous.get(e).is_some_and(|p| p != t));
-        let unchanged = self.written.is_some_and(|(generation, was_moving)| {
-            generation == scene.instance_generation && !was_moving && !moved
-        });
-        if !unchanged || self.buffer.is_none() {
-            let motions = motions(scene, &self.previous);
-            self.upload(&motions, device, queue);
-            self.written = Some((scene.instance_generation, moved));
-        }
+        let motions = motions(scene, &self.previous);
+        self.upload(&motions, device, queue);
+        self.written = Some((scene.instance_generation, moved));
         self.previous = current;
     }
 
